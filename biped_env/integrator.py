@@ -1,0 +1,180 @@
+"""The reference simulator step, in plain numpy: moments held for ``st``, fixed substeps.
+
+Stages, as a table of contents:
+
+1. ``penalty_forces``: the knee limiter and the ground contact at a state, as generalized
+   forces with their derivatives K = df/dq and D = df/dqd;
+2. ``acceleration``: qdd = A(q)^-1 b(q, qd, M + knee moments, F);
+3. ``substep``: one linearly implicit (Rosenbrock-W) step of ``sim_dt``, the penalty forces
+   treated implicitly through K and D; the contact memory is carried from the start of the
+   substep and advanced at its end;
+4. ``step``: ``st / sim_dt`` substeps with the moments held (zero-order hold).
+
+The model is stiff only through the penalty forces (contact damping on the light tip,
+knee-limiter damping on the near-singular knee mode), so only their Jacobian enters the
+implicit solve; where no penalty force acts the method is the explicit Runge-Kutta method
+underlying the Rosenbrock tableau.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _generated as gen
+from .contact import GroundGeometry, leg_contact
+from .knees import knee_moments
+from .params import BipedParams
+
+
+@dataclass(frozen=True)
+class Tableau:
+    """A Rosenbrock-W method in the form
+
+        (I/(gamma h) - J) u_i = F(y + sum_j a_ij u_j) + sum_j (c_ij / h) u_j,
+        y_next = y + sum_i m_i u_i.
+    """
+    name: str
+    gamma: float
+    a: tuple
+    c: tuple
+    m: tuple
+
+
+_G2 = 1.0 + 1.0 / math.sqrt(2.0)
+#: Linearly implicit Euler (order 1).
+LIE = Tableau("lie", 1.0, ((),), ((),), (1.0,))
+#: ROS2 (Verwer et al. 1999): order 2 for any J, L-stable; Heun's method where J = 0.
+ROS2 = Tableau("ros2", _G2, ((), (1.0 / _G2,)), ((), (-2.0 / _G2,)),
+               (1.5 / _G2, 0.5 / _G2))
+TABLEAUS = {t.name: t for t in (LIE, ROS2)}
+_NO_PENALTY = ((0, 0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+class Model:
+    """Parameters prepared for fast repeated use: constants and ground geometry."""
+
+    def __init__(self, params: BipedParams):
+        self.params = params
+        self.p = params.constants()
+        self.geom = GroundGeometry.from_ground(params.groundp.ground)
+
+
+def penalty_forces(model: Model, q: np.ndarray, qd: np.ndarray, gcstate: np.ndarray,
+                   modes: tuple | None = None):
+    """Knee-limiter moments and tip forces at (q, qd) with contact memory ``gcstate``.
+
+    ``modes``: the branches (knee, left tip, right tip) to use instead of deciding them.
+    Returns ``(knee (2,), tipforce (4,), K (7, 7), D (7, 7), touch (2,), new_gcstate (4,),
+    modes)``: K and D are the derivatives of the generalized penalty forces by q and qd
+    (active branches; the small terms from the change of the tip Jacobian are left out).
+    """
+    prm = model.params
+    knee, dk, db, kmode = knee_moments(q[5:7], qd[5:7], prm.knees,
+                                       None if modes is None else modes[0])
+    K = np.zeros((7, 7))
+    D = np.zeros((7, 7))
+    K[5, 5], K[6, 6] = dk
+    D[5, 5], D[6, 6] = db
+    tips = np.empty(4)
+    gen.tip_positions(q, model.p, tips)
+    J = np.empty((4, 7))
+    gen.tip_jacobian(q, model.p, J)
+    vtips = J @ qd
+    force = np.zeros(4)
+    touch = np.zeros(2)
+    new_gc = np.empty(4)
+    out_modes = [kmode, None, None]
+    for leg in range(2):
+        sl = slice(2 * leg, 2 * leg + 2)
+        f, s, anchor, sliding, dFdp, dFdv, out_modes[1 + leg] = leg_contact(
+            model.geom, prm.groundp, tips[sl], vtips[sl], gcstate[2 * leg], gcstate[2 * leg + 1],
+            None if modes is None else modes[1 + leg])
+        force[sl] = f
+        touch[leg] = s
+        new_gc[2 * leg], new_gc[2 * leg + 1] = anchor, sliding
+        if s:
+            Jl = J[sl]
+            K += Jl.T @ dFdp @ Jl
+            D += Jl.T @ dFdv @ Jl
+    return knee, force, K, D, touch, new_gc, tuple(out_modes)
+
+
+def acceleration(model: Model, q, qd, moments, gcstate, modes=None):
+    """qdd with the held ``moments`` (4,), the knee limiter and the contact forces."""
+    knee, force, *_ = penalty_forces(model, q, qd, gcstate, modes)
+    M = moments.copy()
+    M[2:] += knee
+    A = np.empty((7, 7))
+    gen.mass_matrix(q, model.p, A)
+    b = np.empty(7)
+    gen.rhs(q, qd, M, force, model.p, b)
+    return np.linalg.solve(A, b)
+
+
+def _rk4(model: Model, q, qd, gcstate, moments, h: float, modes):
+    """Classical Runge-Kutta step, for substeps in which no penalty force is active."""
+    def f(qq, vv):
+        return vv, acceleration(model, qq, vv, moments, gcstate, modes)
+    k1q, k1v = f(q, qd)
+    k2q, k2v = f(q + 0.5 * h * k1q, qd + 0.5 * h * k1v)
+    k3q, k3v = f(q + 0.5 * h * k2q, qd + 0.5 * h * k2v)
+    k4q, k4v = f(q + h * k3q, qd + h * k3v)
+    return (q + h / 6 * (k1q + 2 * k2q + 2 * k3q + k4q),
+            qd + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v))
+
+
+def substep(model: Model, q, qd, gcstate, moments, h: float, tableau: Tableau = ROS2):
+    """One substep of length ``h``; returns ``(q, qd, gcstate)``.
+
+    The branches of the penalty forces (knee limiter on or off, tip off the ground, in
+    contact, sticking or sliding) are decided at the start and held over the substep, so the
+    forces are smooth within it. If no penalty force is active the system is not stiff and the
+    substep is classical RK4; otherwise it is the Rosenbrock-W ``tableau`` with the penalty
+    Jacobian.
+    """
+    _, _, K, D, _, _, modes = penalty_forces(model, q, qd, gcstate)
+    if modes == _NO_PENALTY and tableau is not LIE:
+        yq, yv = _rk4(model, q, qd, gcstate, moments, h, modes)
+        return yq, yv, penalty_forces(model, yq, yv, gcstate)[5]
+    A0 = np.empty((7, 7))
+    gen.mass_matrix(q, model.p, A0)
+    gh = tableau.gamma * h
+    W = A0 - gh * D - gh * gh * K
+    us_q, us_v = [], []
+    yq, yv = q.copy(), qd.copy()
+    for i in range(len(tableau.m)):
+        sq, sv = q.copy(), qd.copy()
+        cq, cv = np.zeros(7), np.zeros(7)
+        for j in range(i):
+            sq += tableau.a[i][j] * us_q[j]
+            sv += tableau.a[i][j] * us_v[j]
+            cq += (tableau.c[i][j] / h) * us_q[j]
+            cv += (tableau.c[i][j] / h) * us_v[j]
+        rq = sv + cq
+        rv = acceleration(model, sq, sv, moments, gcstate, modes) + cv
+        # (I/gh - J) u = r with J = [[0, I], [A0^-1 K, A0^-1 D]] reduces to one 7 x 7 solve.
+        uv = np.linalg.solve(W, gh * (A0 @ rv + gh * (K @ rq)))
+        uq = gh * (rq + uv)
+        us_q.append(uq)
+        us_v.append(uv)
+        yq += tableau.m[i] * uq
+        yv += tableau.m[i] * uv
+    new_gc = penalty_forces(model, yq, yv, gcstate)[5]
+    return yq, yv, new_gc
+
+
+def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2):
+    """Advance by ``st`` with ``moments`` held; returns ``(q, qd, gcstate)``."""
+    h = model.params.sim_dt
+    for _ in range(model.params.substeps):
+        q, qd, gcstate = substep(model, q, qd, gcstate, moments, h, tableau)
+    return q, qd, gcstate
+
+
+def sensors(model: Model, q, qd, gcstate):
+    """Touch sensors (2,) and tip forces (4,) at a state."""
+    _, force, _, _, touch, _, _ = penalty_forces(model, q, qd, gcstate)
+    return touch, force
