@@ -166,11 +166,28 @@ def substep(model: Model, q, qd, gcstate, moments, h: float, tableau: Tableau = 
     return yq, yv, new_gc
 
 
-def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2):
+#: A substep across which a penalty branch switches is redone as two halves, down to
+#: ``sim_dt / 2**REFINE_DEPTH``: switching instants are resolved finely at little cost.
+REFINE_DEPTH = 4
+
+
+def refined_substep(model: Model, q, qd, gcstate, moments, h: float, tableau: Tableau = ROS2,
+                    depth: int = REFINE_DEPTH):
+    """A substep, halved recursively where the penalty branches differ at its two ends."""
+    start = penalty_forces(model, q, qd, gcstate)[6]
+    yq, yv, gc = substep(model, q, qd, gcstate, moments, h, tableau)
+    if depth > 0 and penalty_forces(model, yq, yv, gcstate)[6] != start:
+        q, qd, gcstate = refined_substep(model, q, qd, gcstate, moments, h / 2, tableau, depth - 1)
+        return refined_substep(model, q, qd, gcstate, moments, h / 2, tableau, depth - 1)
+    return yq, yv, gc
+
+
+def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
+         depth: int = REFINE_DEPTH):
     """Advance by ``st`` with ``moments`` held; returns ``(q, qd, gcstate)``."""
     h = model.params.sim_dt
     for _ in range(model.params.substeps):
-        q, qd, gcstate = substep(model, q, qd, gcstate, moments, h, tableau)
+        q, qd, gcstate = refined_substep(model, q, qd, gcstate, moments, h, tableau, depth)
     return q, qd, gcstate
 
 
