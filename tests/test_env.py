@@ -1,0 +1,278 @@
+"""The Gymnasium shell: spaces, reward, termination, reset, state, determinism, errors."""
+
+from __future__ import annotations
+
+import copy
+import pickle
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import biped_env
+from biped_env import grounds
+from biped_env.env import FiveLinkBipedEnv
+
+ENV_ID = biped_env.ENV_ID
+ALLOWED = ("minimum value is -infinity", "maximum value is infinity")
+
+
+def _rollout(env, actions):
+    out = []
+    for a in actions:
+        obs, r, term, trunc, info = env.step(a)
+        out.append((obs.copy(), r, term, trunc, info["x_velocity"]))
+        if term or trunc:
+            break
+    return out
+
+
+def _same(a, b):
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x[0], y[0])
+        assert x[1:] == y[1:]
+
+
+def _actions(n, seed=1):
+    return np.random.default_rng(seed).uniform(-0.3, 0.3, (n, 4)).astype(np.float32)
+
+
+def test_registered_and_spaces():
+    env = gym.make(ENV_ID)
+    assert env.spec.max_episode_steps == 1000
+    assert env.observation_space.shape == (16,) and env.observation_space.dtype == np.float64
+    assert env.action_space.shape == (4,) and env.action_space.dtype == np.float32
+    assert env.unwrapped.max_torque == 50.0
+    assert env.unwrapped.st == 0.01
+    assert env.metadata["render_fps"] == 100
+    np.testing.assert_array_equal(env.unwrapped.robot.l, [0.8, 0.5, 0.5])
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (16,) and env.observation_space.contains(obs)
+    assert obs[14] == 1.0 and obs[15] == 1.0  # the report's initial state is a double support
+
+
+def test_exclude_positions():
+    env = gym.make(ENV_ID, exclude_current_positions_from_observation=True)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (15,)
+    full = gym.make(ENV_ID)
+    obs16, _ = full.reset(seed=0)
+    np.testing.assert_array_equal(obs, obs16[1:])
+
+
+@pytest.mark.parametrize("checker", ["gymnasium", "sb3"])
+def test_env_checkers(checker):
+    env = gym.make(ENV_ID).unwrapped
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        if checker == "gymnasium":
+            from gymnasium.utils.env_checker import check_env
+            check_env(env, skip_render_check=True)
+        else:
+            from stable_baselines3.common.env_checker import check_env
+            check_env(env)
+    others = [str(w.message) for w in caught if not any(a in str(w.message) for a in ALLOWED)]
+    assert others == []
+
+
+def test_reward_is_sum_of_terms():
+    env = gym.make(ENV_ID)
+    env.reset(seed=3)
+    for a in _actions(30):
+        _, r, term, _, info = env.step(a)
+        assert r == info["reward_forward"] + info["reward_ctrl"] + info["reward_survive"]
+        assert info["reward_survive"] == (0.0 if term else 1.0)
+        if term:
+            break
+
+
+def test_reward_terms_follow_weights():
+    env = gym.make(ENV_ID, forward_reward_weight=2.0, ctrl_cost_weight=0.5, healthy_reward=3.0)
+    env.reset(seed=0)
+    a = np.array([0.1, -0.2, 0.3, 0.0], dtype=np.float32)
+    _, r, _, _, info = env.step(a)
+    assert info["reward_forward"] == pytest.approx(2.0 * info["x_velocity"])
+    assert info["reward_ctrl"] == pytest.approx(-0.5 * float(np.sum(a.astype(np.float64) ** 2)))
+    assert info["reward_survive"] == 3.0
+
+
+def test_info_fields():
+    env = gym.make(ENV_ID)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros(4, np.float32))
+    for key in ("x_position", "x_velocity", "reward_forward", "reward_ctrl", "reward_survive",
+                "tip_forces", "s_L", "s_R", "gcstate", "action_clipped", "diverged"):
+        assert key in info
+    assert info["tip_forces"].shape == (4,) and info["gcstate"].shape == (4,)
+    assert info["tip_forces"][1] > 0  # the left tip carries weight at the start
+
+
+def test_same_seed_bit_identical():
+    acts = _actions(60)
+    a = gym.make(ENV_ID)
+    b = gym.make(ENV_ID)
+    a.reset(seed=42)
+    b.reset(seed=42)
+    _same(_rollout(a, acts), _rollout(b, acts))
+    c = gym.make(ENV_ID)
+    obs_c, _ = c.reset(seed=43)
+    obs_a, _ = a.reset(seed=42)
+    assert not np.array_equal(obs_a, obs_c)
+
+
+def test_reset_noise_from_np_random():
+    env = gym.make(ENV_ID, reset_noise_scale=0.0)
+    obs, _ = env.reset(seed=1)
+    init = env.unwrapped.params.initstate
+    np.testing.assert_array_equal(obs[:7], init.coordinates)
+    np.testing.assert_array_equal(obs[7:14], init.speeds)
+    env = gym.make(ENV_ID, reset_noise_scale=0.01)
+    obs, _ = env.reset(seed=1)
+    d = np.concatenate([obs[:7] - init.coordinates, obs[7:14] - init.speeds])
+    assert np.all(np.abs(d) <= 0.01) and np.any(d != 0)
+
+
+@pytest.mark.parametrize("how", ["pickle", "deepcopy"])
+def test_pickle_and_deepcopy_continue_identically(how):
+    env = gym.make(ENV_ID)
+    env.reset(seed=5)
+    acts = _actions(40, seed=2)
+    _rollout(env, acts[:10])
+    twin = pickle.loads(pickle.dumps(env)) if how == "pickle" else copy.deepcopy(env)
+    _same(_rollout(env, acts[10:]), _rollout(twin, acts[10:]))
+
+
+def test_get_set_state_resumes_exactly():
+    env = gym.make(ENV_ID)
+    env.reset(seed=7)
+    acts = _actions(30, seed=3)
+    _rollout(env, acts[:10])
+    saved = env.unwrapped.get_state()
+    assert set(saved) == {"coordinates", "speeds", "gcstate", "t"}
+    assert saved["t"] == pytest.approx(0.1)
+    first = _rollout(env, acts[10:])
+    other = gym.make(ENV_ID)
+    other.reset(seed=99)
+    other.unwrapped.set_state(saved)
+    _same(first, _rollout(other, acts[10:]))
+
+
+def test_set_state_rejects_bad_state():
+    env = gym.make(ENV_ID).unwrapped
+    env.reset(seed=0)
+    good = env.get_state()
+    with pytest.raises(ValueError, match="coordinates"):
+        env.set_state({**good, "coordinates": np.zeros(6)})
+    with pytest.raises(ValueError, match="speeds"):
+        env.set_state({**good, "speeds": np.full(7, np.nan)})
+    with pytest.raises(ValueError, match="missing"):
+        env.set_state({"coordinates": good["coordinates"]})
+
+
+def test_reset_options_initstate_and_groundp():
+    env = gym.make(ENV_ID)
+    q = [0.0, 1.5, 0.0, -0.2, 0.2, 0.0, 0.0]
+    obs, info = env.reset(seed=0, options={"initstate": {"coordinates": q, "speeds": [0.0] * 7}})
+    np.testing.assert_array_equal(obs[:7], q)
+    assert obs[14] == 0 and obs[15] == 0  # tips above the ground
+    ground = grounds.flat(height=0.6)
+    obs, _ = env.reset(seed=0, options={"initstate": {"coordinates": q}, "groundp": {"ground": ground}})
+    assert obs[14] == 1 and obs[15] == 1  # now below the raised ground
+    obs, _ = env.reset(seed=0)  # options hold for one episode only
+    assert env.unwrapped.params.groundp.ground[1, 0] == 0.0
+    with pytest.raises(ValueError, match="unknown"):
+        env.reset(options={"robot": {}})
+
+
+@pytest.mark.parametrize("bad", [[np.nan, 0, 0, 0], [0, 0, np.inf, 0], [0, 0, 0], np.zeros((2, 4)), "abc"])
+def test_bad_action_raises_and_env_stays_usable(bad):
+    env = gym.make(ENV_ID).unwrapped
+    twin = gym.make(ENV_ID).unwrapped
+    env.reset(seed=11)
+    twin.reset(seed=11)
+    with pytest.raises(ValueError, match="action"):
+        env.step(bad)
+    acts = _actions(5)
+    _same(_rollout(env, acts), _rollout(twin, acts))
+
+
+def test_out_of_box_actions_are_clipped_and_flagged():
+    env = gym.make(ENV_ID).unwrapped
+    twin = gym.make(ENV_ID).unwrapped
+    env.reset(seed=0)
+    twin.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([2.0, -3.0, 0.5, 0.0]))
+    assert info["action_clipped"]
+    _, _, _, _, info2 = twin.step(np.array([1.0, -1.0, 0.5, 0.0]))
+    assert not info2["action_clipped"]
+    np.testing.assert_array_equal(env.get_state()["coordinates"], twin.get_state()["coordinates"])
+    assert info["reward_ctrl"] == info2["reward_ctrl"]
+
+
+def test_falls_terminate():
+    env = gym.make(ENV_ID)
+    env.reset(seed=0)
+    for _ in range(500):
+        _, r, term, _, info = env.step(np.zeros(4, np.float32))
+        if term:
+            break
+    assert term and info["reward_survive"] == 0.0
+    env = gym.make(ENV_ID, terminate_when_unhealthy=False, max_episode_steps=150)
+    env.reset(seed=0)
+    ends = [env.step(np.zeros(4, np.float32))[2:4] for _ in range(150)]
+    assert not any(t for t, _ in ends) and ends[-1][1]
+
+
+def test_hip_below_ground_is_unhealthy():
+    env = FiveLinkBipedEnv(healthy_z_range=(-10.0, 10.0))
+    env.reset(seed=0)
+    state = env.get_state()
+    env.set_state(state)
+    assert env.is_healthy
+    q = np.array(state["coordinates"])
+    q[1] = 0.3  # torso low: the hip (0.4 m below the torso's centre) is under the ground
+    env.set_state({**state, "coordinates": q})
+    assert not env.is_healthy
+
+
+def test_divergence_ends_with_finite_observation(monkeypatch):
+    env = gym.make(ENV_ID, terminate_when_unhealthy=False).unwrapped
+    obs0, _ = env.reset(seed=0)
+    real_step = env._sim.step
+
+    def blow_up(state, moments):
+        s = real_step(state, moments)
+        return type(s)(s.coordinates * np.nan, s.speeds, s.gcstate, s.t)
+
+    monkeypatch.setattr(env._sim, "step", blow_up)
+    obs, r, term, trunc, info = env.step(np.zeros(4, np.float32))
+    assert term and info["diverged"] and np.all(np.isfinite(obs)) and np.isfinite(r)
+    np.testing.assert_array_equal(obs, obs0)
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"robot": {"l": [0.8, -0.5, 0.5]}}, "robot.l"),
+    ({"knees": {"min": 1.0, "max": 0.5}}, "knees.min"),
+    ({"groundp": {"mus": 0.1}}, "groundp.mus"),
+    ({"st": 0.01, "sim_dt": 0.003}, "whole multiple"),
+    ({"max_torque": -1.0}, "max_torque"),
+    ({"healthy_z_range": (2.0, 1.0)}, "healthy_z_range"),
+    ({"render_mode": "video"}, "render_mode"),
+])
+def test_bad_kwargs_raise(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        gym.make(ENV_ID, **kwargs)
+
+
+def test_params_file(tmp_path):
+    f = tmp_path / "p.toml"
+    f.write_text("st = 0.02\n[robot]\nm = [6.0, 2.0, 1.0]\n")
+    env = gym.make(ENV_ID, params_file=str(f))
+    assert env.unwrapped.st == 0.02 and env.unwrapped.robot.m[0] == 6.0
+    assert env.unwrapped.metadata["render_fps"] == 50
+    bad = tmp_path / "bad.toml"
+    bad.write_text("st = [\n")
+    with pytest.raises(ValueError, match="bad.toml"):
+        gym.make(ENV_ID, params_file=str(bad))
