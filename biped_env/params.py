@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -259,21 +259,5 @@ def to_dict(params: BipedParams) -> dict[str, Any]:
             "g": params.g, "st": params.st, "sim_dt": params.sim_dt}
 
 
-def with_initstate(params: BipedParams, initstate: Mapping) -> BipedParams:
-    """The same parameters with (part of) the initial state replaced, checked."""
-    base = to_dict(params)
-    base.pop("initstate")
-    p = make_params(initstate={**to_dict(params)["initstate"], **dict(initstate)},
-                    base={k: v for k, v in base.items()})
-    return p
-
-
-def with_groundp(params: BipedParams, groundp: Mapping) -> BipedParams:
-    """The same parameters with (part of) the ground properties replaced, checked."""
-    base = to_dict(params)
-    return make_params(groundp=dict(groundp), base=base)
-
-
 __all__ = ["Robot", "InitState", "Knees", "GroundParams", "BipedParams", "make_params",
-           "load_toml", "defaults_dict", "to_dict", "with_initstate", "with_groundp",
-           "ground_array", "replace"]
+           "load_toml", "defaults_dict", "to_dict", "ground_array"]
