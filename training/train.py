@@ -1,0 +1,639 @@
+"""Train PPO, SAC or TD3 on ``biped_env/FiveLinkBiped-v0`` with stable-baselines3.
+
+    python -m training.train --algo sac --timesteps 300000 --seed 0
+    python -m training.train --algo ppo --timesteps 2000000 --seed 1 \\
+        --env-kwargs forward_reward_weight=2.0 --set hyperparams.gamma=0.98
+
+The script reads top to bottom: command line -> resolved config -> vector envs (SB3's
+DummyVecEnv or SubprocVecEnv over ``gym.make``, VecMonitor, VecNormalize) -> model ->
+callbacks (evaluation keeping the best model, checkpoints) -> ``learn`` -> saved files.
+
+Hyperparameters live in one YAML file per algorithm (``training/configs/<algo>.yaml``) with
+structured values only: ``activation_fn`` is a name looked up in :data:`ACTIVATIONS`,
+``net_arch`` a list or a dict of lists, a schedule a mapping
+``{schedule: linear, initial: 3.0e-4, final: 0.0}``. Nothing from a config is ever ``eval``-ed.
+
+A run folder (``--run-dir``, default ``runs/<algo>_s<seed>_<time>``) holds:
+
+- ``config.yaml``: the resolved config (file + overrides + the backend actually used);
+- ``command.sh``: the command line that made the run; ``run.json``: seed, package versions,
+  machine, timesteps and wall time;
+- ``best_model.zip`` + ``best_model_vecnormalize.pkl`` (the best evaluation so far),
+  ``final_model.zip`` + ``final_model_vecnormalize.pkl``, ``checkpoints/``;
+- ``curve.csv`` and ``curve.png`` (the evaluation curve: return, episode length, distance),
+  ``evaluations.npz`` (SB3's EvalCallback log), ``monitor.csv`` (training episodes),
+  ``progress.csv`` and TensorBoard events (``tensorboard --logdir runs``).
+
+:func:`load_policy` turns a saved model (with its VecNormalize statistics and config found
+beside it) back into an object with SB3's ``predict`` that takes the env's full observation,
+so that the evaluation tool scores it like the PD and clustered-regression controllers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import dataclasses
+import datetime as _dt
+import inspect
+import json
+import os
+import pickle
+import platform
+import shlex
+import subprocess
+import sys
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+import yaml
+
+ENV_ID = "biped_env/FiveLinkBiped-v0"
+ALGOS = ("ppo", "sac", "td3")
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+
+#: ``policy_kwargs.activation_fn`` names -> torch module class names (looked up in torch.nn).
+ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU",
+               "gelu": "GELU", "silu": "SiLU"}
+#: ``policy_kwargs.optimizer_class`` names -> torch.optim class names.
+OPTIMIZERS = {"adam": "Adam", "adamw": "AdamW", "rmsprop": "RMSprop"}
+
+#: Top-level keys of a config file, with their meaning (checked: an unknown key is an error).
+CONFIG_KEYS = {
+    "algo": "ppo, sac or td3 (must match --algo)",
+    "env_kwargs": "keyword arguments of gym.make; backend: auto picks 'compiled' when it exists",
+    "max_episode_steps": "episode length of the training envs (env steps of st = 10 ms)",
+    "n_envs": "number of training envs",
+    "vec_env": "dummy (one process) or subproc (one process per env)",
+    "normalize": "VecNormalize kwargs (norm_obs, norm_reward, clip_obs, clip_reward), or null for none",
+    "policy": "SB3 policy name, e.g. MlpPolicy",
+    "policy_kwargs": "net_arch (list or dict of lists), activation_fn (a name), log_std_init, ...",
+    "hyperparams": "the algorithm's constructor arguments; a schedule is {schedule: linear, initial, final}",
+    "action_noise": "TD3/SAC exploration noise: {type: normal|ornstein_uhlenbeck, sigma}, or null",
+    "eval": "freq (env steps), episodes, max_episode_steps, deterministic",
+    "checkpoint": "freq (env steps) of checkpoints, 0 for none",
+}
+
+
+# --------------------------------------------------------------------------------------
+# Command line
+# --------------------------------------------------------------------------------------
+@dataclass
+class Args:
+    """Command line of ``python -m training.train`` (each field is an option)."""
+
+    algo: str = field(default="ppo", metadata={"help": "algorithm", "choices": ALGOS})
+    timesteps: int = field(default=100_000, metadata={"help": "total env steps to train for"})
+    seed: int = field(default=0, metadata={"help": "seed of torch, numpy, the envs' resets and the evaluation env"})
+    config: str | None = field(default=None, metadata={
+        "help": "YAML config; none: training/configs/<algo>.yaml"})
+    env_kwargs: list[str] = field(default_factory=list, metadata={
+        "help": "gym.make kwargs as k=v (v read as a YAML value: 2.0, true, [0.9, 2.0]); override the config's"})
+    set: list[str] = field(default_factory=list, metadata={
+        "help": "config overrides as dotted.key=value, e.g. hyperparams.gamma=0.98 n_envs=4"})
+    run_dir: str | None = field(default=None, metadata={
+        "help": "run folder; none: runs/<algo>_s<seed>_<YYYYmmdd-HHMMSS>"})
+    torch_threads: int = field(default=1, metadata={"help": "torch CPU threads (torch.set_num_threads)"})
+    device: str = field(default="cpu", metadata={"help": "torch device"})
+    progress_bar: bool = field(default=True, metadata={"help": "show SB3's progress bar"})
+    verbose: int = field(default=1, metadata={"help": "0: quiet, 1: evaluation lines, 2: also SB3's log tables"})
+
+
+def parse_args(argv: Sequence[str] | None = None) -> Args:
+    """Build the argparse parser from :class:`Args` (fields and help) and parse ``argv``."""
+    parser = argparse.ArgumentParser(prog="python -m training.train", description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    for f in dataclasses.fields(Args):
+        flag = "--" + f.name.replace("_", "-")
+        meta = dict(f.metadata)
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        if f.type in ("bool", bool):
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=meta["help"])
+        elif f.type in ("list[str]",):
+            parser.add_argument(flag, nargs="+", action="extend", default=default, metavar="K=V",
+                                help=meta["help"])
+        else:
+            kind = {"int": int, "str": str, "str | None": str}[f.type]
+            parser.add_argument(flag, type=kind, default=default, choices=meta.get("choices"), help=meta["help"])
+    ns = parser.parse_args(argv)
+    return Args(**vars(ns))
+
+
+# --------------------------------------------------------------------------------------
+# Config: load, override, resolve
+# --------------------------------------------------------------------------------------
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """``"key=value"`` -> (key, value), the value read by ``yaml.safe_load`` (never eval)."""
+    if "=" not in text:
+        raise ValueError(f"expected key=value, got {text!r}")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    if not key:
+        raise ValueError(f"empty key in {text!r}")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError as exc:
+        raise ValueError(f"cannot read the value of {key!r} as YAML ({raw!r}): {exc}") from None
+    return key, value
+
+
+def load_config(algo: str, path: str | os.PathLike | None = None) -> dict[str, Any]:
+    """Read a YAML config (default: the shipped one of ``algo``) and check its keys."""
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    path = Path(path) if path is not None else CONFIG_DIR / f"{algo}.yaml"
+    if not path.is_file():
+        raise ValueError(f"config file {str(path)!r} does not exist")
+    with open(path) as fh:
+        cfg = yaml.safe_load(fh) or {}
+    if not isinstance(cfg, dict):
+        raise ValueError(f"config {str(path)!r} must be a YAML mapping, got {type(cfg).__name__}")
+    unknown = set(cfg) - set(CONFIG_KEYS)
+    if unknown:
+        raise ValueError(f"config {str(path)!r}: unknown key(s) {sorted(unknown)}; known: {sorted(CONFIG_KEYS)}")
+    if cfg.get("algo", algo) != algo:
+        raise ValueError(f"config {str(path)!r} is for algo {cfg['algo']!r}, not {algo!r}")
+    cfg["algo"] = algo
+    return cfg
+
+
+def apply_overrides(cfg: dict[str, Any], env_kwargs: Sequence[str], sets: Sequence[str]) -> dict[str, Any]:
+    """A copy of ``cfg`` with ``--env-kwargs k=v`` and ``--set a.b=v`` applied."""
+    cfg = copy.deepcopy(cfg)
+    for text in env_kwargs:
+        key, value = parse_assignment(text)
+        cfg.setdefault("env_kwargs", {})[key] = value
+    for text in sets:
+        key, value = parse_assignment(text)
+        parts = key.split(".")
+        if parts[0] not in CONFIG_KEYS:
+            raise ValueError(f"--set {key}: unknown config key {parts[0]!r}; known: {sorted(CONFIG_KEYS)}")
+        node = cfg
+        for p in parts[:-1]:
+            if node.get(p) is None:
+                node[p] = {}
+            if not isinstance(node[p], dict):
+                raise ValueError(f"--set {key}: {p!r} is not a mapping in the config")
+            node = node[p]
+        node[parts[-1]] = value
+    return cfg
+
+
+def resolve_backend(env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """Replace ``backend: auto`` by the fastest simulator backend that exists."""
+    from biped_env.simulator import Simulator
+
+    env_kwargs = dict(env_kwargs)
+    if env_kwargs.get("backend", "auto") == "auto":
+        if "compiled" in Simulator.BACKENDS:
+            env_kwargs["backend"] = "compiled"
+        else:
+            warnings.warn("backend 'compiled' is not available; training on the (slow) 'reference' backend",
+                          stacklevel=2)
+            env_kwargs["backend"] = "reference"
+    return env_kwargs
+
+
+def check_env_kwargs(env_kwargs: Mapping[str, Any]) -> None:
+    """Raise ValueError for a key that ``FiveLinkBipedEnv`` does not take."""
+    from biped_env.env import FiveLinkBipedEnv
+
+    known = set(inspect.signature(FiveLinkBipedEnv.__init__).parameters) - {"self"}
+    unknown = set(env_kwargs) - known
+    if unknown:
+        raise ValueError(f"env_kwargs: unknown key(s) {sorted(unknown)}; FiveLinkBipedEnv takes {sorted(known)}")
+
+
+def make_schedule(value: Any, name: str) -> Any:
+    """A number stays a number; ``{schedule: linear, initial, final}`` becomes SB3's LinearSchedule."""
+    if not isinstance(value, Mapping):
+        return value
+    from stable_baselines3.common.utils import LinearSchedule
+
+    kind = value.get("schedule")
+    if kind == "linear":
+        # SB3 calls it with progress_remaining going from 1 to 0 over training.
+        return LinearSchedule(float(value["initial"]), float(value.get("final", 0.0)), 1.0)
+    if kind == "constant":
+        return float(value["initial"])
+    raise ValueError(f"{name}: schedule must be 'linear' or 'constant', got {kind!r}")
+
+
+def build_policy_kwargs(pk: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Map the config's structured policy_kwargs to SB3's (names -> torch classes)."""
+    import torch
+
+    out = dict(pk or {})
+    if "activation_fn" in out:
+        name = out["activation_fn"]
+        if name not in ACTIVATIONS:
+            raise ValueError(f"policy_kwargs.activation_fn must be one of {sorted(ACTIVATIONS)}, got {name!r}")
+        out["activation_fn"] = getattr(torch.nn, ACTIVATIONS[name])
+    if "optimizer_class" in out:
+        name = out["optimizer_class"]
+        if name not in OPTIMIZERS:
+            raise ValueError(f"policy_kwargs.optimizer_class must be one of {sorted(OPTIMIZERS)}, got {name!r}")
+        out["optimizer_class"] = getattr(torch.optim, OPTIMIZERS[name])
+    arch = out.get("net_arch")
+    if arch is not None and not isinstance(arch, (list, dict)):
+        raise ValueError(f"policy_kwargs.net_arch must be a list of layer sizes or a dict of lists, got {arch!r}")
+    return out
+
+
+def build_hyperparams(algo: str, hp: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The algorithm's constructor kwargs, with schedules and SB3's tuple arguments built."""
+    out = {}
+    for key, value in dict(hp or {}).items():
+        if key in ("learning_rate", "clip_range", "clip_range_vf"):
+            value = make_schedule(value, f"hyperparams.{key}")
+        elif key == "train_freq" and isinstance(value, list):
+            value = tuple(value)  # e.g. [1, episode]
+        out[key] = value
+    for forbidden in ("env", "policy", "policy_kwargs", "seed", "device", "tensorboard_log", "verbose"):
+        if forbidden in out:
+            raise ValueError(f"hyperparams.{forbidden}: set it elsewhere (command line or its own config key)")
+    return out
+
+
+def build_action_noise(spec: Mapping[str, Any] | None, n_actions: int):
+    """SB3 action noise from ``{type: normal|ornstein_uhlenbeck, sigma}``, or None."""
+    if spec is None:
+        return None
+    from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+
+    kinds = {"normal": NormalActionNoise, "ornstein_uhlenbeck": OrnsteinUhlenbeckActionNoise}
+    kind = spec.get("type")
+    if kind not in kinds:
+        raise ValueError(f"action_noise.type must be one of {sorted(kinds)}, got {kind!r}")
+    sigma = float(spec["sigma"])
+    return kinds[kind](mean=np.zeros(n_actions), sigma=sigma * np.ones(n_actions))
+
+
+# --------------------------------------------------------------------------------------
+# Envs
+# --------------------------------------------------------------------------------------
+def _make_env_fn(env_kwargs: dict[str, Any], max_episode_steps: int) -> Callable[[], Any]:
+    def thunk():
+        import gymnasium as gym
+        import biped_env  # noqa: F401  (registers the env in a fresh worker process)
+
+        return gym.make(ENV_ID, max_episode_steps=max_episode_steps, **env_kwargs)
+    return thunk
+
+
+def make_vec_env(env_kwargs: dict[str, Any], n_envs: int, max_episode_steps: int, kind: str = "dummy",
+                 monitor_file: str | None = None):
+    """SB3 vector env of ``n_envs`` copies of ``gym.make(ENV_ID, **env_kwargs)``, with VecMonitor."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
+
+    if kind not in ("dummy", "subproc"):
+        raise ValueError(f"vec_env must be 'dummy' or 'subproc', got {kind!r}")
+    if n_envs < 1:
+        raise ValueError(f"n_envs must be >= 1, got {n_envs}")
+    fns = [_make_env_fn(env_kwargs, max_episode_steps) for _ in range(n_envs)]
+    venv = SubprocVecEnv(fns) if kind == "subproc" and n_envs > 1 else DummyVecEnv(fns)
+    return VecMonitor(venv, filename=monitor_file, info_keywords=("x_position",))
+
+
+# --------------------------------------------------------------------------------------
+# Callbacks
+# --------------------------------------------------------------------------------------
+def _callbacks():
+    """The callback classes (defined lazily: SB3 is imported only when training)."""
+    from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+
+    class SaveVecNormalize(BaseCallback):
+        """On a new best evaluation, save the VecNormalize statistics beside ``best_model.zip``."""
+
+        def __init__(self, path: str):
+            super().__init__()
+            self.path = path
+
+        def _on_step(self) -> bool:
+            vn = self.model.get_vec_normalize_env()
+            if vn is not None:
+                vn.save(self.path)
+            return True
+
+    class GaitEvalCallback(EvalCallback):
+        """EvalCallback that also records how far each evaluation episode walked (x0, m) and
+        writes the evaluation curve (``curve.csv``, ``curve.png``) after every evaluation."""
+
+        def __init__(self, *a, curve_path: str, start_time: float, **kw):
+            super().__init__(*a, **kw)
+            self.curve_path = curve_path
+            self.start_time = start_time
+            self._distances: list[float] = []
+
+        def _log_success_callback(self, locals_, globals_):
+            super()._log_success_callback(locals_, globals_)
+            if locals_["done"]:
+                self._distances.append(float(locals_["info"]["x_position"]))
+
+        def _on_step(self) -> bool:
+            due = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
+            if due:
+                self._distances = []
+            keep_going = super()._on_step()
+            if due:
+                lengths = self.evaluations_length[-1]
+                row = {"timesteps": self.num_timesteps,
+                       "mean_reward": float(np.mean(self.evaluations_results[-1])),
+                       "std_reward": float(np.std(self.evaluations_results[-1])),
+                       "mean_ep_length": float(np.mean(lengths)),
+                       "min_ep_length": int(np.min(lengths)),
+                       "mean_distance_m": float(np.mean(self._distances)) if self._distances else float("nan"),
+                       "wall_s": round(time.time() - self.start_time, 1)}
+                self.logger.record("eval/mean_distance_m", row["mean_distance_m"])
+                write_curve_row(self.curve_path, row)
+            return keep_going
+
+    return SaveVecNormalize, GaitEvalCallback
+
+
+CURVE_FIELDS = ("timesteps", "mean_reward", "std_reward", "mean_ep_length", "min_ep_length",
+                "mean_distance_m", "wall_s")
+
+
+def write_curve_row(path: str, row: Mapping[str, Any]) -> None:
+    new = not os.path.exists(path)
+    with open(path, "a", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=CURVE_FIELDS)
+        if new:
+            w.writeheader()
+        w.writerow(row)
+
+
+def read_curve(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """``curve.csv`` -> dict of columns (float arrays)."""
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return {k: np.array([float(r[k]) for r in rows]) for k in CURVE_FIELDS}
+
+
+def plot_curve(curve_csv: str | os.PathLike, out_png: str | os.PathLike, title: str = "") -> None:
+    """Plot the evaluation curve: mean return (+- std), episode length and distance walked."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    c = read_curve(curve_csv)
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    t = c["timesteps"]
+    axes[0].plot(t, c["mean_reward"], "o-", ms=3)
+    axes[0].fill_between(t, c["mean_reward"] - c["std_reward"], c["mean_reward"] + c["std_reward"], alpha=0.25)
+    axes[0].set_ylabel("evaluation return")
+    axes[1].plot(t, c["mean_ep_length"], "o-", ms=3, label="mean")
+    axes[1].plot(t, c["min_ep_length"], ".-", ms=3, label="min")
+    axes[1].set_ylabel("episode length (steps of 10 ms)")
+    axes[1].legend(fontsize=8)
+    axes[2].plot(t, c["mean_distance_m"], "o-", ms=3)
+    axes[2].set_ylabel("distance walked (m)")
+    for ax in axes:
+        ax.set_xlabel("env steps")
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=90)
+    plt.close(fig)
+
+
+# --------------------------------------------------------------------------------------
+# Run record
+# --------------------------------------------------------------------------------------
+def machine_info() -> dict[str, Any]:
+    """Python, platform, CPU and package versions, for the run record."""
+    import importlib.metadata as md
+
+    cpu = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    versions = {}
+    for pkg in ("biped-env", "numpy", "scipy", "numba", "gymnasium", "stable-baselines3", "torch", "PyYAML"):
+        try:
+            versions[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            versions[pkg] = None
+    try:
+        root = Path(__file__).resolve().parent.parent
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
+                                timeout=10).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    return {"python": platform.python_version(), "platform": platform.platform(), "cpu": cpu,
+            "cpu_count": os.cpu_count(), "git_commit": commit, "versions": versions}
+
+
+def _plain(obj: Any) -> Any:
+    """Config values as plain YAML types (tuples -> lists)."""
+    if isinstance(obj, Mapping):
+        return {k: _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    return obj
+
+
+# --------------------------------------------------------------------------------------
+# Training
+# --------------------------------------------------------------------------------------
+def train(args: Args) -> Path:
+    """Train one model as ``args`` say; return the run folder."""
+    t_start = time.time()
+
+    # 1. Resolved config: the file, the command-line overrides, the backend that exists.
+    cfg = apply_overrides(load_config(args.algo, args.config), args.env_kwargs, args.set)
+    cfg["env_kwargs"] = resolve_backend(cfg.get("env_kwargs") or {})
+    check_env_kwargs(cfg["env_kwargs"])
+    env_kwargs = cfg["env_kwargs"]
+    n_envs = int(cfg.get("n_envs", 1))
+    max_steps = int(cfg.get("max_episode_steps", 1000))
+    ev = {"freq": 10_000, "episodes": 5, "max_episode_steps": 2000, "deterministic": True, **(cfg.get("eval") or {})}
+    cfg["eval"] = ev
+    ckpt_freq = int((cfg.get("checkpoint") or {}).get("freq", 0))
+    if args.timesteps < 1:
+        raise ValueError(f"--timesteps must be >= 1, got {args.timesteps}")
+
+    # 2. Run folder and its record.
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    run_dir = Path(args.run_dir or f"runs/{args.algo}_s{args.seed}_{stamp}")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with open(run_dir / "config.yaml", "w") as fh:
+        yaml.safe_dump(_plain(cfg), fh, sort_keys=False)
+    command = shlex.join([Path(sys.executable).name, "-m", "training.train", *sys.argv[1:]])
+    (run_dir / "command.sh").write_text(command + "\n")
+    record = {"algo": args.algo, "seed": args.seed, "timesteps_requested": args.timesteps,
+              "torch_threads": args.torch_threads, "device": args.device, "started": stamp,
+              "command": command, **machine_info()}
+    (run_dir / "run.json").write_text(json.dumps(record, indent=2) + "\n")
+
+    import torch
+    from stable_baselines3 import PPO, SAC, TD3
+    from stable_baselines3.common.callbacks import CheckpointCallback, CallbackList
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    torch.set_num_threads(args.torch_threads)
+    set_random_seed(args.seed)
+
+    # 3. Training and evaluation envs (the evaluation env shares the normalization statistics).
+    venv = make_vec_env(env_kwargs, n_envs, max_steps, cfg.get("vec_env", "dummy"),
+                        monitor_file=str(run_dir / "monitor.csv"))
+    eval_venv = make_vec_env(env_kwargs, 1, int(ev["max_episode_steps"]), "dummy")
+    norm = cfg.get("normalize")
+    hyperparams = build_hyperparams(args.algo, cfg.get("hyperparams"))
+    if norm is not None:
+        norm = {"gamma": hyperparams.get("gamma", 0.99), **norm}
+        venv = VecNormalize(venv, **norm)
+        eval_venv = VecNormalize(eval_venv, **{**norm, "norm_reward": False}, training=False)
+    eval_venv.seed(args.seed + 10_000)
+
+    # 4. Model.
+    algo_cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[args.algo]
+    noise = build_action_noise(cfg.get("action_noise"), venv.action_space.shape[0])
+    if noise is not None:
+        hyperparams["action_noise"] = noise
+    model = algo_cls(cfg.get("policy", "MlpPolicy"), venv, seed=args.seed, device=args.device,
+                     policy_kwargs=build_policy_kwargs(cfg.get("policy_kwargs")),
+                     verbose=1 if args.verbose >= 2 else 0, **hyperparams)
+    formats = ["csv", "tensorboard"] + (["stdout"] if args.verbose >= 2 else [])
+    model.set_logger(configure(str(run_dir), formats))
+
+    # 5. Callbacks: evaluation keeping the best model (and its normalization), checkpoints.
+    SaveVecNormalize, GaitEvalCallback = _callbacks()
+    callbacks = [GaitEvalCallback(
+        eval_venv, n_eval_episodes=int(ev["episodes"]), eval_freq=max(int(ev["freq"]) // n_envs, 1),
+        deterministic=bool(ev["deterministic"]), best_model_save_path=str(run_dir),
+        log_path=str(run_dir), verbose=1 if args.verbose >= 1 else 0,
+        callback_on_new_best=SaveVecNormalize(str(run_dir / "best_model_vecnormalize.pkl")),
+        curve_path=str(run_dir / "curve.csv"), start_time=t_start)]
+    if ckpt_freq > 0:
+        callbacks.append(CheckpointCallback(max(ckpt_freq // n_envs, 1), str(run_dir / "checkpoints"),
+                                            name_prefix="model", save_vecnormalize=True))
+
+    # 6. Learn, then save the final model and the record.
+    model.learn(total_timesteps=args.timesteps, callback=CallbackList(callbacks), progress_bar=args.progress_bar)
+    model.save(run_dir / "final_model")
+    if model.get_vec_normalize_env() is not None:
+        model.get_vec_normalize_env().save(str(run_dir / "final_model_vecnormalize.pkl"))
+    if (run_dir / "curve.csv").exists():
+        plot_curve(run_dir / "curve.csv", run_dir / "curve.png",
+                   title=f"{args.algo.upper()} seed {args.seed}, {env_kwargs['backend']} backend")
+    record.update(timesteps_done=int(model.num_timesteps), wall_s=round(time.time() - t_start, 1),
+                  best_mean_reward=float(callbacks[0].best_mean_reward))
+    (run_dir / "run.json").write_text(json.dumps(record, indent=2) + "\n")
+    venv.close()
+    eval_venv.close()
+    return run_dir
+
+
+# --------------------------------------------------------------------------------------
+# Loading a trained policy for evaluation
+# --------------------------------------------------------------------------------------
+class LearnedPolicy:
+    """A trained SB3 model behind SB3's ``predict`` interface, taking the env's observation.
+
+    It applies the saved VecNormalize observation statistics (without updating them) and
+    drops x0 when the model was trained without it, so it can be scored on the default env
+    (16 observations) like the PD and clustered-regression controllers.
+
+    model: the SB3 model; obs_normalizer: a VecNormalize (statistics only) or None;
+    exclude_x0: whether the model's observation leaves out x0 (15 values).
+    """
+
+    def __init__(self, model: Any, obs_normalizer: Any | None, exclude_x0: bool, name: str = "learned"):
+        self.model = model
+        self.obs_normalizer = obs_normalizer
+        self.exclude_x0 = bool(exclude_x0)
+        self.name = name
+        self.n_obs = int(model.observation_space.shape[0])
+
+    def _prepare(self, observation: np.ndarray) -> np.ndarray:
+        obs = np.asarray(observation, dtype=np.float64)
+        if obs.shape[-1] == self.n_obs + 1 and self.exclude_x0:
+            obs = obs[..., 1:]
+        if obs.shape[-1] != self.n_obs:
+            raise ValueError(f"observation has {obs.shape[-1]} values; this policy takes {self.n_obs}"
+                             f"{' (or the full 16 with x0, which it drops)' if self.exclude_x0 else ''}")
+        if self.obs_normalizer is not None:
+            obs = self.obs_normalizer.normalize_obs(obs)
+        return obs
+
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """Normalized action(s) in [-1, 1]^4 for observation(s) of shape (16,) or (n, 16)
+        (or 15 without x0); ``state`` is passed through (the MLP policies keep none)."""
+        return self.model.predict(self._prepare(observation), state, episode_start, deterministic)
+
+
+def _vecnormalize_path(model_path: Path) -> Path | None:
+    """The statistics saved beside a model: ``<stem>_vecnormalize.pkl`` (best/final),
+    ``model_vecnormalize_<N>_steps.pkl`` (checkpoints), or ``vecnormalize.pkl``."""
+    stem = model_path.stem
+    candidates = [model_path.with_name(f"{stem}_vecnormalize.pkl")]
+    if stem.endswith("_steps") and "_" in stem:
+        prefix, rest = stem.split("_", 1)
+        candidates.append(model_path.with_name(f"{prefix}_vecnormalize_{rest}.pkl"))
+    candidates.append(model_path.with_name("vecnormalize.pkl"))
+    return next((c for c in candidates if c.is_file()), None)
+
+
+def _config_path(model_path: Path) -> Path | None:
+    for c in (model_path.with_name("config.yaml"), model_path.parent.parent / "config.yaml"):
+        if c.is_file():
+            return c
+    return None
+
+
+def load_policy(path: str | os.PathLike, device: str = "cpu") -> LearnedPolicy:
+    """Load a model saved by :func:`train` (a ``.zip``) with its config and VecNormalize
+    statistics found beside it (in a checkpoint folder, the run folder above).
+
+    The algorithm and the observation choice come from ``config.yaml``. Only load files
+    you trust: SB3 zips and the statistics are pickles.
+    """
+    from stable_baselines3 import PPO, SAC, TD3
+
+    model_path = Path(path)
+    if not model_path.is_file():
+        raise ValueError(f"policy file {str(model_path)!r} does not exist")
+    cfg_path = _config_path(model_path)
+    if cfg_path is None:
+        raise ValueError(f"no config.yaml beside {str(model_path)!r}: it says the algorithm and observation")
+    with open(cfg_path) as fh:
+        cfg = yaml.safe_load(fh)
+    algo = cfg.get("algo")
+    if algo not in ALGOS:
+        raise ValueError(f"{cfg_path}: algo must be one of {ALGOS}, got {algo!r}")
+    model = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo].load(str(model_path), device=device)
+    normalizer = None
+    vn_path = _vecnormalize_path(model_path)
+    if vn_path is not None:
+        with open(vn_path, "rb") as fh:
+            normalizer = pickle.load(fh)  # statistics only: no venv is attached
+    elif cfg.get("normalize") is not None:
+        raise ValueError(f"the config of {str(model_path)!r} uses VecNormalize but no statistics were found "
+                         f"beside it (expected {model_path.stem}_vecnormalize.pkl)")
+    exclude = bool((cfg.get("env_kwargs") or {}).get("exclude_current_positions_from_observation", False))
+    return LearnedPolicy(model, normalizer, exclude, name=f"{algo}:{model_path.name}")
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    args = parse_args(argv)
+    run_dir = train(args)
+    print(f"run folder: {run_dir}")
+
+
+if __name__ == "__main__":
+    main()
