@@ -1,0 +1,228 @@
+"""Tests of the SB3 training scripts (training/train.py) and the gait comparison (training/compare.py).
+
+The training runs are smoke tests: each algorithm trains a few hundred steps in a subprocess
+with tiny networks and buffers, as a user would run it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from training import train as T
+
+ROOT = Path(__file__).resolve().parent.parent
+SHIPPED = ROOT / "training" / "policies"
+
+# Tiny settings for each algorithm: a few hundred steps, an 8-unit network, short evaluations.
+TINY = {
+    "ppo": ["n_envs=2", "hyperparams.n_steps=64", "hyperparams.batch_size=32", "hyperparams.n_epochs=1"],
+    "sac": ["hyperparams.learning_starts=50", "hyperparams.buffer_size=500", "hyperparams.batch_size=16",
+            "hyperparams.train_freq=4", "hyperparams.gradient_steps=1"],
+    "td3": ["hyperparams.learning_starts=50", "hyperparams.buffer_size=500", "hyperparams.batch_size=16",
+            "hyperparams.train_freq=4", "hyperparams.gradient_steps=1"],
+}
+COMMON = ["eval.freq=128", "eval.episodes=1", "eval.max_episode_steps=40", "checkpoint.freq=128",
+          "policy_kwargs.net_arch=[8]"]
+
+
+def run_train(algo: str, run_dir: Path, seed: int = 0, timesteps: int = 256, extra: list[str] = ()):
+    cmd = [sys.executable, "-m", "training.train", "--algo", algo, "--timesteps", str(timesteps),
+           "--seed", str(seed), "--run-dir", str(run_dir), "--no-progress-bar", "--verbose", "0",
+           "--set", *TINY[algo], *COMMON, *extra]
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    return res
+
+
+def final_params(run_dir: Path) -> dict[str, np.ndarray]:
+    pol = T.load_policy(run_dir / "final_model.zip")
+    return {k: v.detach().numpy().copy() for k, v in pol.model.policy.state_dict().items()}
+
+
+# --------------------------------------------------------------------------------------
+# Smoke tests: every algorithm trains and leaves a complete run folder
+# --------------------------------------------------------------------------------------
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+def test_each_algorithm_trains_a_few_hundred_steps(algo, tmp_path):
+    run_dir = tmp_path / algo
+    run_train(algo, run_dir)
+    for name in ("config.yaml", "command.sh", "run.json", "best_model.zip", "best_model_vecnormalize.pkl",
+                 "final_model.zip", "final_model_vecnormalize.pkl", "curve.csv", "curve.png",
+                 "evaluations.npz", "monitor.csv", "progress.csv"):
+        assert (run_dir / name).is_file(), name
+    assert list(run_dir.glob("events.out.tfevents.*")), "no TensorBoard events"
+    assert list((run_dir / "checkpoints").glob("model_*_steps.zip"))
+    assert list((run_dir / "checkpoints").glob("model_vecnormalize_*_steps.pkl"))
+
+    record = json.loads((run_dir / "run.json").read_text())
+    assert record["seed"] == 0 and record["algo"] == algo
+    assert record["timesteps_done"] >= 256
+    assert record["versions"]["stable-baselines3"] and record["versions"]["torch"]
+    cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
+    assert cfg["algo"] == algo
+    assert cfg["env_kwargs"]["backend"] in ("reference", "compiled")  # "auto" resolved
+    assert cfg["policy_kwargs"]["net_arch"] == [8]
+    assert "--algo " + algo in (run_dir / "command.sh").read_text()
+    curve = T.read_curve(run_dir / "curve.csv")
+    assert list(curve["timesteps"]) == [128, 256]
+
+    # The saved model acts on the env's full observation (x0 included) and on a batch.
+    import gymnasium as gym
+    import biped_env  # noqa: F401
+
+    pol = T.load_policy(run_dir / "best_model.zip")
+    assert pol.exclude_x0 and pol.n_obs == 15
+    env = gym.make("biped_env/FiveLinkBiped-v0")
+    obs, _ = env.reset(seed=3)
+    action, _ = pol.predict(obs, deterministic=True)
+    assert action.shape == (4,) and np.all(np.abs(action) <= 1.0)
+    actions, _ = pol.predict(np.stack([obs, obs]), deterministic=True)
+    np.testing.assert_array_equal(actions[0], actions[1])
+    with pytest.raises(ValueError, match="observation has 3 values"):
+        pol.predict(np.zeros(3))
+    # Checkpoints load with their own statistics.
+    ckpt = sorted((run_dir / "checkpoints").glob("model_*_steps.zip"))[0]
+    assert T.load_policy(ckpt).obs_normalizer is not None
+
+
+@pytest.mark.slow
+def test_same_seed_same_training_different_seed_differs(tmp_path):
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    run_train("sac", a, seed=5)
+    run_train("sac", b, seed=5)
+    run_train("sac", c, seed=6)
+    ca, cb = T.read_curve(a / "curve.csv"), T.read_curve(b / "curve.csv")
+    for key in ("timesteps", "mean_reward", "mean_ep_length", "mean_distance_m"):
+        np.testing.assert_array_equal(ca[key], cb[key])
+    pa, pb, pc = final_params(a), final_params(b), final_params(c)
+    for k in pa:
+        np.testing.assert_array_equal(pa[k], pb[k])
+    assert any(not np.array_equal(pa[k], pc[k]) for k in pa)
+
+
+# --------------------------------------------------------------------------------------
+# Config handling (no training)
+# --------------------------------------------------------------------------------------
+def test_shipped_configs_load_and_build():
+    for algo in T.ALGOS:
+        cfg = T.load_config(algo)
+        assert cfg["algo"] == algo
+        env_kwargs = cfg["env_kwargs"]
+        assert env_kwargs["exclude_current_positions_from_observation"] is True
+        T.check_env_kwargs({k: v for k, v in env_kwargs.items()})
+        pk = T.build_policy_kwargs(cfg.get("policy_kwargs"))
+        if "activation_fn" in pk:
+            import torch
+            assert issubclass(pk["activation_fn"], torch.nn.Module)
+        T.build_hyperparams(algo, cfg.get("hyperparams"))
+
+
+def test_assignments_are_yaml_values_never_code():
+    assert T.parse_assignment("a=2.0") == ("a", 2.0)
+    assert T.parse_assignment("flag=true") == ("flag", True)
+    assert T.parse_assignment("r=[0.9, 2.0]") == ("r", [0.9, 2.0])
+    assert T.parse_assignment("name=tanh") == ("name", "tanh")
+    # Something that would run as Python is only a string here.
+    assert T.parse_assignment("x=__import__('os').getcwd()") == ("x", "__import__('os').getcwd()")
+    with pytest.raises(ValueError, match="key=value"):
+        T.parse_assignment("novalue")
+
+
+def test_overrides_nest_and_reject_unknown_keys():
+    cfg = T.load_config("ppo")
+    out = T.apply_overrides(cfg, ["forward_reward_weight=5"], ["hyperparams.gamma=0.98", "n_envs=3",
+                                                                "eval.episodes=2"])
+    assert out["env_kwargs"]["forward_reward_weight"] == 5
+    assert out["hyperparams"]["gamma"] == 0.98 and out["n_envs"] == 3 and out["eval"]["episodes"] == 2
+    assert cfg["hyperparams"]["gamma"] == T.load_config("ppo")["hyperparams"]["gamma"]
+    with pytest.raises(ValueError, match="unknown config key 'lr'"):
+        T.apply_overrides(cfg, [], ["lr=1"])
+    with pytest.raises(ValueError, match="not a mapping"):
+        T.apply_overrides(cfg, [], ["n_envs.x=1"])
+
+
+def test_bad_configs_raise_clear_errors(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("algo: ppo\nlearning_rate: 1\n")
+    with pytest.raises(ValueError, match="unknown key"):
+        T.load_config("ppo", bad)
+    bad.write_text("algo: sac\n")
+    with pytest.raises(ValueError, match="is for algo 'sac'"):
+        T.load_config("ppo", bad)
+    with pytest.raises(ValueError, match="does not exist"):
+        T.load_config("ppo", tmp_path / "missing.yaml")
+    with pytest.raises(ValueError, match="algo must be one of"):
+        T.load_config("a2c")
+    with pytest.raises(ValueError, match="activation_fn must be one of"):
+        T.build_policy_kwargs({"activation_fn": "nn.Tanh"})
+    with pytest.raises(ValueError, match="net_arch"):
+        T.build_policy_kwargs({"net_arch": "[64, 64]"})
+    with pytest.raises(ValueError, match="unknown key"):
+        T.check_env_kwargs({"forward_weight": 1.0})
+    with pytest.raises(ValueError, match="schedule must be"):
+        T.build_hyperparams("ppo", {"learning_rate": {"schedule": "cosine", "initial": 1e-3}})
+    with pytest.raises(ValueError, match="hyperparams.seed"):
+        T.build_hyperparams("ppo", {"seed": 3})
+    with pytest.raises(ValueError, match="action_noise.type"):
+        T.build_action_noise({"type": "uniform", "sigma": 0.1}, 4)
+
+
+def test_schedules_and_noise():
+    lr = T.build_hyperparams("ppo", {"learning_rate": {"schedule": "linear", "initial": 1e-3, "final": 1e-4}})
+    sched = lr["learning_rate"]
+    assert sched(1.0) == pytest.approx(1e-3) and sched(0.0) == pytest.approx(1e-4)
+    assert sched(0.5) == pytest.approx(5.5e-4)
+    hp = T.build_hyperparams("sac", {"train_freq": [1, "episode"]})
+    assert hp["train_freq"] == (1, "episode")
+    noise = T.build_action_noise({"type": "normal", "sigma": 0.2}, 4)
+    assert noise().shape == (4,)
+
+
+def test_backend_auto_resolves_to_an_existing_backend():
+    from biped_env.simulator import Simulator
+
+    with pytest.warns(UserWarning) if "compiled" not in Simulator.BACKENDS else _no_warning():
+        out = T.resolve_backend({"backend": "auto"})
+    assert out["backend"] in Simulator.BACKENDS
+    assert T.resolve_backend({"backend": "reference"})["backend"] == "reference"
+
+
+class _no_warning:
+    def __enter__(self):
+        import warnings
+        self._cm = warnings.catch_warnings()
+        self._cm.__enter__()
+        warnings.simplefilter("error")
+
+    def __exit__(self, *exc):
+        return self._cm.__exit__(*exc)
+
+
+def test_help_lists_every_field():
+    res = subprocess.run([sys.executable, "-m", "training.train", "--help"], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 0
+    import dataclasses
+    for f in dataclasses.fields(T.Args):
+        assert "--" + f.name.replace("_", "-") in res.stdout
+    args = T.parse_args(["--algo", "sac", "--env-kwargs", "a=1", "b=2", "--no-progress-bar"])
+    assert args.algo == "sac" and args.env_kwargs == ["a=1", "b=2"] and args.progress_bar is False
+
+
+def test_vecnormalize_found_beside_each_kind_of_model(tmp_path):
+    for name in ("best_model.zip", "best_model_vecnormalize.pkl", "model_1000_steps.zip",
+                 "model_vecnormalize_1000_steps.pkl"):
+        (tmp_path / name).write_bytes(b"")
+    assert T._vecnormalize_path(tmp_path / "best_model.zip").name == "best_model_vecnormalize.pkl"
+    assert T._vecnormalize_path(tmp_path / "model_1000_steps.zip").name == "model_vecnormalize_1000_steps.pkl"
+    assert T._vecnormalize_path(tmp_path / "other.zip") is None
