@@ -68,14 +68,13 @@ def _import_pil() -> tuple[Any, Any, Any]:
     return Image, ImageDraw, ImageFont
 
 
-def _import_pyplot() -> tuple[Any, Any]:
-    """matplotlib and matplotlib.pyplot, or an ImportError saying how to install them."""
+def _import_matplotlib() -> Any:
+    """matplotlib, or an ImportError saying how to install it."""
     try:
         import matplotlib
-        import matplotlib.pyplot as plt
     except ImportError as exc:
         raise ImportError(f"render_mode='human' needs matplotlib; install it with `{INSTALL_HINT}`") from exc
-    return matplotlib, plt
+    return matplotlib
 
 
 def _is_interactive_backend(backend: str) -> bool:
@@ -134,7 +133,7 @@ class Renderer:
         self._set_params(params)
         self.reset()
         # "human" mode window state
-        self._fig = self._image_artist = None
+        self._fig = self._image_artist = self._plt = None
         self._window_disabled = False
         self._last_shown = None
 
@@ -284,13 +283,15 @@ class Renderer:
         return None
 
     def _open_window(self) -> bool:
-        matplotlib, plt = _import_pyplot()
+        matplotlib = _import_matplotlib()
         backend = str(matplotlib.get_backend())
         if not _is_interactive_backend(backend):
             self._disable_window(f"the matplotlib backend {backend!r} cannot open a window "
                                  "(no display?)")
             return False
-        try:
+        try:  # pyplot may fail here too: a GUI backend asked for on a headless machine
+            import matplotlib.pyplot as plt
+
             dpi = 100.0
             fig = plt.figure(figsize=(self.width / dpi, self.height / dpi), dpi=dpi)
             ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
@@ -304,7 +305,7 @@ class Renderer:
         except Exception as exc:  # a GUI toolkit that fails to start (no display) must not crash
             self._disable_window(f"opening a matplotlib window failed ({type(exc).__name__}: {exc})")
             return False
-        self._fig = fig
+        self._fig, self._plt = fig, plt
         return True
 
     def _disable_window(self, why: str) -> None:
@@ -313,8 +314,7 @@ class Renderer:
                       "render_mode='rgb_array' to get the frames.", UserWarning, stacklevel=4)
 
     def _show(self, frame: np.ndarray) -> None:
-        _, plt = _import_pyplot()
-        if not plt.fignum_exists(self._fig.number):
+        if not self._plt.fignum_exists(self._fig.number):
             return  # the window was closed: stop showing
         self._image_artist.set_data(frame)
         period = 1.0 / self.fps
@@ -328,8 +328,7 @@ class Renderer:
     def close(self) -> None:
         """Close the window, if one is open."""
         if self._fig is not None:
-            _, plt = _import_pyplot()
-            plt.close(self._fig)
+            self._plt.close(self._fig)
             self._fig = self._image_artist = None
 
 

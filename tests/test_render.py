@@ -244,6 +244,21 @@ def test_human_mode_headless_through_the_env_does_not_crash(agg):
     env.close()
 
 
+def test_human_mode_with_a_gui_that_fails_to_start_warns_and_does_nothing(agg, monkeypatch):
+    plt = pytest.importorskip("matplotlib.pyplot")
+    monkeypatch.setattr(rendering, "_is_interactive_backend", lambda backend: True)
+
+    def no_display(*args, **kwargs):
+        raise RuntimeError("no display name and no $DISPLAY environment variable")
+
+    monkeypatch.setattr(plt, "figure", no_display)
+    r = Renderer(make_params(), W, H, "human")
+    with pytest.warns(UserWarning, match="opening a matplotlib window failed"):
+        assert r.render(_q(), [1, 1]) is None
+    assert r.render(_q(), [1, 1]) is None
+    r.close()
+
+
 def test_human_mode_updates_one_image_in_place(agg, monkeypatch):
     # Agg stands in for a GUI backend: the window code runs, nothing is shown.
     monkeypatch.setattr(rendering, "_is_interactive_backend", lambda backend: True)
