@@ -166,14 +166,9 @@ class Renderer:
     # -- camera --------------------------------------------------------------------------
     def _update_camera(self, x0: float, t: float | None) -> np.ndarray:
         target = np.array([x0, self._geom.height_at(x0) + self._centre_above_ground])
-        dt = None
-        if t is not None and self._last_t is not None:
-            dt = t - self._last_t
-        elif t is None:
-            dt = 1.0 / self.fps
+        dt = 1.0 / self.fps if t is None or self._last_t is None else t - self._last_t
         self._last_t = t
-        if (self.camera is None or dt is None or dt < 0
-                or abs(target[0] - self.camera[0]) > self._view_width):
+        if self.camera is None or dt < 0 or abs(target[0] - self.camera[0]) > self._view_width:
             self.camera = target
             return self.camera
         gain = 1.0 if self.camera_tau == 0 else -math.expm1(-dt / self.camera_tau)
