@@ -226,3 +226,64 @@ def test_vecnormalize_found_beside_each_kind_of_model(tmp_path):
     assert T._vecnormalize_path(tmp_path / "best_model.zip").name == "best_model_vecnormalize.pkl"
     assert T._vecnormalize_path(tmp_path / "model_1000_steps.zip").name == "model_vecnormalize_1000_steps.pkl"
     assert T._vecnormalize_path(tmp_path / "other.zip") is None
+
+
+# --------------------------------------------------------------------------------------
+# The comparison
+# --------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def learned_policy(tmp_path_factory) -> Path:
+    """The shipped policy, or (before one is shipped) a tiny freshly trained one."""
+    shipped = sorted(SHIPPED.glob("*.zip"))
+    if shipped:
+        return shipped[0]
+    run_dir = tmp_path_factory.mktemp("tiny") / "ppo"
+    run_train("ppo", run_dir, timesteps=128)
+    return run_dir / "best_model.zip"
+
+
+@pytest.mark.slow
+def test_compare_writes_table_json_and_plots(learned_policy, tmp_path):
+
+    out = tmp_path / "report"
+    cmd = [sys.executable, "-m", "training.compare", "--policy", "pd", "--policy", f"learned={learned_policy}",
+           "--episodes", "2", "--seconds", "0.5", "--out", str(out)]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    for name in ("results.md", "results.json", "bars.png", "phase_portraits.png", "stick_figures.png"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    data = json.loads((out / "results.json").read_text())
+    assert set(data["results"]) == {"pd", "learned"}
+    for label, r in data["results"].items():
+        assert len(r["episodes"]) == 2 and r["episodes_run"] == 2
+        assert 0 <= r["survived"] <= 2
+        # survived counts exactly the episodes that were not ended early
+        assert r["survived"] == sum(1 for ep in r["episodes"] if not ep["terminated"])
+        assert "cost_of_transport" in r["mean"] and "distance" in r["mean"]
+    md = (out / "results.md").read_text()
+    assert "| `pd` |" in md and "| `learned` |" in md and "cost of transport" in md
+    # The plots are real images.
+    from PIL import Image
+    for name in ("bars.png", "phase_portraits.png", "stick_figures.png"):
+        with Image.open(out / name) as im:
+            assert im.size[0] > 200 and im.size[1] > 100
+
+
+def test_policy_specs_and_table():
+    from training import compare as C
+
+    assert C.parse_policy_spec("pd") == ("pd", "pd")
+    assert C.parse_policy_spec("mine=runs/a/best_model.zip") == ("mine", "runs/a/best_model.zip")
+    assert C.parse_policy_spec("runs/a/best_model.zip") == ("a/best_model.zip", "runs/a/best_model.zip")
+    assert C.parse_policy_spec("runs/x=1/best_model.zip")[1] == "runs/x=1/best_model.zip"
+    with pytest.raises(ValueError, match="LABEL=SPEC"):
+        C.parse_policy_spec("=pd")
+    results = {"pd": {"mean": {"time": 20.0, "distance": 10.0, "cost_of_transport": 0.25},
+                      "std": {"time": 0.0, "distance": 0.5, "cost_of_transport": float("nan")},
+                      "survived": 10, "episodes_run": 10}}
+    table = C.markdown_table(results, 20.0)
+    lines = table.splitlines()
+    assert len(lines) == 3 and lines[2].startswith("| `pd` | 10/10 | 20.0 | 10.00 ± 0.50 |")
+    assert "0.250" in lines[2]
+    with pytest.raises(ValueError, match="labels must differ"):
+        C.compare([("a", "pd"), ("a", "pd")], episodes=1, seconds=0.1)

@@ -1,0 +1,275 @@
+"""Compare learned gaits with the PD and clustered-regression reference policies.
+
+    python -m training.compare --policy pd --policy cr --policy training/policies/sac_walk.zip \\
+        [--episodes 10 --seconds 20 --seed 0 --groundp FILE] --out reports/compare
+
+Every policy is scored by the rollout evaluation tool (:mod:`baselines.evaluate`, its gait
+metrics from :mod:`baselines.metrics`) on the same env: ``--episodes`` episodes of
+``--seconds`` from the report's initial state with the env's reset noise, reset seeds
+``seed, seed + 1, ...``. A policy is ``pd``, ``cr``, ``module:Class``, or a model ``.zip``
+saved by :mod:`training.train` (loaded with its config and VecNormalize statistics); give it a
+label with ``LABEL=SPEC``. The report folder receives:
+
+- ``results.md``: the Markdown table (mean +- std over episodes; ``survived`` counts the
+  episodes that lasted the whole ``--seconds``);
+- ``results.json``: every figure, per episode and summarized, and the command;
+- ``bars.png``: distance, speed and cost of transport;
+- ``phase_portraits.png``: joint angle against joint rate (betaL, betaR, gammaL, gammaR)
+  over the first episode of each policy;
+- ``stick_figures.png``: a stick-figure strip of each gait (first episode,
+  from :func:`biped_env.dynamics.link_points`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shlex
+import sys
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+#: Columns of the Markdown table: (metric key of baselines.metrics, header, format).
+COLUMNS = (("distance", "distance (m)", "{:.2f}"), ("speed", "speed (m/s)", "{:.3f}"),
+           ("step_length", "step length (m)", "{:.3f}"), ("cadence", "cadence (steps/min)", "{:.0f}"),
+           ("length_asymmetry", "L/R length asym.", "{:.3f}"),
+           ("cost_of_transport", "cost of transport", "{:.3f}"),
+           ("peak_moment", "peak moment (N m)", "{:.1f}"), ("rms_moment", "RMS moment (N m)", "{:.1f}"),
+           ("saturated_fraction", "saturated", "{:.3f}"))
+JOINTS = ("betaL", "betaR", "gammaL", "gammaR")
+
+
+def parse_policy_spec(text: str) -> tuple[str, str]:
+    """``"LABEL=SPEC"`` or ``"SPEC"`` -> (label, spec); a zip's default label is its run
+    folder and file name."""
+    label, sep, spec = text.partition("=")
+    if sep and "/" not in label:
+        if not label or not spec:
+            raise ValueError(f"--policy {text!r}: expected LABEL=SPEC with both non-empty")
+        return label, spec
+    if text.endswith(".zip"):
+        p = Path(text)
+        return f"{p.parent.name}/{p.name}", text
+    return text, text
+
+
+def load_any_policy(spec: str, env: Any) -> Any:
+    """A policy with ``predict`` for ``spec``: a zip from :mod:`training.train` (its config
+    beside it) through :func:`training.train.load_policy`; anything else through
+    :func:`baselines.evaluate.load_policy`."""
+    from baselines import evaluate
+
+    if spec.endswith(".zip"):
+        from .train import _config_path, load_policy
+        if _config_path(Path(spec)) is not None:
+            return load_policy(spec)
+    return evaluate.load_policy(spec, env)
+
+
+def _resolve_backend(backend: str) -> str:
+    from biped_env.simulator import Simulator
+
+    if backend == "auto":
+        return "compiled" if "compiled" in Simulator.BACKENDS else "reference"
+    if backend not in Simulator.BACKENDS:
+        raise ValueError(f"--backend must be auto or one of {Simulator.BACKENDS}, got {backend!r}")
+    return backend
+
+
+def compare(policies: Sequence[tuple[str, str]], episodes: int = 10, seconds: float = 20.0, seed: int = 0,
+            groundp: Mapping[str, Any] | None = None, backend: str = "auto") -> dict[str, Any]:
+    """Score each (label, spec) policy with :func:`baselines.evaluate.evaluate` on one env.
+
+    Returns ``{"results": {label: evaluate's dict + survived}, "rollouts": {label: the first
+    episode's baselines.evaluate.Rollout}, "params": the env's BipedParams}``.
+    """
+    from baselines import evaluate
+
+    if not policies:
+        raise ValueError("give at least one --policy")
+    labels = [label for label, _ in policies]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"policy labels must differ, got {labels}; name them with LABEL=SPEC")
+    env = evaluate.make_env(seconds, groundp, backend=_resolve_backend(backend))
+    base = env.unwrapped
+    steps = int(round(seconds / base.params.st))
+    results, rollouts = {}, {}
+    for label, spec in policies:
+        policy = load_any_policy(spec, env)
+        res = evaluate.evaluate(policy, env, episodes, seed)
+        res["spec"] = spec
+        res["survived"] = int(sum(1 for ep in res["episodes"]
+                                  if not ep["terminated"] and round(ep["time"] / base.params.st) >= steps))
+        res["episodes_run"] = episodes
+        results[label] = res
+        # The first episode again, for the plots (policy and env are deterministic for a seed).
+        rollouts[label] = evaluate.rollout(policy, env, seed=seed)
+    env.close()
+    return {"results": results, "rollouts": rollouts, "params": base.params}
+
+
+def _cell(mean: float, std: float, fmt: str) -> str:
+    if mean is None or (isinstance(mean, float) and math.isnan(mean)):
+        return "-"
+    if std is None or (isinstance(std, float) and (math.isnan(std) or std == 0.0)):
+        return fmt.format(mean)
+    return f"{fmt.format(mean)} ± {fmt.format(std)}"
+
+
+def markdown_table(results: Mapping[str, Mapping[str, Any]], seconds: float) -> str:
+    """One row per policy: survived episodes, time, then :data:`COLUMNS` (mean ± std)."""
+    head = ["policy", f"survived {seconds:g} s", "time (s)"] + [h for _, h, _ in COLUMNS]
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] + ["---:"] * (len(head) - 1)) + "|"]
+    for label, r in results.items():
+        m, s = r["mean"], r["std"]
+        row = [f"`{label}`", f"{r['survived']}/{r['episodes_run']}", _cell(m["time"], s["time"], "{:.1f}")]
+        row += [_cell(m.get(k, math.nan), s.get(k, math.nan), fmt) for k, _, fmt in COLUMNS]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------
+# Plots (matplotlib, Agg)
+# --------------------------------------------------------------------------------------
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def plot_bars(results: Mapping[str, Mapping[str, Any]], path: Path) -> None:
+    """Distance, speed and cost of transport per policy (mean, error bar = std)."""
+    plt = _plt()
+    labels = list(results)
+    fig, axes = plt.subplots(1, 3, figsize=(4 + 1.6 * len(labels) * 3 / 2, 3.6))
+    for ax, (key, title) in zip(axes, (("distance", "distance (m)"), ("speed", "mean speed (m/s)"),
+                                       ("cost_of_transport", "cost of transport (-)"))):
+        mean = [results[l]["mean"].get(key, math.nan) for l in labels]
+        std = [results[l]["std"].get(key, math.nan) for l in labels]
+        x = np.arange(len(labels))
+        ax.bar(x, np.nan_to_num(mean), yerr=np.nan_to_num(std), color=[f"C{i}" for i in x], capsize=3)
+        ax.set_xticks(x, labels, rotation=20, ha="right", fontsize=8)
+        ax.set_title(title, fontsize=10)
+        ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def plot_phase_portraits(rollouts: Mapping[str, Any], path: Path, skip_s: float = 2.0) -> None:
+    """Joint angle against its rate for [betaL, betaR, gammaL, gammaR], after ``skip_s`` of
+    start-up (the whole run if it is shorter)."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 4, figsize=(15, 3.8))
+    for i, (label, ro) in enumerate(rollouts.items()):
+        k0 = int(round(skip_s / ro.st))
+        k0 = k0 if ro.q.shape[0] > k0 + 10 else 0
+        for j, ax in enumerate(axes):
+            ax.plot(ro.q[k0:, 3 + j], ro.qd[k0:, 3 + j], lw=0.7, color=f"C{i}", label=label, alpha=0.8)
+    for j, ax in enumerate(axes):
+        ax.set_xlabel(f"{JOINTS[j]} (rad)")
+        ax.set_ylabel(f"d{JOINTS[j]}/dt (rad/s)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"joint phase portraits (first episode, after {skip_s:g} s of start-up where it is longer)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def plot_stick_figures(rollouts: Mapping[str, Any], params: Any, path: Path, t0: float = 4.0,
+                       window_s: float = 2.0, every_s: float = 0.1) -> None:
+    """A strip of stick figures per policy: the robot every ``every_s`` over ``window_s``
+    from ``t0`` (earlier if the run is shorter), drawn at its true x over the ground."""
+    from biped_env import dynamics
+
+    plt = _plt()
+    n = len(rollouts)
+    fig, axes = plt.subplots(n, 1, figsize=(12, 2.3 * n), squeeze=False)
+    gx, gy = np.asarray(params.groundp.ground)[:, 0], np.asarray(params.groundp.ground)[:, 1]
+    for ax, (i, (label, ro)) in zip(axes[:, 0], enumerate(rollouts.items())):
+        T = ro.q.shape[0]
+        k_every = max(int(round(every_s / ro.st)), 1)
+        k_win = int(round(window_s / ro.st))
+        k0 = min(int(round(t0 / ro.st)), max(T - 1 - k_win, 0))
+        ks = list(range(k0, min(k0 + k_win, T - 1) + 1, k_every))
+        xs = []
+        for j, k in enumerate(ks):
+            p = dynamics.link_points(ro.q[k], params.robot)
+            shade = 0.25 + 0.75 * j / max(len(ks) - 1, 1)
+            c = (0.1, 0.2 + 0.5 * (1 - shade), 0.8 * shade)  # later frames darker blue
+            ax.plot(p[[0, 2], 0], p[[0, 2], 1], color=c, lw=2.0)            # torso
+            ax.plot(p[[2, 3, 4], 0], p[[2, 3, 4], 1], color=c, lw=1.2)      # left leg
+            ax.plot(p[[2, 5, 6], 0], p[[2, 5, 6], 1], color=c, lw=1.2, ls="--")  # right leg
+            xs.extend(p[:, 0])
+        lo, hi = (min(xs) - 0.3, max(xs) + 0.3) if xs else (-1, 1)
+        sel = (gx >= lo - 0.2) & (gx <= hi + 0.2)
+        ax.plot(gx[sel], gy[sel], color="0.3", lw=1)
+        ax.set_xlim(lo, hi)
+        ax.set_ylim(min(gy[sel].min() if sel.any() else 0.0, 0.0) - 0.1, 2.0)
+        ax.set_aspect("equal")
+        ax.set_title(f"{label}: t = {k0 * ro.st:.1f} to {ks[-1] * ro.st:.1f} s, every {every_s:g} s "
+                     f"(solid: left leg, dashed: right)", fontsize=9)
+        ax.set_xlabel("x (m)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+# --------------------------------------------------------------------------------------
+# Command line
+# --------------------------------------------------------------------------------------
+def write_report(out: Path, comparison: Mapping[str, Any], seconds: float, command: str,
+                 config: Mapping[str, Any]) -> str:
+    """Write results.md, results.json and the plots into ``out``; return the table."""
+    from baselines.evaluate import _jsonable
+
+    out.mkdir(parents=True, exist_ok=True)
+    results = comparison["results"]
+    table = markdown_table(results, seconds)
+    md = ["# Gait comparison", "", f"`{command}`", "", table, "",
+          "Mean ± std over episodes; cost of transport = sum |M · joint rate| dt / (m g distance).",
+          "", "![bars](bars.png)", "", "![phase portraits](phase_portraits.png)", "",
+          "![stick figures](stick_figures.png)", ""]
+    (out / "results.md").write_text("\n".join(md))
+    (out / "results.json").write_text(json.dumps(_jsonable({"command": command, "config": dict(config),
+                                                             "results": results}), indent=2, allow_nan=False))
+    plot_bars(results, out / "bars.png")
+    plot_phase_portraits(comparison["rollouts"], out / "phase_portraits.png")
+    plot_stick_figures(comparison["rollouts"], comparison["params"], out / "stick_figures.png")
+    return table
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m training.compare", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--policy", action="append", required=True, metavar="[LABEL=]SPEC",
+                    help="pd, cr, module:Class or RUN/best_model.zip; repeat to compare")
+    ap.add_argument("--episodes", type=int, default=10, help="episodes per policy (reset seeds seed, seed + 1, ...)")
+    ap.add_argument("--seconds", type=float, default=20.0, help="episode length (s)")
+    ap.add_argument("--seed", type=int, default=0, help="reset seed of the first episode")
+    ap.add_argument("--groundp", type=str, default=None, help="TOML file with the ground's fields")
+    ap.add_argument("--backend", type=str, default="auto", help="simulator backend; auto: compiled if it exists")
+    ap.add_argument("--out", type=str, required=True, help="report folder")
+    args = ap.parse_args(argv)
+    command = shlex.join(["python", "-m", "training.compare", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        from baselines.evaluate import load_groundp
+        groundp = load_groundp(args.groundp) if args.groundp else None
+        specs = [parse_policy_spec(p) for p in args.policy]
+        comparison = compare(specs, args.episodes, args.seconds, args.seed, groundp, args.backend)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    table = write_report(Path(args.out), comparison, args.seconds, command,
+                         {**vars(args), "backend_used": _resolve_backend(args.backend)})
+    print(table)
+    print(f"report: {args.out}/results.md")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
