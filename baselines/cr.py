@@ -295,6 +295,55 @@ def _standardize_props(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mean, np.where(var > MIN_VARIANCE, var, 1.0)
 
 
+def select_rows(data: Any, starti: int = 2001, stopi: int | None = None,
+                initswitch: int = LEFT_SWINGS, where: str = "data") -> tuple[np.ndarray, np.ndarray]:
+    """Rows ``starti .. stopi`` of one run in the "left leg swings" frame, x0 dropped, not
+    standardized: ``(u (N, 15), y (N, 4) in N m)``. See :func:`preprocess` for the rows."""
+    state = _data_field(data, ("state",))
+    controls = _data_field(data, ("controls", "control"))
+    try:
+        state = np.asarray(state, dtype=np.float64)
+        controls = np.asarray(controls, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}.state and {where}.controls must be numeric arrays") from None
+    if state.ndim != 2 or state.shape[1] != STATE_SIZE:
+        raise ValueError(f"{where}.state must have shape (T, {STATE_SIZE}) (rows [q, qd, s_L, s_R]), "
+                         f"got {state.shape}")
+    if controls.ndim != 2 or controls.shape[1] != OUTPUT_SIZE:
+        raise ValueError(f"{where}.controls must have shape (T, {OUTPUT_SIZE}) (rows [ML1, MR1, ML2, "
+                         f"MR2] in N m), got {controls.shape}")
+    if controls.shape[0] != state.shape[0]:
+        raise ValueError(f"{where}.state and {where}.controls must have the same number of rows, got "
+                         f"{state.shape[0]} and {controls.shape[0]}")
+    T = state.shape[0]
+    starti = _positive_int("starti", starti)
+    stopi = T if stopi is None else _positive_int("stopi", stopi)
+    if stopi > T:
+        raise ValueError(f"stopi ({stopi}) is past the last row of {where} ({T}); rows are numbered from 1")
+    if starti > stopi:
+        raise ValueError(f"starti ({starti}) must not be past stopi ({stopi}); {where} has {T} "
+                         f"rows (starti=2001 skips the first 20 s at st = 0.01)")
+    for name, a, first in ((f"{where}.state", state[:stopi], 1),
+                           (f"{where}.controls", controls[starti - 1:stopi], starti)):
+        bad = np.nonzero(~np.all(np.isfinite(a), axis=1))[0]
+        if bad.size:
+            raise ValueError(f"{name} has NaN or inf in row {int(bad[0]) + first} (1-based)")
+    robot = data.get("robot") if isinstance(data, Mapping) else getattr(data, "robot", None)
+    switch = detect_switch(state[:stopi], initswitch, robot)[starti - 1:]
+    sel = slice(starti - 1, stopi)
+    u = to_left_swings(state[sel], switch)[:, 1:]
+    y = moments_to_left_swings(controls[sel], switch)
+    return u, y
+
+
+def standardize(u: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, DataProp]:
+    """Standardize u (N, 15) and y (N, 4) with their own mean and variance (``ddof=1`` as
+    Matlab's var; a constant signal keeps variance 1): ``(U, Y, dataprop)``."""
+    imean, ivar = _standardize_props(u)
+    omean, ovar = _standardize_props(y)
+    return (u - imean) / np.sqrt(ivar), (y - omean) / np.sqrt(ovar), DataProp(imean, ivar, omean, ovar)
+
+
 def preprocess(data: Any, starti: int = 2001, stopi: int | None = None,
                initswitch: int = LEFT_SWINGS) -> tuple[np.ndarray, np.ndarray, DataProp]:
     """The report's preprocess: select rows, switch legs, drop x0, standardize.
@@ -305,47 +354,9 @@ def preprocess(data: Any, starti: int = 2001, stopi: int | None = None,
     Matlab (rows ``starti - 1 .. stopi - 1`` in Python; ``stopi`` None: the last row). The
     switch signal is detected from row 1 on (the start of the run), so the frame of every
     selected row is right. Returns ``(U (N, 15), Y (N, 4), dataprop)`` standardized with the
-    selected rows' mean and variance (``ddof=1``, as Matlab's var; a constant signal keeps
-    variance 1).
+    selected rows' mean and variance.
     """
-    state = _data_field(data, ("state",))
-    controls = _data_field(data, ("controls", "control"))
-    try:
-        state = np.asarray(state, dtype=np.float64)
-        controls = np.asarray(controls, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError("data.state and data.controls must be numeric arrays") from None
-    if state.ndim != 2 or state.shape[1] != STATE_SIZE:
-        raise ValueError(f"data.state must have shape (T, {STATE_SIZE}) (rows [q, qd, s_L, s_R]), "
-                         f"got {state.shape}")
-    if controls.ndim != 2 or controls.shape[1] != OUTPUT_SIZE:
-        raise ValueError(f"data.controls must have shape (T, {OUTPUT_SIZE}) (rows [ML1, MR1, ML2, "
-                         f"MR2] in N m), got {controls.shape}")
-    if controls.shape[0] != state.shape[0]:
-        raise ValueError(f"data.state and data.controls must have the same number of rows, got "
-                         f"{state.shape[0]} and {controls.shape[0]}")
-    T = state.shape[0]
-    starti = _positive_int("starti", starti)
-    stopi = T if stopi is None else _positive_int("stopi", stopi)
-    if stopi > T:
-        raise ValueError(f"stopi ({stopi}) is past the data's last row ({T}); rows are numbered from 1")
-    if starti > stopi:
-        raise ValueError(f"starti ({starti}) must not be past stopi ({stopi}); the data has {T} "
-                         f"rows (starti=2001 skips the first 20 s at st = 0.01)")
-    for name, a in (("data.state", state[:stopi]), ("data.controls", controls[starti - 1:stopi])):
-        bad = np.nonzero(~np.all(np.isfinite(a), axis=1))[0]
-        if bad.size:
-            raise ValueError(f"{name} has NaN or inf in row {int(bad[0]) + 1 + (starti - 1 if 'controls' in name else 0)} "
-                             f"(1-based)")
-    robot = data.get("robot") if isinstance(data, Mapping) else getattr(data, "robot", None)
-    switch = detect_switch(state[:stopi], initswitch, robot)[starti - 1:]
-    sel = slice(starti - 1, stopi)
-    u = to_left_swings(state[sel], switch)[:, 1:]
-    y = moments_to_left_swings(controls[sel], switch)
-    imean, ivar = _standardize_props(u)
-    omean, ovar = _standardize_props(y)
-    dataprop = DataProp(imean, ivar, omean, ovar)
-    return (u - imean) / np.sqrt(ivar), (y - omean) / np.sqrt(ovar), dataprop
+    return standardize(*select_rows(data, starti, stopi, initswitch))
 
 
 # --------------------------------------------------------------------------------------------
@@ -484,13 +495,39 @@ def teach(data: Any, Nop: int = 20, n: int = 8, epochs: int = 10, starti: int = 
     Raises ``ValueError`` for bad data (shapes, NaN, rows out of range, too few samples:
     at least ``Nop * (n + 1)`` rows must be selected) or bad parameters.
     """
+    return teach_runs([data], Nop, n, epochs, starti, stopi, seed=seed, initswitch=initswitch,
+                      cluster_weight=cluster_weight)
+
+
+def teach_runs(runs: Sequence[Any], Nop: int = 20, n: int = 8, epochs: int = 10,
+               starti: int | Sequence[int] = 1, stopi: int | None | Sequence[int | None] = None, *,
+               seed: int = 0, initswitch: int = LEFT_SWINGS,
+               cluster_weight: np.ndarray | None = None) -> tuple[list[LocalModel], DataProp]:
+    """:func:`teach` from several runs at once (an addition to the report's teach).
+
+    Each run is a data structure as for :func:`teach`, its switch signal detected from its
+    own first row; ``starti`` and ``stopi`` (1-based, inclusive) apply to every run or are
+    given per run, and default to whole runs. The selected rows of all runs are pooled, then
+    standardized, clustered and modelled exactly as :func:`teach` does with one run.
+    """
     Nop = _positive_int("Nop", Nop)
     n = _positive_int("n", n)
     epochs = _positive_int("epochs", epochs)
     if n > INPUT_SIZE:
         raise ValueError(f"n ({n}) must not exceed the input dimension ({INPUT_SIZE}: the state "
                          f"without x0)")
-    U, Y, dataprop = preprocess(data, starti, stopi, initswitch)
+    if isinstance(runs, Mapping) or not isinstance(runs, Sequence) or len(runs) == 0:
+        raise ValueError("runs must be a non-empty sequence of data structures")
+    R = len(runs)
+    starts = [starti] * R if np.ndim(starti) == 0 else list(starti)
+    stops = [stopi] * R if stopi is None or np.ndim(stopi) == 0 else list(stopi)
+    if len(starts) != R or len(stops) != R:
+        raise ValueError(f"starti and stopi must be one value or one per run ({R})")
+    where = "data" if R == 1 else "runs[{}]"
+    parts = [select_rows(r, a, b, initswitch, where.format(i)) for i, (r, a, b) in
+             enumerate(zip(runs, starts, stops))]
+    U, Y, dataprop = standardize(np.concatenate([p[0] for p in parts]),
+                                 np.concatenate([p[1] for p in parts]))
     N = U.shape[0]
     if N < Nop * (n + 1):
         raise ValueError(f"too few samples for Nop = {Nop} clusters with n = {n}: {N} rows "
@@ -821,6 +858,7 @@ def load_model_info(path: str | PathLike) -> dict[str, Any]:
 
 
 __all__ = ["LocalModel", "DataProp", "SwitchDetector", "detect_switch", "preprocess",
-           "operatingpoints", "pcr", "calculatemodels", "teach", "ClusteredRegressionController",
+           "operatingpoints", "pcr", "calculatemodels", "teach", "teach_runs", "select_rows",
+           "standardize", "ClusteredRegressionController",
            "save_model", "load_model", "load_model_info", "DEFAULT_H1", "DEFAULT_SIGMA2",
            "DEFAULT_MODEL_FILE"]

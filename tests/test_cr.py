@@ -393,3 +393,59 @@ def test_bad_model_files(tmp_path):
     np.savez(tmp_path / "neg.npz", **z)
     with pytest.raises(ValueError, match="outputvariance must be positive"):
         cr.load_model(tmp_path / "neg.npz")
+
+
+# --- several runs -----------------------------------------------------------------------------
+def test_teach_runs_pools_runs_and_matches_teach_for_one():
+    data, _ = _synthetic(3000)
+    m1, d1 = teach(data, 8, 5, starti=1001)
+    m2, d2 = cr.teach_runs([data], 8, 5, starti=1001)
+    for a, b in zip(m1, m2):
+        np.testing.assert_array_equal(a.Ryz0, b.Ryz0)
+    first = {"state": data["state"][:1500], "controls": data["controls"][:1500]}
+    second = {"state": data["state"][1500:], "controls": data["controls"][1500:]}
+    _, dp = cr.teach_runs([first, second], 8, 5, starti=[101, 1], stopi=[None, 1000])
+    pooled = np.concatenate([data["controls"][100:1500], data["controls"][1500:2500]])
+    np.testing.assert_allclose(dp.outputmean, pooled.mean(0))
+    with pytest.raises(ValueError, match=r"runs\[1\].state must have shape"):
+        cr.teach_runs([first, {"state": np.zeros((10, 3)), "controls": np.zeros((10, 4))}], 2, 2)
+    with pytest.raises(ValueError, match="one value or one per run"):
+        cr.teach_runs([first, second], 2, 2, starti=[1, 1, 1])
+    with pytest.raises(ValueError, match="non-empty sequence"):
+        cr.teach_runs([], 2, 2)
+
+
+def test_switch_frame_detected_per_run():
+    # the second run starts in its own first step: its frame does not continue the first's
+    seq = [_pose(False, 1, 1)] * 3 + [_pose(True, 0, 1)] * 4 + [_pose(True, 1, 1)] * 3
+    run = {"state": np.array(seq), "controls": np.tile([1.0, 2.0, 3.0, 4.0], (len(seq), 1))}
+    u, y = cr.select_rows(run, 1)
+    np.testing.assert_array_equal(y[:8], np.tile([1.0, 2.0, 3.0, 4.0], (8, 1)))
+    np.testing.assert_array_equal(y[8:], np.tile([2.0, 1.0, 4.0, 3.0], (2, 1)))
+    u2, y2 = cr.select_rows(run, 9)
+    np.testing.assert_array_equal(y2, y[8:])  # rows before starti still drive the switch
+
+
+# --- the documented command --------------------------------------------------------------------
+def test_teach_default_command_smoke(tmp_path):
+    import subprocess
+    import sys
+    out = tmp_path / "m.npz"
+    cmd = [sys.executable, "-m", "baselines.teach_default", "--variant", "dagger", "--seconds", "0.5",
+           "--runs", "2", "--runs-seconds", "0.3", "--dagger-iters", "1", "--dagger-episodes", "1",
+           "--dagger-seconds", "0.2", "--Nop", "2", "--n", "2", "--starti", "1", "--out", str(out),
+           "--mat", "--data-out", str(tmp_path / "pd.npz")]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    model, dp = cr.load_model(out)
+    m2, _ = cr.load_model(out.with_suffix(".mat"))
+    assert len(model) == len(m2) == 2
+    info = cr.load_model_info(out)
+    assert info["variant"] == "dagger" and info["Nop"] == 2
+    # the saved PD data teaches the same model again
+    import biped_env
+    data = biped_env.load(tmp_path / "pd.npz")
+    assert len(data) == 51
+    bad = subprocess.run([sys.executable, "-m", "baselines.teach_default", "--seconds", "0.05",
+                          "--out", str(tmp_path / "x.npz")], capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and "starti" in bad.stderr
