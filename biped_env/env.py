@@ -130,6 +130,8 @@ class FiveLinkBipedEnv(gym.Env):
         for name, rng in (("healthy_z_range", healthy_z_range), ("healthy_angle_range", healthy_angle_range)):
             if len(rng) != 2 or not rng[0] < rng[1]:
                 raise ValueError(f"{name} must be (low, high) with low < high, got {rng}")
+        if int(width) < 16 or int(height) < 16:
+            raise ValueError(f"width and height must be at least 16 pixels, got {width} x {height}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.max_torque = float(max_torque)
@@ -280,6 +282,8 @@ class FiveLinkBipedEnv(gym.Env):
         self._touch, self._tipforce = self._sim.sensors(self._state)
         info = {"x_position": float(q[0]), "s_L": float(self._touch[0]),
                 "s_R": float(self._touch[1]), "gcstate": self._state.gcstate.copy()}
+        if self._renderer is not None:
+            self._renderer.reset(self.params)  # new ground, camera jumps to the new start
         if self.render_mode == "human":
             self.render()
         return self._get_obs(), info
@@ -292,7 +296,7 @@ class FiveLinkBipedEnv(gym.Env):
         if self._renderer is None:
             self._renderer = rendering.Renderer(self.params, self.width, self.height, self.render_mode,
                                                 fps=self.metadata["render_fps"])
-        return self._renderer.render(self._state.coordinates, self._touch)
+        return self._renderer.render(self._state.coordinates, self._touch, t=self._state.t)
 
     def close(self):
         if self._renderer is not None:
