@@ -1,0 +1,314 @@
+"""Rollout evaluation of biped policies with gait metrics.
+
+Any object with SB3's ``predict(observation, state, episode_start, deterministic) ->
+(action, state)`` is rolled out on ``biped_env/FiveLinkBiped-v0`` and scored with
+:mod:`baselines.metrics`. Policies are named by:
+
+- a registry name (:data:`POLICIES`): ``pd`` (:class:`baselines.pd.PDController`), ``cr``
+  (``baselines.cr.ClusteredRegressionController``, once that module exists);
+- ``module:Class``, a class built with ``from_env(env)`` if it has one, else without
+  arguments;
+- a path to an SB3 model ``.zip``, loaded with PPO, SAC, TD3, A2C or DDPG (whichever
+  fits), with a VecNormalize pickle beside it if there is one (``vecnormalize.pkl``,
+  ``<stem>_vecnormalize.pkl`` or ``<stem>.pkl``) to normalize its observations.
+
+Command line (the metrics of each policy are printed as a table and written to --json):
+
+    python -m baselines.evaluate --policy pd [--seconds 20 --episodes 10 --seed 0
+        --groundp FILE --noise 0.005 --sim-dt 0.001 --json out.json]
+
+``--groundp FILE`` is a TOML file with the ground's fields (as bipedparams.toml's [groundp]
+table, at the top level or under [groundp]), e.g. ``ground = {builder = "slope", degrees = 2}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import gymnasium as gym
+import numpy as np
+
+from . import metrics
+
+#: Registry of named policies: name -> "module:attribute".
+POLICIES: dict[str, str] = {
+    "pd": "baselines.pd:PDController",
+    "cr": "baselines.cr:ClusteredRegressionController",
+}
+#: SB3 algorithms tried, in order, for a model zip.
+SB3_ALGOS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
+ENV_ID = "biped_env/FiveLinkBiped-v0"
+
+# Metrics shown in the table, with their units.
+TABLE = (("time", "s"), ("distance", "m"), ("speed", "m/s"), ("step_length", "m"),
+         ("step_period", "s"), ("cadence", "steps/min"), ("length_asymmetry", "-"),
+         ("period_asymmetry", "-"), ("alternation", "-"), ("cost_of_transport", "-"),
+         ("peak_moment", "N m"), ("rms_moment", "N m"), ("saturated_fraction", "-"))
+
+
+@dataclass
+class Rollout:
+    """One episode: ``q`` (T + 1, 7), ``qd`` (T + 1, 7), ``touch`` (T + 1, 2) at each sample,
+    ``moments`` (T, 4) (N m, as applied: max_torque times the clipped action), ``rewards``
+    (T,), ``terminated``; st (s)."""
+    q: np.ndarray
+    qd: np.ndarray
+    touch: np.ndarray
+    moments: np.ndarray
+    rewards: np.ndarray
+    terminated: bool
+    st: float
+
+
+class NormalizedObsPolicy:
+    """Wraps an SB3 model whose observations were normalized by VecNormalize."""
+
+    def __init__(self, model: Any, vecnormalize: Any):
+        self.model = model
+        self.vecnormalize = vecnormalize
+        self.observation_space = model.observation_space
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        obs = self.vecnormalize.normalize_obs(np.asarray(observation))
+        return self.model.predict(obs, state=state, episode_start=episode_start,
+                                  deterministic=deterministic)
+
+
+def _vecnormalize_beside(path: Path) -> Path | None:
+    for cand in (path.with_name("vecnormalize.pkl"), path.with_name(f"{path.stem}_vecnormalize.pkl"),
+                 path.with_suffix(".pkl")):
+        if cand.is_file():
+            return cand
+    return None
+
+
+def load_sb3(path: str | Path) -> Any:
+    """An SB3 model from a zip (trying :data:`SB3_ALGOS`), wrapped with the VecNormalize
+    statistics beside it if present."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"policy file {path} does not exist")
+    import stable_baselines3 as sb3
+    errors = []
+    model = None
+    for name in SB3_ALGOS:
+        try:
+            model = getattr(sb3, name).load(str(path), device="cpu")
+            break
+        except Exception as exc:  # wrong algorithm: SB3 raises various errors
+            errors.append(f"{name}: {type(exc).__name__}: {exc}")
+    if model is None:
+        raise ValueError(f"{path}: not loadable as any of {SB3_ALGOS}:\n  " + "\n  ".join(errors))
+    vn_path = _vecnormalize_beside(path)
+    if vn_path is None:
+        return model
+    import pickle
+    with open(vn_path, "rb") as f:
+        vn = pickle.load(f)
+    vn.training = False
+    return NormalizedObsPolicy(model, vn)
+
+
+def load_policy(spec: str, env: gym.Env) -> Any:
+    """The policy named by ``spec`` (see the module docstring), built for ``env``."""
+    if spec.endswith(".zip") or Path(spec).suffix == ".zip":
+        return load_sb3(spec)
+    target = POLICIES.get(spec, spec)
+    if ":" not in target:
+        raise ValueError(f"unknown policy {spec!r}: use one of {sorted(POLICIES)}, "
+                         f"module:Class, or a path to an SB3 .zip")
+    mod_name, attr = target.split(":", 1)
+    try:
+        mod = importlib.import_module(mod_name)
+    except ModuleNotFoundError as exc:
+        raise ValueError(f"policy {spec!r} needs module {mod_name}, which is not available ({exc})") from None
+    try:
+        cls = getattr(mod, attr)
+    except AttributeError:
+        raise ValueError(f"policy {spec!r}: module {mod_name} has no {attr}") from None
+    if hasattr(cls, "from_env"):
+        return cls.from_env(env)
+    return cls()
+
+
+def _obs_size(policy: Any) -> int:
+    space = getattr(policy, "observation_space", None)
+    if space is not None and getattr(space, "shape", None):
+        return int(space.shape[0])
+    return 16
+
+
+def rollout(policy: Any, env: gym.Env, seed: int | None = None,
+            options: Mapping[str, Any] | None = None) -> Rollout:
+    """Run one episode of ``policy`` on ``env`` (a FiveLinkBiped env with the full 16-value
+    observation) until it terminates or is truncated. A policy whose observation space has
+    15 values gets the observation without x0."""
+    base = env.unwrapped
+    drop_x0 = _obs_size(policy) == 15
+    obs, info = env.reset(seed=seed, options=dict(options) if options else None)
+    if obs.shape != (16,):
+        raise ValueError("rollout needs the env's full observation (exclude_current_positions_"
+                         "from_observation=False)")
+    qs, qds, touch, moments, rewards = [obs[:7]], [obs[7:14]], [obs[14:16]], [], []
+    state = None
+    start = np.ones((1,), dtype=bool)
+    terminated = False
+    while True:
+        o = obs[1:] if drop_x0 else obs
+        action, state = policy.predict(o[None, :], state=state, episode_start=start,
+                                       deterministic=True)
+        start = np.zeros((1,), dtype=bool)
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(-1, 4)[0], -1.0, 1.0)
+        obs, r, terminated, truncated, info = env.step(a)
+        qs.append(obs[:7])
+        qds.append(obs[7:14])
+        touch.append(obs[14:16])
+        moments.append(base.max_torque * a)
+        rewards.append(r)
+        if terminated or truncated:
+            break
+    return Rollout(np.array(qs), np.array(qds), np.array(touch), np.array(moments).reshape(-1, 4),
+                   np.array(rewards), bool(terminated), float(base.params.st))
+
+
+def rollout_metrics(ro: Rollout, params: Any, max_torque: float) -> dict[str, float]:
+    """Gait metrics of a rollout (:func:`baselines.metrics.gait_metrics`) on a robot with
+    ``params`` (:class:`biped_env.params.BipedParams`)."""
+    from biped_env import dynamics
+    T = ro.moments.shape[0]
+    tips = np.array([dynamics.tip_positions(q, params.robot) for q in ro.q[:T]]).reshape(T, 4)
+    tip_x = tips[:, [0, 2]]
+    # joint angles [betaL, betaR, gammaL, gammaR]: the mean rate over each hold
+    rates = np.diff(ro.q[:, 3:7], axis=0) / ro.st
+    out = metrics.gait_metrics(ro.q[:, 0], ro.touch[:T], tip_x, ro.moments, rates, ro.st,
+                               params.robot.total_mass, params.g, max_torque)
+    out["terminated"] = ro.terminated
+    out["return"] = float(np.sum(ro.rewards))
+    return out
+
+
+def load_groundp(path: str | Path) -> dict[str, Any]:
+    """The ground fields of a TOML file (top level or its [groundp] table)."""
+    from biped_env.params import load_toml
+    d = load_toml(path)
+    return dict(d["groundp"]) if "groundp" in d else d
+
+
+def make_env(seconds: float, groundp: Mapping[str, Any] | None = None,
+             noise: float | None = None, sim_dt: float | None = None,
+             backend: str | None = None, **kwargs: Any) -> gym.Env:
+    """A FiveLinkBiped env that truncates after ``seconds``."""
+    import biped_env  # noqa: F401  (registers the env)
+    from biped_env.params import make_params
+    st = kwargs.get("st") or make_params().st
+    kw: dict[str, Any] = dict(kwargs)
+    if groundp is not None:
+        kw["groundp"] = dict(groundp)
+    if noise is not None:
+        kw["reset_noise_scale"] = noise
+    if sim_dt is not None:
+        kw["sim_dt"] = sim_dt
+    if backend is not None:
+        kw["backend"] = backend
+    steps = int(round(seconds / st))
+    if steps < 1:
+        raise ValueError(f"seconds must cover at least one sample time ({st} s), got {seconds}")
+    return gym.make(ENV_ID, max_episode_steps=steps, **kw)
+
+
+def evaluate(policy: Any | Callable[[gym.Env], Any], env: gym.Env, episodes: int = 10,
+             seed: int = 0, options: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Metrics of ``episodes`` rollouts (seeds seed, seed + 1, ...): ``episodes`` (a list of
+    metric dicts), ``mean`` and ``std`` over them, ``wall_s``."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    base = env.unwrapped
+    per = []
+    t0 = time.perf_counter()
+    for i in range(episodes):
+        ro = rollout(policy, env, seed=seed + i, options=options)
+        per.append(rollout_metrics(ro, base.params, base.max_torque))
+    keys = [k for k, v in per[0].items() if isinstance(v, (int, float, bool))]
+    mean = {k: float(np.nanmean([p[k] for p in per])) if not all(
+        isinstance(p[k], float) and math.isnan(p[k]) for p in per) else math.nan for k in keys}
+    std = {k: float(np.nanstd([p[k] for p in per])) if not math.isnan(mean[k]) else math.nan
+           for k in keys}
+    mean["fell"] = float(np.mean([p["terminated"] for p in per]))
+    return {"episodes": per, "mean": mean, "std": std, "wall_s": time.perf_counter() - t0}
+
+
+def format_table(results: Mapping[str, Mapping[str, Any]]) -> str:
+    """A text table: one row per metric, one column per policy (mean +- std over episodes)."""
+    names = list(results)
+    rows = [["metric", "unit"] + names]
+    for key, unit in TABLE + (("fell", "-"),):
+        row = [key, unit]
+        for n in names:
+            m, s = results[n]["mean"].get(key, math.nan), results[n]["std"].get(key, math.nan)
+            if s is None or (isinstance(s, float) and (math.isnan(s) or s == 0.0)):
+                row.append(f"{m:.4g}")
+            else:
+                row.append(f"{m:.4g} +- {s:.2g}")
+        rows.append(row)
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows)
+
+
+def _jsonable(o: Any) -> Any:
+    """Plain JSON values: NaN and inf become null (JSON has neither)."""
+    if isinstance(o, Mapping):
+        return {str(k): _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _jsonable(o.tolist())
+    if isinstance(o, (np.floating, float)):
+        v = float(o)
+        return v if math.isfinite(v) else None
+    if isinstance(o, (np.integer, np.bool_)):
+        return o.item()
+    return o
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m baselines.evaluate", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--policy", action="append", required=True,
+                    help="pd, cr, module:Class or path/to/model.zip; repeat to compare")
+    ap.add_argument("--seconds", type=float, default=20.0, help="episode length (s)")
+    ap.add_argument("--episodes", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=0, help="seed of the first episode's reset noise")
+    ap.add_argument("--groundp", type=str, default=None, help="TOML file with the ground's fields")
+    ap.add_argument("--noise", type=float, default=None,
+                    help="reset_noise_scale (default: the env's); 0 starts from the report's initial state")
+    ap.add_argument("--sim-dt", type=float, default=None, help="integrator substep (s)")
+    ap.add_argument("--backend", type=str, default=None, help="simulator backend")
+    ap.add_argument("--json", type=str, default=None, help="write the results here")
+    args = ap.parse_args(argv)
+    try:
+        groundp = load_groundp(args.groundp) if args.groundp else None
+        env = make_env(args.seconds, groundp, args.noise, args.sim_dt, args.backend)
+        results = {}
+        for spec in args.policy:
+            policy = load_policy(spec, env)
+            results[spec] = evaluate(policy, env, args.episodes, args.seed)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(format_table(results))
+    if args.json:
+        out = {"config": {**vars(args), "command": "python -m baselines.evaluate " + " ".join(
+            sys.argv[1:] if argv is None else argv)}, "results": results}
+        Path(args.json).write_text(json.dumps(_jsonable(out), indent=2, allow_nan=False))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

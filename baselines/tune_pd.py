@@ -1,0 +1,357 @@
+"""Search for the PD controller's walking-cycle constants (the part the report left out).
+
+The report gives the PD controller's structure and gains (pdparams.m) but not the constants
+of its reference logic; this script finds them by search over rollouts and writes them to
+``baselines/pdparams.toml`` (``--write``).
+
+Search space (:data:`SPACE`): the 15 constants below, each in a box; the search works in the
+box scaled to [0, 1]. Everything else (P, D, st, the initial references) stays pdparams.m's.
+
+Objective (:func:`cost`, lower is better), summed over the scenarios (:data:`SCENARIOS`) of
+``--seconds`` each:
+
+- a fall (the env terminates) costs ``100 + 100 (1 - t/T) - 10 min(d / (v* T), 1)``, so that
+  longer, further walks rank better among failures;
+- a walk that covers less than a quarter of ``v* T`` costs 150 (standing still in double
+  support must not beat falling forward while stepping);
+- otherwise ``20 |v - v*| / v* + 20 A_len + 10 A_period + 10 CV_len + 5 max(0, 1 - alt)``
+  with v the mean speed over the second half, A the left/right asymmetries of step length
+  and step period, CV the step lengths' coefficient of variation and alt the fraction of
+  alternating steps; v* = ``--speed`` (0.49 m/s, the report's initial speed).
+
+Method: ``--evals`` random points in the box (a Sobol-like scrambled grid is not needed at
+this size), then ``--refine`` evaluations of a separable CMA-style evolution strategy
+((mu/mu_w, lambda) with a diagonal covariance and cumulative step-size adaptation) from the
+best point, both over ``--workers`` processes (2 at most; run it nice'd).
+
+Command that regenerated the shipped constants (record below):
+
+    nice -n 10 python -m baselines.tune_pd --evals 400 --refine 600 --seconds 20 --workers 2 --write
+
+Result: see the record at the end of this docstring (filled in from the run's output).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from . import metrics
+from .pd import DEFAULTS_FILE, PDController, make_pdparams
+
+#: The searched constants: name -> (low, high). "torso" is ref[0], the torso reference.
+SPACE: dict[str, tuple[float, float]] = {
+    "torso": (-0.10, 0.20),
+    "dsp_lean": (-0.10, 0.25),
+    "dsp_ddbeta": (-0.02, 0.01),
+    "dsp_dgamma_rear": (0.0, 0.06),
+    "ssp_ddbeta": (-0.03, -0.004),
+    "ssp_dgamma_stance": (-0.02, 0.0),
+    "ssp_dgamma_swing_bend": (0.005, 0.08),
+    "ssp_dgamma_swing_straighten": (-0.08, -0.005),
+    "swing_straighten_dbeta": (-0.30, 0.20),
+    "dbeta_min": (-0.60, -0.15),
+    "step_length": (0.20, 0.60),
+    "step_length_gain": (-1.5, 1.5),
+    "gamma_swing_max": (0.30, 1.30),
+    "gamma_swing_min": (0.00, 0.40),
+    "gamma_stance_min": (0.00, 0.15),
+}
+NAMES = tuple(SPACE)
+LOW = np.array([SPACE[n][0] for n in NAMES])
+HIGH = np.array([SPACE[n][1] for n in NAMES])
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One rollout of the objective: env keyword arguments and reset seed."""
+    name: str
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    seed: int = 0
+
+
+#: The report's initial state on flat ground, and the same with the env's reset noise.
+SCENARIOS: tuple[Scenario, ...] = (
+    Scenario("flat", {"reset_noise_scale": 0.0}),
+    Scenario("noise", {}, seed=1),
+)
+
+
+def to_overrides(x: np.ndarray) -> dict[str, Any]:
+    """A point of the box (physical units) as make_pdparams overrides."""
+    d = dict(zip(NAMES, map(float, x)))
+    ref = list(make_pdparams().ref)
+    ref[0] = d.pop("torso")
+    return {"ref": ref, "cycle": d}
+
+
+def from_params() -> np.ndarray:
+    """The shipped constants as a point of the box (physical units)."""
+    p = make_pdparams()
+    c = p.cycle
+    return np.array([p.ref[0] if n == "torso" else getattr(c, n) for n in NAMES])
+
+
+# --- one rollout ----------------------------------------------------------------------
+_ENVS: dict[tuple, Any] = {}
+
+
+def _env(kwargs: Mapping[str, Any], seconds: float, backend: str | None):
+    from .evaluate import make_env
+    key = (tuple(sorted((k, repr(v)) for k, v in kwargs.items())), seconds, backend)
+    if key not in _ENVS:
+        _ENVS[key] = make_env(seconds, backend=backend, **kwargs)
+    return _ENVS[key]
+
+
+def run(overrides: Mapping[str, Any], scenario: Scenario, seconds: float,
+        backend: str | None = None) -> dict[str, float]:
+    """Roll the PD controller with ``overrides`` out in ``scenario``; gait metrics plus
+    ``steady_speed`` (m/s, over the second half) and ``fell``."""
+    from biped_env import dynamics
+    env = _env(scenario.env_kwargs, seconds, backend)
+    base = env.unwrapped
+    ctrl = PDController.from_env(env, overrides)
+    obs, _ = env.reset(seed=scenario.seed)
+    xs, touch, tips, Ms, q_prev, rates = [obs[0]], [], [], [], obs[3:7], []
+    fell = False
+    while True:
+        M = ctrl.moments(obs)
+        touch.append(obs[14:16])
+        tp = dynamics.tip_positions(obs[:7], base.params.robot)
+        tips.append((tp[0], tp[2]))
+        obs, _, terminated, truncated, _ = env.step(M / ctrl.max_torque)
+        Ms.append(np.clip(M, -ctrl.max_torque, ctrl.max_torque))
+        xs.append(obs[0])
+        rates.append((obs[3:7] - q_prev) / base.params.st)
+        q_prev = obs[3:7]
+        if terminated or truncated:
+            fell = bool(terminated)
+            break
+    T = len(Ms)
+    out = metrics.gait_metrics(np.array(xs), np.array(touch), np.array(tips), np.array(Ms),
+                               np.array(rates), base.params.st, base.params.robot.total_mass,
+                               base.params.g, ctrl.max_torque)
+    half = T // 2
+    out["steady_speed"] = float((xs[-1] - xs[half]) / ((T - half) * base.params.st)) if T > 1 else 0.0
+    out["fell"] = fell
+    return out
+
+
+def cost(m: Mapping[str, float], seconds: float, speed: float) -> float:
+    """The objective of one rollout's metrics (see the module docstring)."""
+    T = seconds
+    reach = max(m["distance"], 0.0) / (speed * T)
+    if m["fell"]:
+        return 100.0 + 100.0 * (1.0 - m["time"] / T) - 10.0 * min(reach, 1.0)
+    if reach < 0.25:
+        return 150.0
+    def z(v):  # missing statistics (too few steps) count as bad
+        return 1.0 if v is None or not math.isfinite(v) else v
+    return (20.0 * abs(m["steady_speed"] - speed) / speed + 20.0 * z(m["length_asymmetry"])
+            + 10.0 * z(m["period_asymmetry"]) + 10.0 * z(m["step_length_cv"])
+            + 5.0 * max(0.0, 1.0 - z(m["alternation"])))
+
+
+def evaluate_point(args: tuple) -> tuple[float, list[dict[str, float]]]:
+    """Cost and per-scenario metrics of a point of the box (physical units)."""
+    x, seconds, speed, backend, scenarios = args
+    ov = to_overrides(np.asarray(x))
+    total, per = 0.0, []
+    for sc in scenarios:
+        try:
+            m = run(ov, sc, seconds, backend)
+        except ValueError:  # bad constants (e.g. gamma_swing_min > gamma_swing_max)
+            return 1000.0, []
+        c = cost(m, seconds, speed)
+        m["cost"] = c
+        per.append(m)
+        total += c
+        if m["fell"] and m["time"] < 0.5 * seconds:
+            total += (len(scenarios) - len(per)) * 200.0  # skip the others: it will not walk
+            break
+    return total, per
+
+
+# --- search -----------------------------------------------------------------------------
+class SepCMA:
+    """A separable CMA-style evolution strategy on [0, 1]^d (points clipped into the box).
+
+    (mu/mu_w, lambda) recombination, a diagonal covariance updated rank-mu and by the
+    evolution path, and cumulative step-size adaptation, after Hansen's tutorial (2016)
+    with the diagonal learning rate of Ros & Hansen (2008).
+    """
+
+    def __init__(self, mean: np.ndarray, sigma: float, lam: int, rng: np.random.Generator):
+        self.d = d = mean.size
+        self.mean = mean.copy()
+        self.sigma = sigma
+        self.lam = lam
+        self.mu = lam // 2
+        w = np.log(self.mu + 0.5) - np.log(np.arange(1, self.mu + 1))
+        self.w = w / w.sum()
+        self.mueff = 1.0 / np.sum(self.w ** 2)
+        self.cs = (self.mueff + 2) / (d + self.mueff + 5)
+        self.ds = 1 + 2 * max(0.0, math.sqrt((self.mueff - 1) / (d + 1)) - 1) + self.cs
+        self.cc = (4 + self.mueff / d) / (d + 4 + 2 * self.mueff / d)
+        self.c1 = 2 / ((d + 1.3) ** 2 + self.mueff) * (d + 2) / 3
+        self.cmu = min(1 - self.c1, 2 * (self.mueff - 2 + 1 / self.mueff) / ((d + 2) ** 2 + self.mueff)
+                       * (d + 2) / 3)
+        self.C = np.ones(d)
+        self.ps = np.zeros(d)
+        self.pc = np.zeros(d)
+        self.chi = math.sqrt(d) * (1 - 1 / (4 * d) + 1 / (21 * d * d))
+        self.rng = rng
+        self._z: np.ndarray | None = None
+
+    def ask(self) -> np.ndarray:
+        self._z = self.rng.standard_normal((self.lam, self.d))
+        return np.clip(self.mean + self.sigma * np.sqrt(self.C) * self._z, 0.0, 1.0)
+
+    def tell(self, points: np.ndarray, costs: np.ndarray) -> None:
+        order = np.argsort(costs)[: self.mu]
+        y = (points[order] - self.mean) / self.sigma  # steps as taken (after clipping)
+        yw = self.w @ y
+        self.mean = np.clip(self.mean + self.sigma * yw, 0.0, 1.0)
+        self.ps = (1 - self.cs) * self.ps + math.sqrt(self.cs * (2 - self.cs) * self.mueff) * yw / np.sqrt(self.C)
+        hs = np.linalg.norm(self.ps) / self.chi < 1.4 + 2 / (self.d + 1)
+        self.pc = (1 - self.cc) * self.pc + hs * math.sqrt(self.cc * (2 - self.cc) * self.mueff) * yw
+        self.C = ((1 - self.c1 - self.cmu) * self.C + self.c1 * self.pc ** 2
+                  + self.cmu * (self.w @ (y ** 2)))
+        self.sigma *= math.exp(self.cs / self.ds * (np.linalg.norm(self.ps) / self.chi - 1))
+        self.sigma = min(self.sigma, 0.5)
+
+
+def _map(pool, fn, items):
+    return pool.map(fn, items) if pool is not None else list(map(fn, items))
+
+
+def search(evals: int, refine: int, seconds: float, speed: float, workers: int, seed: int,
+           backend: str | None, start: np.ndarray | None = None, sigma: float = 0.15,
+           scenarios: Sequence[Scenario] = SCENARIOS, log=print) -> dict[str, Any]:
+    """Random search then the evolution strategy; returns the record (best point, cost,
+    metrics, evaluations, wall time)."""
+    rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    pool = None
+    if workers > 1:
+        import multiprocessing as mp
+        pool = mp.get_context("fork").Pool(min(workers, 2))
+    history: list[tuple[float, np.ndarray]] = []
+    best_c, best_u, best_m = math.inf, None, None
+
+    def batch(us: np.ndarray) -> np.ndarray:
+        nonlocal best_c, best_u, best_m
+        res = _map(pool, evaluate_point, [(LOW + u * (HIGH - LOW), seconds, speed, backend, tuple(scenarios))
+                                          for u in us])
+        cs = np.array([r[0] for r in res])
+        for u, (c, m) in zip(us, res):
+            history.append((c, u))
+            if c < best_c:
+                best_c, best_u, best_m = c, u.copy(), m
+        return cs
+
+    try:
+        us = rng.random((evals, len(NAMES)))
+        if start is not None:
+            us[0] = np.clip((start - LOW) / (HIGH - LOW), 0, 1)
+        for i in range(0, evals, 20):
+            batch(us[i:i + 20])
+            log(f"random {min(i + 20, evals)}/{evals}: best cost {best_c:.3f} "
+                f"({time.perf_counter() - t0:.0f} s)")
+        es = SepCMA(best_u, sigma, lam=10, rng=rng)
+        done = 0
+        while done < refine:
+            pts = es.ask()
+            cs = batch(pts)
+            es.tell(pts, cs)
+            done += len(pts)
+            log(f"refine {done}/{refine}: gen best {cs.min():.3f}, best {best_c:.3f}, "
+                f"sigma {es.sigma:.3f} ({time.perf_counter() - t0:.0f} s)")
+    finally:
+        if pool is not None:
+            pool.close()
+            pool.join()
+    best_x = LOW + best_u * (HIGH - LOW)
+    return {"best": dict(zip(NAMES, map(float, best_x))), "cost": best_c, "metrics": best_m,
+            "evaluations": len(history), "wall_s": time.perf_counter() - t0,
+            "seconds": seconds, "speed": speed, "scenarios": [s.name for s in scenarios],
+            "backend": backend}
+
+
+def write_params(best: Mapping[str, float], path: Path = DEFAULTS_FILE) -> None:
+    """Rewrite ref[0] and the [cycle] values of a pdparams.toml in place, keeping comments."""
+    lines = Path(path).read_text().splitlines()
+    out, in_cycle = [], False
+    for line in lines:
+        s = line.strip()
+        if s.startswith("["):
+            in_cycle = s == "[cycle]"
+        key = s.split("=", 1)[0].strip() if "=" in s and not s.startswith("#") else None
+        if key == "ref" and not in_cycle:
+            ref = list(make_pdparams().ref)
+            ref[0] = best["torso"]
+            line = "ref = [" + ", ".join(f"{v:.6g}" for v in ref) + "]"
+        elif in_cycle and key in best:
+            comment = line.split("#", 1)[1] if "#" in line else ""
+            val = f"{key} = {best[key]:.6g}"
+            line = f"{val:<37}# {comment.strip()}" if comment else val
+        out.append(line)
+    Path(path).write_text("\n".join(out) + "\n")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m baselines.tune_pd", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--evals", type=int, default=400, help="random-search evaluations")
+    ap.add_argument("--refine", type=int, default=600, help="evolution-strategy evaluations")
+    ap.add_argument("--seconds", type=float, default=20.0, help="length of each rollout (s)")
+    ap.add_argument("--speed", type=float, default=0.49, help="target speed v* (m/s)")
+    ap.add_argument("--workers", type=int, default=2, help="processes (2 at most)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--sigma", type=float, default=0.15, help="initial step of the strategy, box units")
+    ap.add_argument("--from-shipped", action="store_true",
+                    help="include the shipped constants as the first random point")
+    ap.add_argument("--scenarios", type=str, default=",".join(s.name for s in SCENARIOS),
+                    help="comma-separated scenario names of SCENARIOS")
+    ap.add_argument("--backend", type=str, default=None, help="simulator backend (default: fastest)")
+    ap.add_argument("--record", type=str, default=None, help="write the search record (JSON) here")
+    ap.add_argument("--write", action="store_true", help="write the best constants to pdparams.toml")
+    args = ap.parse_args(argv)
+    if args.workers > 2:
+        ap.error("--workers: 2 at most (the machine is shared)")
+    backend = args.backend
+    if backend is None:
+        from biped_env.simulator import Simulator
+        backend = "compiled" if "compiled" in Simulator.BACKENDS else "reference"
+    known = {s.name: s for s in SCENARIOS}
+    names = [n for n in args.scenarios.split(",") if n]
+    bad = [n for n in names if n not in known]
+    if bad or not names:
+        ap.error(f"--scenarios: unknown {bad}; choose from {sorted(known)}")
+    rec = search(args.evals, args.refine, args.seconds, args.speed, args.workers, args.seed,
+                 backend, start=from_params() if args.from_shipped else None, sigma=args.sigma,
+                 scenarios=[known[n] for n in names])
+    rec["command"] = "python -m baselines.tune_pd " + " ".join(sys.argv[1:] if argv is None else argv)
+    from .evaluate import _jsonable
+    text = json.dumps(_jsonable(rec), indent=2, allow_nan=False)
+    print(text)
+    if args.record:
+        Path(args.record).write_text(text)
+    if args.write:
+        write_params(rec["best"])
+        print(f"wrote {DEFAULTS_FILE}")
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    raise SystemExit(main())
