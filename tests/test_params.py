@@ -151,6 +151,8 @@ BAD = [
     (dict(initstate=dict(gcstate=[0, 1, 0])), "initstate.gcstate"),
     (dict(groundp=dict(ground=np.zeros((3, 4)))), "groundp.ground"),
     (dict(groundp=dict(ground=np.arange(5.0))), "groundp.ground"),
+    # a sliding flag that is neither 0 nor 1
+    (dict(initstate=dict(gcstate=[0, 0.5, 0, 1])), "initstate.gcstate"),
     # not numbers, unknown fields
     (dict(knees=dict(kk="stiff")), "knees.kk"),
     (dict(g="9.81"), "g"),
