@@ -128,6 +128,19 @@ def test_sliding_continues_against_the_motion(direction):
     assert anchor == pytest.approx(tip, abs=1e-12) and sliding == SLIDING
 
 
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_first_slip_friction_opposes_the_tip_velocity(direction):
+    # Stretched 2 cm from its anchor but moving back toward it at 0.1 m/s: the sticking force
+    # -kx d - bx x'dot = -200 + 50 exceeds mus Fn = 120, so the tip slips. Kinetic friction
+    # opposes the sliding velocity (Coulomb; MODEL.md "opposing the motion"): +60 N here,
+    # not the -60 N of the sticking force's sign, which would push the tip along its motion.
+    tip = 0.3 + direction * 0.02
+    force, _, anchor, sliding, *_ = _contact([tip, -0.01], [-direction * 0.1, 0.0], 0.3,
+                                             STICKING)
+    assert sliding == SLIDING and anchor == pytest.approx(tip, abs=1e-12)
+    np.testing.assert_allclose(force, [direction * 60.0, 100.0], atol=1e-9)
+
+
 def test_sliding_stops_when_slow():
     # |bx x'dot| = 50 < mus Fn: the tip sticks where it is
     force, _, anchor, sliding, *_ = _contact([1.234, -0.01], [0.1, 0.0], 1.0, SLIDING)
@@ -232,7 +245,8 @@ def _com_x(q, robot) -> float:
     hip = x0 - r0 * np.sin(a)
     x = m0 * x0
     for b, c in ((bL, cL), (bR, cR)):
-        x += m1 * (hip - r1 * np.sin(a - b)) + m2 * (hip - l1 * np.sin(a - b) - r2 * np.sin(a - b + c))
+        x += (m1 * (hip - r1 * np.sin(a - b))
+              + m2 * (hip - l1 * np.sin(a - b) - r2 * np.sin(a - b + c)))
     return x / robot.total_mass
 
 

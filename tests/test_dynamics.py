@@ -357,7 +357,8 @@ def _tip_jacobian_fd(q, robot, h=1e-6):
     for j in range(7):
         e = np.zeros(7)
         e[j] = h
-        J[:, j] = (dynamics.tip_positions(q + e, robot) - dynamics.tip_positions(q - e, robot)) / (2 * h)
+        J[:, j] = (dynamics.tip_positions(q + e, robot)
+                   - dynamics.tip_positions(q - e, robot)) / (2 * h)
     return J
 
 
