@@ -228,7 +228,10 @@ def run_simulation(args: argparse.Namespace, out: str | None) -> Any:
     if args.extra and not Path(args.extra).is_file():
         raise CommandError(f"{args.extra}: no such file (--extra)")
     try:
-        probe = FiveLinkBipedEnv(**kw)  # the env the controller is built for
+        probe_kw = dict(kw)
+        if initstate is not None:
+            probe_kw["initstate"] = {k: v for k, v in initstate.items() if k != "t"}
+        probe = FiveLinkBipedEnv(**probe_kw)  # the env the controller is built for
     except ValueError as exc:
         raise CommandError(f"bad parameters: {exc}") from None
     policy = load_controller(args.controller, probe, args.extra)
@@ -242,6 +245,7 @@ def run_simulation(args: argparse.Namespace, out: str | None) -> Any:
     except ValueError as exc:
         raise CommandError(str(exc)) from None
     wall = time.perf_counter() - wall
+    data.meta["policy"] = data.meta.get("controller")
     data.meta["controller"] = f"{args.controller}" + (f" --extra {args.extra}" if args.extra else "")
     simulated = data.duration
     end = "the robot fell" if data.meta.get("terminated") else "done"

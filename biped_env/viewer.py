@@ -81,7 +81,16 @@ class Viewer:
         robot = data.robot
         self._points = np.array([dynamics.link_points(q, robot) for q in data.coordinates])
         self._ground = np.asarray(data.groundp["ground"])
+        self._camera: float | None = None  # x at the centre of the view (m)
+        self._background = None
         self._build(figure)
+        self._animated = [self._line_left, self._line_right, self._line_torso, self._com, self._contact,
+                          self._label, *self._cursors, self.time_text, self.slider.poly,
+                          self.slider._handle]
+        for a in self._animated:
+            a.set_animated(True)
+        self.slider.drawon = False  # the slider is drawn with the animated artists
+        self.figure.canvas.mpl_connect("draw_event", self._on_draw)
         self._timer = self.figure.canvas.new_timer(interval=int(round(1000.0 / self.fps)))
         self._timer.add_callback(self._on_timer)
         self._show(0)
@@ -173,11 +182,7 @@ class Viewer:
         self._com.set_data([p[TORSO_COM, 0]], [p[TORSO_COM, 1]])
         touching = [tip for tip, s in ((TIP_L, d.touch[k, 0]), (TIP_R, d.touch[k, 1])) if s >= 0.5]
         self._contact.set_data(p[touching, 0], p[touching, 1])
-        xc = float(p[HIP, 0])
-        yc = _ground_height(self._ground, xc)
-        half = 0.5 * self.view_width
-        self.ax_anim.set_xlim(xc - half, xc + half)
-        self.ax_anim.set_ylim(yc - 0.25, yc + 1.95)
+        recentred = self._follow(float(p[HIP, 0]))
         t = float(d.t[k])
         self._label.set_text(f"t = {t:.2f} s   x0 = {d.state[k, 0]:.2f} m")
         for c in self._cursors:
@@ -189,7 +194,45 @@ class Viewer:
                 self.slider.set_val(float(d.t[k]))
             finally:
                 self._syncing = False
-        self.figure.canvas.draw_idle()
+        if recentred or self._background is None:
+            self.figure.canvas.draw_idle()
+        else:
+            self._blit()
+
+    def _follow(self, x: float) -> bool:
+        """Camera: re-centre on ``x`` (the hip) once it leaves the middle of the view, so that
+        most frames only redraw the moving artists. True where the view moved."""
+        half = 0.5 * self.view_width
+        if self._camera is not None and abs(x - self._camera) <= 0.3 * self.view_width:
+            return False
+        self._camera = x
+        y = _ground_height(self._ground, x)
+        self.ax_anim.set_xlim(x - half, x + half)
+        self.ax_anim.set_ylim(y - 0.25, y + 1.95)
+        return True
+
+    # Blitting: a full draw stores the still background; a frame restores it and draws only
+    # the animated artists on it (a full draw of the figure takes a tenth of a second).
+    def _on_draw(self, event: Any) -> None:
+        # after every full draw (a window's, or savefig's in any format): the animated artists
+        # on top, and for the window the background to blit on
+        canvas = self.figure.canvas
+        if event.canvas is canvas and getattr(canvas, "supports_blit", False):
+            self._background = (canvas.copy_from_bbox(self.figure.bbox), self.figure.bbox.bounds)
+        for a in self._animated:
+            a.draw(event.renderer)
+
+    def _blit(self) -> None:
+        canvas = self.figure.canvas
+        background, bounds = self._background
+        if bounds != self.figure.bbox.bounds:  # resized, or a savefig at another dpi
+            self._background = None
+            canvas.draw_idle()
+            return
+        canvas.restore_region(background)
+        for a in self._animated:
+            self.figure.draw_artist(a)
+        canvas.blit(self.figure.bbox)
 
     # -- state ----------------------------------------------------------------------------
     @property
