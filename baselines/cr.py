@@ -113,19 +113,17 @@ class DataProp:
     outputvariance: np.ndarray
 
 
-def _as_array(where: str, value: Any, shape: tuple[int, ...] | None = None,
-              ndim: int | None = None) -> np.ndarray:
+def _as_array(where: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` as a float64 array of ``shape``; a vector may come as a row or a column
+    (Matlab stores both). ``ValueError`` naming ``where`` otherwise."""
     try:
         a = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise ValueError(f"{where} must be numeric, got {type(value).__name__}") from None
-    if shape is not None:
-        if a.size == int(np.prod(shape)) and a.squeeze().ndim <= 1 and len(shape) == 1:
-            a = a.reshape(shape)  # row or column vectors, as Matlab stores them
-        if a.shape != shape:
-            raise ValueError(f"{where} must have shape {shape}, got {a.shape}")
-    if ndim is not None and a.ndim != ndim:
-        raise ValueError(f"{where} must be {ndim}-D, got shape {a.shape}")
+    if len(shape) == 1 and a.size == shape[0] and a.squeeze().ndim <= 1:
+        a = a.reshape(shape)
+    if a.shape != shape:
+        raise ValueError(f"{where} must have shape {shape}, got {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{where} must be finite (no NaN or inf)")
     return a
@@ -146,19 +144,26 @@ def as_local_model(m: LocalModel | Mapping[str, Any], where: str = "model") -> L
     fields of Table 3.2; raise ``ValueError`` saying which field is wrong."""
     cu0 = _as_array(f"{where}.Cu0", _get(m, "Cu0", where), (INPUT_SIZE,))
     cy0 = _as_array(f"{where}.Cy0", _get(m, "Cy0", where), (OUTPUT_SIZE,))
-    pxx = np.array(_get(m, "Pxx0", where), dtype=np.float64)
-    n = int(pxx.shape[0]) if pxx.ndim == 2 else (int(pxx.size) if pxx.size <= 1 else -1)
-    if n < 0:
+    try:
+        pxx = np.array(_get(m, "Pxx0", where), dtype=np.float64)
+        rxu = np.array(_get(m, "Rxu0", where), dtype=np.float64)
+        ryz = np.array(_get(m, "Ryz0", where), dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: Pxx0, Rxu0 and Ryz0 must be numeric matrices") from None
+    if pxx.size <= 1:  # a 1 x 1 or empty matrix may lose its shape in a file
+        pxx = pxx.reshape(pxx.size, pxx.size)
+    if pxx.ndim != 2 or pxx.shape[0] != pxx.shape[1]:
         raise ValueError(f"{where}.Pxx0 must be a square (n, n) matrix, got shape {pxx.shape}")
-    pxx = _as_array(f"{where}.Pxx0", pxx.reshape(n, n) if pxx.size == n * n else pxx, (n, n))
-    rxu_raw = np.array(_get(m, "Rxu0", where), dtype=np.float64)
-    ryz_raw = np.array(_get(m, "Ryz0", where), dtype=np.float64)
-    if n == 0:  # empty matrices lose their shape in some files
-        rxu_raw, ryz_raw = rxu_raw.reshape(0, INPUT_SIZE), ryz_raw.reshape(OUTPUT_SIZE, 0)
-    rxu = _as_array(f"{where}.Rxu0", rxu_raw, (n, INPUT_SIZE))
-    ryz = _as_array(f"{where}.Ryz0", ryz_raw, (OUTPUT_SIZE, n))
-    if np.any(np.linalg.eigvalsh(0.5 * (pxx + pxx.T)) < 0) if n else False:
-        raise ValueError(f"{where}.Pxx0 must be positive semi-definite (an inverse covariance)")
+    n = pxx.shape[0]
+    if n == 0:
+        rxu, ryz = rxu.reshape(0, INPUT_SIZE), ryz.reshape(OUTPUT_SIZE, 0)
+    pxx = _as_array(f"{where}.Pxx0", pxx, (n, n))
+    rxu = _as_array(f"{where}.Rxu0", rxu, (n, INPUT_SIZE))
+    ryz = _as_array(f"{where}.Ryz0", ryz, (OUTPUT_SIZE, n))
+    if n:
+        ev = np.linalg.eigvalsh(0.5 * (pxx + pxx.T))
+        if ev.min() < -1e-12 * np.abs(ev).max():
+            raise ValueError(f"{where}.Pxx0 must be positive semi-definite (an inverse covariance)")
     return LocalModel(cu0, cy0, pxx, rxu, ryz)
 
 
