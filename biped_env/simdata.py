@@ -366,6 +366,9 @@ def _load_mat(path: Path) -> SimulationData:
     import scipy.io
     try:
         contents = scipy.io.loadmat(path, simplify_cells=True)
+    except NotImplementedError as exc:  # Matlab's -v7.3 files are HDF5
+        raise _bad(path, f"cannot read this .mat format ({exc}); save it in Matlab with "
+                         f"save(..., '-v7')") from None
     except Exception as exc:  # scipy raises many kinds on damaged files
         raise _bad(path, f"not a readable .mat file (truncated or corrupted?): "
                          f"{type(exc).__name__}: {exc}") from None
@@ -501,7 +504,7 @@ def simulate(policy: Policy, seconds: float, *, seed: int | None = None, progres
             for k in range(n_steps):
                 action, moments, rnn_state = _moments_of(policy, obs, rnn_state, k == 0, max_torque)
                 controls.append(moments)
-                obs, _, terminated, _, info = env.step(action.astype(np.float32))
+                obs, _, terminated, _, info = env.step(action)  # float64: exactly what is recorded
                 if bar is not None:
                     bar.update(1)
                 if info["diverged"]:

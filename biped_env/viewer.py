@@ -162,7 +162,7 @@ class Viewer:
         self.buttons["play"].on_clicked(lambda _e: self.play())
         self.buttons["pause"].on_clicked(lambda _e: self.pause())
         self.buttons["stop"].on_clicked(lambda _e: self.stop())
-        self.buttons["save"].on_clicked(lambda _e: self.save_state())
+        self.buttons["save"].on_clicked(lambda _e: self._on_save())
         self.ax_slow = fig.add_axes((0.8, 0.02, 0.09, 0.13))
         self.ax_slow.set_title("Slow motion", fontsize=9)
         self.slow_selector = RadioButtons(self.ax_slow, tuple(SLOW_MOTION), active=0)
@@ -339,6 +339,13 @@ class Viewer:
         self.status.set_text(f"state at t = {self.time:.2f} s saved to {target}")
         self.figure.canvas.draw_idle()
         return target
+
+    def _on_save(self) -> None:
+        try:
+            self.save_state()
+        except (ValueError, OSError) as exc:  # shown in the window, not as a traceback
+            self.status.set_text(f"state not saved: {exc}")
+            self.figure.canvas.draw_idle()
 
     def show(self) -> None:
         """Open the window (blocks until it is closed)."""

@@ -88,8 +88,9 @@ def standing_run() -> SimulationData:
 
 @pytest.fixture(scope="module")
 def falling_run() -> SimulationData:
-    """0.6 s of zero moments from the report's moving initial state: tips slide and lift."""
-    return simulate(Constant(), 0.6, terminate_when_unhealthy=False)
+    """0.6 s of small constant moments from the report's moving initial state: tips slide and
+    lift. The action is float64 with more digits than float32 holds."""
+    return simulate(Constant([0.1, -0.123456789012, 0.05, 0.0]), 0.6, terminate_when_unhealthy=False)
 
 
 # -- simulate -------------------------------------------------------------------------------------

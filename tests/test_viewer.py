@@ -182,3 +182,16 @@ def test_snapshot_shows_the_biped(viewer, tmp_path):
     a = np.asarray(Image.open(tmp_path / "a.png"))
     b = np.asarray(Image.open(tmp_path / "b.png"))
     assert a.shape == b.shape and np.count_nonzero(np.any(a != b, axis=-1)) > 200
+
+
+def test_save_state_without_contact_memory_reports_in_the_window(run, tmp_path):
+    import dataclasses
+    blind = dataclasses.replace(run, gcstate=np.full_like(run.gcstate, np.nan))  # as a report .mat
+    v = Viewer(blind, state_out=str(tmp_path / "s.toml"))
+    try:
+        v.figure.canvas.draw()
+        click(v.figure, v.buttons["save"].ax)
+        assert "state not saved" in v.status.get_text() and "gcstate" in v.status.get_text()
+        assert not (tmp_path / "s.toml").exists() and v.currentstate is None
+    finally:
+        plt.close(v.figure)
