@@ -1,0 +1,15 @@
+"""Training with stable-baselines3 (:mod:`training.train`) and the comparison of learned gaits
+with the reference policies (:mod:`training.compare`). See training/README.md.
+
+``training.load_policy(path)`` loads a trained model with its config and VecNormalize
+statistics into an object with SB3's ``predict``; torch and SB3 are imported on first use.
+"""
+
+_LAZY = {"load_policy": "train", "LearnedPolicy": "train"}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
