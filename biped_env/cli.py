@@ -352,7 +352,7 @@ def cmd_teach(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - wall
     info = {"data": str(args.data), "samples": len(data), "Nop": args.Nop, "n": args.n,
             "epochs": args.epochs, "starti": args.starti, "stopi": stopi, "seed": args.seed,
-            "command": "biped-sim " + " ".join(sys.argv[1:]) if sys.argv[1:] else "biped-sim teach"}
+            "command": "biped-sim " + " ".join(args.argv)}
     try:
         save_model(args.out, model, dataprop, info=info)
     except ValueError as exc:
@@ -530,7 +530,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``biped-sim``; returns the exit status (2 for a usage or input error)."""
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
+    args.argv = argv
     try:
         return int(args.func(args) or 0)
     except CommandError as exc:

@@ -255,11 +255,24 @@ class SimulationData:
 
 
 # -- file layouts ---------------------------------------------------------------------------
+def _meta_json(meta: Mapping[str, Any]) -> str:
+    def plain(o: Any) -> Any:
+        if isinstance(o, np.generic):
+            return o.item()
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+        raise TypeError(f"{type(o).__name__} is not JSON-serializable")
+    try:
+        return json.dumps(dict(meta), default=plain)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"meta must hold JSON-serializable values: {exc}") from None
+
+
 def _to_npz_arrays(d: SimulationData) -> dict[str, np.ndarray]:
     out = {"format_version": np.array(FORMAT_VERSION),
            "state": d.state, "controls": d.controls, "gcstate": d.gcstate, "t": d.t,
            "tip_forces": d.tip_forces, "st": np.array(d.st), "g": np.array(d.g),
-           "sim_dt": np.array(d.sim_dt), "meta": np.array(json.dumps(d.meta))}
+           "sim_dt": np.array(d.sim_dt), "meta": np.array(_meta_json(d.meta))}
     for k in _ROBOT:
         out[f"robot.{k}"] = d.robot[k]
     out["groundp.ground"] = d.groundp["ground"]
@@ -276,7 +289,7 @@ def _to_mat_struct(d: SimulationData) -> dict[str, Any]:
             "groundp": dict(d.groundp),
             "gcstate": d.gcstate, "t": d.t.reshape(-1, 1), "tip_forces": d.tip_forces,
             "knees": dict(d.knees), "g": d.g, "sim_dt": d.sim_dt,
-            "meta": json.dumps(d.meta), "format_version": float(FORMAT_VERSION)}
+            "meta": _meta_json(d.meta), "format_version": float(FORMAT_VERSION)}
 
 
 def _bad(path: Path, what: str) -> ValueError:
@@ -474,6 +487,10 @@ def simulate(policy: Policy, seconds: float, *, seed: int | None = None, progres
     if not callable(getattr(policy, "predict", None)):
         raise ValueError(f"policy must have a predict(observation, state, episode_start, deterministic) "
                          f"method, got {type(policy).__name__}")
+    if seed is not None:
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed must be a non-negative whole number or None, got {seed!r}")
+        seed = int(seed)
     ini, t0 = _split_initstate(env_kwargs.pop("initstate", None))
     env = FiveLinkBipedEnv(initstate=ini, **env_kwargs)
     try:

@@ -429,3 +429,12 @@ def test_open_loop_checks_its_arguments():
         open_loop(np.zeros((2, 4)), max_torque=3.0)
     d = open_loop(np.zeros((3, 4)))
     assert len(d) == 4 and d.t[0] == 0.0
+
+
+def test_meta_is_stored_as_json(tmp_path):
+    d = simulate(Constant(), 0.0, seed=np.int64(4))
+    assert load(d.save(tmp_path / "a.npz")).meta["seed"] == 4
+    d.meta["bad"] = object()
+    with pytest.raises(ValueError, match="JSON-serializable"):
+        d.save(tmp_path / "b.npz")
+    assert not (tmp_path / "b.npz").exists()
