@@ -438,3 +438,9 @@ def test_meta_is_stored_as_json(tmp_path):
     with pytest.raises(ValueError, match="JSON-serializable"):
         d.save(tmp_path / "b.npz")
     assert not (tmp_path / "b.npz").exists()
+
+
+def test_package_exports_the_tool():
+    import biped_env.simdata as simdata
+    assert biped_env.simulate is simdata.simulate and biped_env.load is simdata.load
+    assert biped_env.SimulationData is simdata.SimulationData
