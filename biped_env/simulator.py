@@ -2,7 +2,9 @@
 
 :class:`SimState` is the full state the robot needs to resume (the report's Save state with
 the contact memory). :class:`Simulator` advances it by one sample time ``st`` with the
-moments held, through a backend: ``"reference"`` (plain numpy, :mod:`biped_env.integrator`).
+moments held, through a backend: ``"reference"`` (plain numpy, :mod:`biped_env.integrator`)
+or ``"compiled"`` (the same algorithm compiled with numba, :mod:`biped_env._kernel`, equal to
+the reference to rounding: 1e-12 per step).
 """
 
 from __future__ import annotations
@@ -12,13 +14,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from . import integrator
+from . import _shared, integrator
+from ._shared import DIVERGED_POSITION, DIVERGED_SPEED  # noqa: F401  (one definition)
 from .params import BipedParams
-
-#: Above these the state is called diverged (m/s or rad/s; m or rad): far past anything a
-#: fall reaches, well before overflow.
-DIVERGED_SPEED = 1.0e4
-DIVERGED_POSITION = 1.0e4
 
 
 @dataclass(frozen=True)
@@ -60,18 +58,18 @@ class SimState:
 
 
 def is_diverged(q: np.ndarray, qd: np.ndarray) -> bool:
-    """True for a non-finite state, or one past the divergence bounds."""
-    return not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))
-                and np.max(np.abs(qd)) < DIVERGED_SPEED and np.max(np.abs(q)) < DIVERGED_POSITION)
+    """True for a non-finite state, or one past the divergence bounds (q, qd of shape (7,))."""
+    return _shared.is_diverged(np.asarray(q, dtype=np.float64), np.asarray(qd, dtype=np.float64))
 
 
 class Simulator:
     """Advance a :class:`SimState` by ``st`` with moments held, and read the sensors.
 
-    ``backend``: ``"reference"``, the plain-numpy integrator.
+    ``backend``: ``"reference"``, the plain-numpy integrator, or ``"compiled"``, the same
+    algorithm as one numba call per step (compiled on first use and cached on disk).
     """
 
-    BACKENDS = ("reference",)
+    BACKENDS = ("reference", "compiled")
 
     def __init__(self, params: BipedParams, backend: str = "reference"):
         if backend not in self.BACKENDS:
@@ -79,16 +77,49 @@ class Simulator:
         self.params = params
         self.backend = backend
         self._model = integrator.Model(params)
+        if backend == "compiled":
+            from . import _kernel  # numba is imported only for this backend
+            self._kernel = _kernel
+            self._p = np.array(params.constants(), dtype=np.float64)
+            self._cfg = _kernel.make_cfg(params)
+            self._ground = _kernel.make_ground(params)
+            self._sensor_out = np.empty(6)
+
+    @property
+    def kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(p, cfg, ground)``, the parameter arrays of the compiled kernel
+        (:mod:`biped_env._kernel`); the compiled backend only."""
+        if self.backend != "compiled":
+            raise ValueError("kernel_args: only the 'compiled' backend has them")
+        return self._p, self._cfg, self._ground
+
+    @staticmethod
+    def _moments(moments: np.ndarray) -> np.ndarray:
+        m = np.ascontiguousarray(moments, dtype=np.float64)
+        if m.shape != (4,):
+            raise ValueError(f"moments must have shape (4,), got {m.shape}")
+        return m
 
     def step(self, state: SimState, moments: np.ndarray) -> SimState:
-        """The state after ``st`` with ``moments`` (4,) (N m) held."""
+        """The state after ``st`` with ``moments`` (4,) = [ML1, MR1, ML2, MR2] (N m) held."""
+        m = self._moments(moments)
+        if self.backend == "compiled":
+            x = np.concatenate((state.coordinates, state.speeds, state.gcstate))
+            self._kernel.step(x, m, self._p, self._cfg, self._ground)
+            return SimState(x[0:7], x[7:14], x[14:18], state.t + self.params.st)
         q, qd, gc = integrator.step(self._model, state.coordinates, state.speeds,
-                                    state.gcstate, np.asarray(moments, dtype=np.float64))
+                                    state.gcstate, m)
         return SimState(q, qd, gc, state.t + self.params.st)
 
     def sensors(self, state: SimState) -> tuple[np.ndarray, np.ndarray]:
         """Touch sensors [s_L, s_R] and tip forces [FLx, FLy, FRx, FRy] (N) at ``state``."""
+        if self.backend == "compiled":
+            x = np.concatenate((state.coordinates, state.speeds, state.gcstate))
+            out = self._sensor_out
+            self._kernel.sensors(x, self._p, self._cfg, self._ground, out)
+            return out[0:2].copy(), out[2:6].copy()
         return integrator.sensors(self._model, state.coordinates, state.speeds, state.gcstate)
 
     def ground_height(self, x: float) -> float:
+        """Height of the ground (m) at world x (m)."""
         return self._model.geom.height_at(x)

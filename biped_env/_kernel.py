@@ -1,0 +1,789 @@
+"""The compiled simulator step: the reference integrator's algorithm in numba, one call per ``st``.
+
+The algorithm is that of :mod:`biped_env.integrator`, step for step: per substep of
+``sim_dt`` the penalty branches (knee limiter off / below / above, tip off the ground, in
+contact, normal force on, sticking or sliding) are decided at the start and frozen; the
+substep is classical RK4 where no penalty force is active and the Rosenbrock-W method ROS2
+with the penalty Jacobian otherwise; a substep across which a branch switches is redone as
+two halves, down to ``REFINE_DEPTH`` levels; the contact memory is advanced at each
+accepted substep's end. The contact and knee laws are those of :mod:`biped_env.contact` and
+:mod:`biped_env.knees`. What differs is only how it is computed:
+
+- the generated A(q), b(q, qd, M, F) and tip kinematics are inlined into one function per
+  evaluation, so that the sines and cosines of the shared angles are computed once;
+- qdd = A^-1 b by a Cholesky factorization that starts from the constant x0, y0 rows
+  (A[0, 0] = A[1, 1] = total mass, A[0, 1] = 0); the Rosenbrock matrix W by an LU
+  factorization with partial pivoting, factored once per substep; ROS2's first stage uses
+  A0 qdd = b directly instead of solving and multiplying back;
+- the ground segment of a tip is searched from the previous one, by bisection only when it
+  moved further than one segment;
+- everything runs in place on preallocated work arrays.
+
+Stale caches: numba's on-disk cache checks only the file of the cached function, not those
+of the functions it calls. The cached entry points here are therefore built as closures over
+:data:`SOURCE_HASH`, a hash of every source compiled into them (this file,
+``_generated.py``, ``_shared.py``); numba keys a closure's cache entry on its cell contents,
+so any edit to any of those files compiles afresh. Only the entry points are cached.
+
+Data layout (float64 unless said otherwise):
+
+- ``x`` (18,): the state ``[q (7), qd (7), gcstate (4)]``; for N envs ``X`` (N, 18).
+- ``p`` (10,): the generated code's constants ``[l0, l1, l2, r0, r1, r2, m0, m1, m2, g]``.
+- ``cfg`` (:data:`NCFG`,): knee and ground parameters, ``sim_dt``, the substep count, the
+  refinement depth and the ROS2 tableau, at the ``CFG_*`` indices; see :func:`make_cfg`.
+- ``ground``: the (5, N) ground table of :func:`biped_env._shared.ground_table`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from pathlib import Path
+
+import numpy as np
+from numba import njit as _numba_njit, prange
+from numba.extending import intrinsic, register_jitable
+from numba.np.arrayobj import make_array, populate_array
+
+from . import _generated as gen
+from . import _shared
+from . import integrator
+from .contact import GroundGeometry
+from .params import BipedParams
+
+
+def njit(*args, **kwargs):
+    """numba.njit with numpy's error model: a zero pivot gives inf or NaN (the env then
+    reports a diverged step) instead of raising inside the kernel."""
+    kwargs.setdefault("error_model", "numpy")
+    return _numba_njit(*args, **kwargs)
+
+
+@intrinsic
+def _unmanaged(typingctx, arr):
+    """A view of ``arr`` without a memory-info pointer: numba does not reference-count it.
+
+    numba increments and decrements (atomically) the reference count of every array argument
+    of every call it cannot prune; in the substep loop that cost as much as the physics. The
+    caller must keep ``arr`` alive while the view is used (here: the kernel's arguments and
+    work arrays, held by the calling frame)."""
+    def codegen(context, builder, signature, args):
+        src = make_array(signature.args[0])(context, builder, value=args[0])
+        dst = make_array(signature.return_type)(context, builder)
+        populate_array(dst, data=src.data, shape=src.shape, strides=src.strides,
+                       itemsize=src.itemsize, meminfo=None)
+        return dst._getvalue()
+    return arr(arr), codegen
+
+
+# -- parameters ---------------------------------------------------------------------------
+(CFG_KK, CFG_BK, CFG_KMIN, CFG_KMAX, CFG_KY, CFG_BY, CFG_KX, CFG_BX, CFG_MUS, CFG_MUK,
+ CFG_SIM_DT, CFG_SUBSTEPS, CFG_DEPTH, CFG_GAMMA, CFG_A21, CFG_C21, CFG_M1, CFG_M2) = range(18)
+NCFG = 18
+
+#: Env-level settings of :func:`env_step` (``envcfg``).
+(ENV_MAX_TORQUE, ENV_FORWARD_W, ENV_CTRL_W, ENV_HEALTHY_REWARD, ENV_TERMINATE, ENV_Z_LOW,
+ ENV_Z_HIGH, ENV_ANGLE_LOW, ENV_ANGLE_HIGH, ENV_EXCLUDE_X0, ENV_ST) = range(11)
+NENV = 11
+
+#: Layout of :func:`env_step`'s result row (``res``, float64): reward and its terms, the
+#: torso's mean x speed, flags (0 or 1), touch sensors and tip forces.
+(RES_REWARD, RES_FORWARD, RES_CTRL, RES_SURVIVE, RES_X_VELOCITY, RES_HEALTHY, RES_DIVERGED,
+ RES_TERMINATED, RES_SL, RES_SR, RES_FLX, RES_FLY, RES_FRX, RES_FRY) = range(14)
+NRES = 14
+
+
+def make_cfg(params: BipedParams) -> np.ndarray:
+    """The ``cfg`` vector of a parameter set (the ROS2 tableau and the refinement depth are
+    read from :mod:`biped_env.integrator`, their one definition)."""
+    kn, gp, ros2 = params.knees, params.groundp, integrator.ROS2
+    cfg = np.zeros(NCFG)
+    cfg[CFG_KK:CFG_KMAX + 1] = kn.kk, kn.bk, kn.min, kn.max
+    cfg[CFG_KY:CFG_MUK + 1] = gp.ky, gp.by, gp.kx, gp.bx, gp.mus, gp.muk
+    cfg[CFG_SIM_DT], cfg[CFG_SUBSTEPS] = params.sim_dt, params.substeps
+    cfg[CFG_DEPTH] = integrator.REFINE_DEPTH
+    cfg[CFG_GAMMA], cfg[CFG_A21], cfg[CFG_C21] = ros2.gamma, ros2.a[1][0], ros2.c[1][0]
+    cfg[CFG_M1], cfg[CFG_M2] = ros2.m
+    return cfg
+
+
+def make_ground(params: BipedParams) -> np.ndarray:
+    """The (5, N) ground table of a parameter set."""
+    geom = GroundGeometry.from_ground(params.groundp.ground)
+    return _shared.ground_table(geom.x, geom.y, geom.s, geom.tx, geom.ty)
+
+
+for _fn in _shared.JITABLE:
+    register_jitable(_fn)
+
+# -- generated functions, compiled; inlined where an evaluation shares their trig ----------
+_mass_matrix = njit(inline="always")(gen.mass_matrix)
+_rhs = njit(inline="always")(gen.rhs)
+_tip_positions = njit(inline="always")(gen.tip_positions)
+_tip_jacobian = njit(inline="always")(gen.tip_jacobian)
+_link_points = njit(gen.link_points)
+
+
+@njit
+def _as_tuple7(v):
+    return (v[0], v[1], v[2], v[3], v[4], v[5], v[6])
+
+
+@njit
+def _as_tuple10(v):
+    return (v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9])
+
+
+# -- ground contact and knee limiter (biped_env.contact, biped_env.knees) -----------------
+@njit
+def _arc_length_at(ground, xw, hint):
+    k = _shared.ground_segment(ground, 0, xw, hint)
+    return ground[2, k] + (xw - ground[0, k]) / ground[3, k]
+
+
+@njit
+def _x_at_arc_length(ground, s, hint):
+    k = _shared.ground_segment(ground, 2, s, hint)
+    return ground[0, k] + (s - ground[2, k]) * ground[3, k]
+
+
+@njit
+def _leg_contact(ground, cfg, px, py, vx, vy, anchor, sliding, decide, m_touch, m_normal,
+                 m_sign, memory, hint):
+    """One tip's force, as :func:`biped_env.contact.leg_contact`.
+
+    ``decide``: decide the branch here, else use ``(m_touch, m_normal, m_sign)``;
+    ``memory``: also compute the contact memory the tip carries on from this state.
+    Returns ``(fx, fy, touch, normal_on, sign, new_anchor, new_sliding, k)``.
+    """
+    k = _shared.ground_segment(ground, 0, px, hint)
+    tx = ground[3, k]
+    ty = ground[4, k]
+    relx = px - ground[0, k]
+    rely = py - ground[1, k]
+    xp = tx * relx + ty * rely
+    yp = -ty * relx + tx * rely
+    xpd = tx * vx + ty * vy
+    ypd = -ty * vx + tx * vy
+    s_tip = ground[2, k] + xp
+    if decide:
+        touch = 1.0 if yp < 0.0 else 0.0
+    else:
+        touch = m_touch
+    if touch == 0.0:
+        new_anchor = _x_at_arc_length(ground, s_tip, k) if memory else anchor
+        return 0.0, 0.0, 0.0, 0.0, 0.0, new_anchor, 1.0, k
+    fn = -cfg[CFG_KY] * yp - cfg[CFG_BY] * ypd
+    if decide:
+        normal_on = 1.0 if fn > 0.0 else 0.0
+    else:
+        normal_on = m_normal
+    if normal_on == 0.0:
+        fn = 0.0
+    reset = sliding != 0.0
+    d = 0.0 if reset else s_tip - _arc_length_at(ground, anchor, k)
+    ft = -cfg[CFG_KX] * d - cfg[CFG_BX] * xpd
+    if decide:
+        if abs(ft) > cfg[CFG_MUS] * fn:
+            sign = 1.0 if ft > 0 else -1.0
+        else:
+            sign = 0.0
+    else:
+        sign = m_sign
+    new_anchor = anchor
+    if sign != 0.0:
+        ft = sign * cfg[CFG_MUK] * fn
+        if memory:
+            new_anchor = _x_at_arc_length(ground, s_tip, k)
+        new_sliding = 1.0
+    else:
+        if memory and reset:
+            new_anchor = _x_at_arc_length(ground, s_tip, k)
+        new_sliding = 0.0
+    fx = ft * tx + fn * -ty
+    fy = ft * ty + fn * tx
+    return fx, fy, 1.0, normal_on, sign, new_anchor, new_sliding, k
+
+
+@njit
+def _knee(cfg, gamma, gammadot, decide, m_side):
+    """One knee's limiter moment and branch, as :func:`biped_env.knees.knee_moments`."""
+    kk, bk, kmin, kmax = cfg[CFG_KK], cfg[CFG_BK], cfg[CFG_KMIN], cfg[CFG_KMAX]
+    if decide:
+        side = 0
+        if gamma < kmin:
+            if kk * (kmin - gamma) - bk * gammadot > 0.0:
+                side = -1
+        elif gamma > kmax:
+            if kk * (kmax - gamma) - bk * gammadot < 0.0:
+                side = 1
+    else:
+        side = m_side
+    if side == 0:
+        return 0.0, 0
+    limit = kmin if side < 0 else kmax
+    return kk * (limit - gamma) - bk * gammadot, side
+
+
+# Branches of a state: modes[0:2] knees (-1, 0, 1), then per leg (touch, normal_on, sign).
+NMODES = 8
+
+
+@njit
+def _penalties(q, qd, tv, gc, ground, cfg, decide, modes, force, knee, newgc, segt, hints):
+    """Knee moments (2,) and tip forces (4,) at a state whose tip positions and velocities are
+    ``tv`` (8,) = [xL, yL, xR, yR, vxL, vyL, vxR, vyR]; decide the branches into ``modes``
+    or use them; with ``newgc`` (not None) also the contact memory carried on; ``segt`` (4,)
+    receives each tip's segment tangent."""
+    for i in range(2):
+        m, side = _knee(cfg, q[5 + i], qd[5 + i], decide, modes[i])
+        knee[i] = m
+        modes[i] = side
+    for leg in range(2):
+        j = 2 + 3 * leg
+        fx, fy, touch, normal_on, sign, anchor, sliding, k = _leg_contact(
+            ground, cfg, tv[2 * leg], tv[2 * leg + 1], tv[4 + 2 * leg], tv[5 + 2 * leg],
+            gc[2 * leg], gc[2 * leg + 1], decide, float(modes[j]), float(modes[j + 1]),
+            float(modes[j + 2]), newgc is not None, hints[leg])
+        hints[leg] = k
+        force[2 * leg] = fx
+        force[2 * leg + 1] = fy
+        modes[j], modes[j + 1], modes[j + 2] = int(touch), int(normal_on), int(sign)
+        segt[2 * leg] = ground[3, k]
+        segt[2 * leg + 1] = ground[4, k]
+        if newgc is not None:
+            newgc[2 * leg] = anchor
+            newgc[2 * leg + 1] = sliding
+
+
+@njit
+def _penalty_jacobians(modes, J, segt, gc, cfg, K, D):
+    """K = d(penalty forces)/dq, D = d/dqd (7, 7) of the branches ``modes`` (the active
+    branches' derivatives, without the change of the tip Jacobian, as the reference)."""
+    for i in range(7):
+        for j in range(7):
+            K[i, j] = 0.0
+            D[i, j] = 0.0
+    for i in range(2):
+        if modes[i] != 0:
+            K[5 + i, 5 + i] = -cfg[CFG_KK]
+            D[5 + i, 5 + i] = -cfg[CFG_BK]
+    dp = np.empty((2, 2))
+    dv = np.empty((2, 2))
+    for leg in range(2):
+        j = 2 + 3 * leg
+        if modes[j] == 0:
+            continue
+        tx, ty = segt[2 * leg], segt[2 * leg + 1]
+        nx, ny = -ty, tx
+        if modes[j + 1] != 0:
+            dfn_p = (-cfg[CFG_KY] * nx, -cfg[CFG_KY] * ny)
+            dfn_v = (-cfg[CFG_BY] * nx, -cfg[CFG_BY] * ny)
+        else:
+            dfn_p = (0.0, 0.0)
+            dfn_v = (0.0, 0.0)
+        sign = float(modes[j + 2])
+        if sign != 0.0:
+            c = sign * cfg[CFG_MUK]
+            dft_p = (c * dfn_p[0], c * dfn_p[1])
+            dft_v = (c * dfn_v[0], c * dfn_v[1])
+        else:
+            if gc[2 * leg + 1] != 0.0:
+                dft_p = (0.0, 0.0)
+            else:
+                dft_p = (-cfg[CFG_KX] * tx, -cfg[CFG_KX] * ty)
+            dft_v = (-cfg[CFG_BX] * tx, -cfg[CFG_BX] * ty)
+        for a in range(2):
+            ta = tx if a == 0 else ty
+            na = nx if a == 0 else ny
+            for b in range(2):
+                dp[a, b] = ta * dft_p[b] + na * dfn_p[b]
+                dv[a, b] = ta * dft_v[b] + na * dfn_v[b]
+        r = 2 * leg
+        # K += Jl^T dp Jl, Jl = J[r:r+2] (2, 7)
+        for c in range(7):
+            g0 = dp[0, 0] * J[r, c] + dp[0, 1] * J[r + 1, c]
+            g1 = dp[1, 0] * J[r, c] + dp[1, 1] * J[r + 1, c]
+            h0 = dv[0, 0] * J[r, c] + dv[0, 1] * J[r + 1, c]
+            h1 = dv[1, 0] * J[r, c] + dv[1, 1] * J[r + 1, c]
+            for i in range(7):
+                K[i, c] += J[r, i] * g0 + J[r + 1, i] * g1
+                D[i, c] += J[r, i] * h0 + J[r + 1, i] * h1
+
+
+# -- evaluations -------------------------------------------------------------------------
+@njit
+def _tips(q, qd, pt, J, tv):
+    """Tip positions and velocities ``tv`` (8,) = [xL, yL, xR, yR, vxL, vyL, vxR, vyR] and
+    the tip Jacobian ``J`` (4, 7) at (q, qd)."""
+    qt = _as_tuple7(q)
+    _tip_positions(qt, pt, tv)
+    _tip_jacobian(qt, pt, J)
+    for r in range(4):
+        s = 0.0
+        for c in range(7):
+            s += J[r, c] * qd[c]
+        tv[4 + r] = s
+
+
+@njit
+def _row_tuple7(V, r):
+    return (V[r, 0], V[r, 1], V[r, 2], V[r, 3], V[r, 4], V[r, 5], V[r, 6])
+
+
+@njit
+def _evaluate(V, iq, iqd, moments, modes, gc, ground, cfg, pt, A, b, J, tv, f, hints):
+    """A(q) and b(q, qd, M, F) with the penalty branches ``modes`` frozen (the knee moments
+    added to M, the tip forces F), as ``integrator.acceleration`` before its solve; q, qd
+    are the rows ``iq``, ``iqd`` of ``V``.
+
+    The one place where the generated functions are inlined: their sines and cosines of the
+    same angles are computed once. ``J``, ``tv`` and ``f`` (4,) are work arrays.
+    """
+    qt = _row_tuple7(V, iq)
+    qdt = _row_tuple7(V, iqd)
+    if modes[2] != 0 or modes[5] != 0:
+        _tip_positions(qt, pt, tv)
+        _tip_jacobian(qt, pt, J)
+        for r in range(4):
+            s = 0.0
+            for c in range(7):
+                s += J[r, c] * qdt[c]
+            tv[4 + r] = s
+    knee_l, side = _knee(cfg, qt[5], qdt[5], False, modes[0])
+    knee_r, side = _knee(cfg, qt[6], qdt[6], False, modes[1])
+    for leg in range(2):
+        j = 2 + 3 * leg
+        fx, fy = 0.0, 0.0
+        if modes[j] != 0:
+            fx, fy, _t, _n, _s, _a, _sl, k = _leg_contact(
+                ground, cfg, tv[2 * leg], tv[2 * leg + 1], tv[4 + 2 * leg], tv[5 + 2 * leg],
+                gc[2 * leg], gc[2 * leg + 1], False, 1.0, float(modes[j + 1]),
+                float(modes[j + 2]), False, hints[leg])
+            hints[leg] = k
+        f[2 * leg] = fx
+        f[2 * leg + 1] = fy
+    _mass_matrix(qt, pt, A)
+    _rhs(qt, qdt, (moments[0], moments[1], moments[2] + knee_l, moments[3] + knee_r),
+         (f[0], f[1], f[2], f[3]), pt, b)
+
+
+# -- linear algebra ------------------------------------------------------------------------
+# Results go into a row ``r`` of a 2-D array: slicing a row off inside the substep loop would
+# cost numba a pair of atomic reference-count updates per call.
+@njit
+def _cholesky_solve(A, b, X, r):
+    """X[r] = A^-1 b for the inertia matrix A (7, 7), factored in place (lower triangle).
+
+    Rows and columns 0, 1 (x0, y0) are m_total * I: their factor is sqrt(m_total) * I, and
+    the rest is the Cholesky factor of the Schur complement."""
+    n = 7
+    s0 = math.sqrt(A[0, 0])
+    inv0 = 1.0 / s0
+    for i in range(2, n):
+        A[i, 0] *= inv0
+        A[i, 1] *= inv0
+    for j in range(2, n):
+        d = A[j, j]
+        for k in range(j):
+            d -= A[j, k] * A[j, k]
+        d = math.sqrt(d)
+        A[j, j] = d
+        inv = 1.0 / d
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s -= A[i, k] * A[j, k]
+            A[i, j] = s * inv
+    # L y = b, then L^T x = y
+    X[r, 0] = b[0] * inv0
+    X[r, 1] = b[1] * inv0
+    for i in range(2, n):
+        s = b[i]
+        for k in range(i):
+            s -= A[i, k] * X[r, k]
+        X[r, i] = s / A[i, i]
+    for i in range(n - 1, 1, -1):
+        s = X[r, i]
+        for k in range(i + 1, n):
+            s -= A[k, i] * X[r, k]
+        X[r, i] = s / A[i, i]
+    for i in range(1, -1, -1):
+        s = X[r, i]
+        for k in range(2, n):
+            s -= A[k, i] * X[r, k]
+        X[r, i] = s * inv0
+
+
+@njit
+def _lu_factor(W, piv):
+    """LU factorization with partial pivoting of W (7, 7), in place."""
+    n = 7
+    for j in range(n):
+        p = j
+        big = abs(W[j, j])
+        for i in range(j + 1, n):
+            if abs(W[i, j]) > big:
+                big = abs(W[i, j])
+                p = i
+        piv[j] = p
+        if p != j:
+            for c in range(n):
+                t = W[j, c]
+                W[j, c] = W[p, c]
+                W[p, c] = t
+        inv = 1.0 / W[j, j]
+        for i in range(j + 1, n):
+            W[i, j] *= inv
+            l = W[i, j]
+            for c in range(j + 1, n):
+                W[i, c] -= l * W[j, c]
+
+
+@njit
+def _lu_solve(W, piv, B, rb, X, r):
+    """X[r] = W^-1 B[rb] with the factors of :func:`_lu_factor`."""
+    n = 7
+    for i in range(n):
+        X[r, i] = B[rb, i]
+    for j in range(n):
+        p = piv[j]
+        if p != j:
+            t = X[r, j]
+            X[r, j] = X[r, p]
+            X[r, p] = t
+    for i in range(1, n):
+        s = X[r, i]
+        for k in range(i):
+            s -= W[i, k] * X[r, k]
+        X[r, i] = s
+    for i in range(n - 1, -1, -1):
+        s = X[r, i]
+        for k in range(i + 1, n):
+            s -= W[i, k] * X[r, k]
+        X[r, i] = s / W[i, i]
+
+
+# -- substeps -------------------------------------------------------------------------------
+@njit
+def _substep(q, qd, gc, moments, modes, no_penalty, K, D, h, ground, cfg, pt, A, A0, W, Js,
+             KQ, KV, V, b, tvs, fs, piv, hints, yq, yv):
+    """One substep of ``h`` from (q, qd) with the branches ``modes`` frozen, into (yq, yv):
+    classical RK4 where no penalty force is active (``integrator._rk4``), else ROS2 with the
+    penalty Jacobian K, D (``integrator.substep``).
+
+    One loop over the stages, so that the evaluation is compiled once. Work arrays: A, A0, W,
+    Js (7, 7); KQ, KV (4, 7), the stage slopes (RK4) or increments u (ROS2); V (6, 7) rows
+    tmp, rv, rq, rhs, stage q, stage qd; b (7,), tvs (8,), fs (4,).
+    """
+    if no_penalty:
+        nstages = 4
+        half = 0.5 * h
+        gh = ch = a21 = 0.0
+    else:
+        nstages = 2
+        half = 0.0
+        gh = cfg[CFG_GAMMA] * h
+        ch = cfg[CFG_C21] / h
+        a21 = cfg[CFG_A21]
+    TMP, RV, RQ, RHS, SQ, SV = 0, 1, 2, 3, 4, 5
+    for st in range(nstages):
+        # the stage state
+        if st == 0:
+            for i in range(7):
+                V[SQ, i] = q[i]
+                V[SV, i] = qd[i]
+        elif no_penalty:
+            c = h if st == 3 else half
+            for i in range(7):
+                V[SQ, i] = q[i] + c * KQ[st - 1, i]
+                V[SV, i] = qd[i] + c * KV[st - 1, i]
+        else:
+            for i in range(7):
+                V[SQ, i] = q[i] + a21 * KQ[0, i]
+                V[SV, i] = qd[i] + a21 * KV[0, i]
+        _evaluate(V, SQ, SV, moments, modes, gc, ground, cfg, pt, A, b, Js, tvs, fs, hints)
+        if no_penalty:
+            for i in range(7):
+                KQ[st, i] = V[SV, i]
+            _cholesky_solve(A, b, KV, st)
+            continue
+        # ROS2: (I/(gamma h) - J) u = r reduces to W uv = gh (A0 rv + gh K rq)
+        if st == 0:
+            ghgh = gh * gh
+            for i in range(7):
+                for j in range(7):
+                    A0[i, j] = A[i, j]
+                    W[i, j] = A[i, j] - gh * D[i, j] - ghgh * K[i, j]
+            _lu_factor(W, piv)
+            for i in range(7):
+                V[RQ, i] = qd[i]
+                V[RV, i] = b[i]   # A0 @ rv with rv = A0^-1 b is b itself
+        else:
+            for i in range(7):
+                V[RQ, i] = V[SV, i] + ch * KQ[0, i]
+            _cholesky_solve(A, b, V, RHS)
+            for i in range(7):
+                V[TMP, i] = V[RHS, i] + ch * KV[0, i]
+            for i in range(7):
+                s = 0.0
+                for j in range(7):
+                    s += A0[i, j] * V[TMP, j]
+                V[RV, i] = s
+        for i in range(7):
+            s = 0.0
+            for j in range(7):
+                s += K[i, j] * V[RQ, j]
+            V[RHS, i] = gh * (V[RV, i] + gh * s)
+        _lu_solve(W, piv, V, RHS, KV, st)
+        for i in range(7):
+            KQ[st, i] = gh * (V[RQ, i] + KV[st, i])
+    if no_penalty:
+        h6 = h / 6
+        for i in range(7):
+            yq[i] = q[i] + h6 * (KQ[0, i] + 2 * KQ[1, i] + 2 * KQ[2, i] + KQ[3, i])
+            yv[i] = qd[i] + h6 * (KV[0, i] + 2 * KV[1, i] + 2 * KV[2, i] + KV[3, i])
+    else:
+        m1, m2 = cfg[CFG_M1], cfg[CFG_M2]
+        for i in range(7):
+            yq[i] = q[i] + m1 * KQ[0, i] + m2 * KQ[1, i]
+            yv[i] = qd[i] + m1 * KV[0, i] + m2 * KV[1, i]
+
+
+@njit
+def _modes_differ(a, b):
+    for i in range(NMODES):
+        if a[i] != b[i]:
+            return True
+    return False
+
+
+#: Work array sizes of one step (float64 and int64), and the deepest refinement they allow.
+MAX_DEPTH = 24
+_NWORK = 9 * 49 + 19 * 7 + 8 * 8 + 2 * MAX_DEPTH + 2
+_NIWORK = 2 * NMODES + 7 + 2 + 2 * MAX_DEPTH + 2
+
+
+@njit
+def _step(x, moments, p, cfg, ground):
+    """Advance the state ``x`` (18,) = [q, qd, gcstate] in place by ``st``, ``moments`` (4,)
+    (N m) held: ``cfg[CFG_SUBSTEPS]`` substeps of ``cfg[CFG_SIM_DT]``, each halved
+    recursively (depth ``cfg[CFG_DEPTH]``) where the branches at its ends differ, as
+    ``integrator.refined_substep`` (here with an explicit stack)."""
+    work = np.empty(_NWORK)
+    iwork = np.zeros(_NIWORK, dtype=np.int64)
+    _advance(x, moments, p, cfg, ground, work, iwork)
+
+
+@njit
+def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
+    """:func:`_step` on the work arrays ``work``, ``iwork``, which the caller keeps alive.
+
+    Every array used below is an unmanaged view (see :func:`_unmanaged`), so that passing
+    it to the stage functions costs no reference counting."""
+    x, moments = _unmanaged(x_in), _unmanaged(moments_in)
+    cfg, ground = _unmanaged(cfg_in), _unmanaged(ground_in)
+    w, iw = _unmanaged(work), _unmanaged(iwork)
+    pt = _as_tuple10(p)
+    mats = w[0:9 * 49].reshape((9, 7, 7))
+    A, A0, W, Js, K, D, J, Jy = (mats[0], mats[1], mats[2], mats[3], mats[4], mats[5],
+                                 mats[6], mats[7])
+    o = 9 * 49
+    rows = w[o:o + 19 * 7].reshape((19, 7))
+    KQ, KV, V = rows[0:4], rows[4:8], rows[8:14]
+    q, qd, yq, yv, bvec = rows[14], rows[15], rows[16], rows[17], rows[18]
+    o += 19 * 7
+    small = w[o:o + 8 * 8].reshape((8, 8))
+    tv, tvy, tvs = small[0], small[1], small[2]
+    force, knee, fs = small[3, 0:4], small[3, 4:6], small[4, 0:4]
+    segt, gc, newgc = small[4, 4:8], small[5, 0:4], small[5, 4:8]
+    f_end, s_end, k_end = small[6, 0:4], small[6, 4:8], small[7, 0:2]
+    o += 8 * 8
+    stack_h = w[o:o + 2 * MAX_DEPTH + 2]
+    imodes = iw[0:2 * NMODES].reshape((2, NMODES))
+    m_start, m_end = imodes[0], imodes[1]
+    piv = iw[2 * NMODES:2 * NMODES + 7]
+    hints = iw[2 * NMODES + 7:2 * NMODES + 9]
+    stack_d = iw[2 * NMODES + 9:2 * NMODES + 11 + 2 * MAX_DEPTH]
+    hints[0] = -1
+    hints[1] = -1
+    for i in range(7):
+        q[i] = x[i]
+        qd[i] = x[7 + i]
+    for i in range(4):
+        gc[i] = x[14 + i]
+    h = cfg[CFG_SIM_DT]
+    depth = min(int(cfg[CFG_DEPTH]), MAX_DEPTH)
+    _tips(q, qd, pt, J, tv)
+    for _ in range(int(cfg[CFG_SUBSTEPS])):
+        stack_h[0] = h
+        stack_d[0] = depth
+        top = 1
+        fresh = True
+        no_penalty = True
+        while top > 0:
+            top -= 1
+            hh = stack_h[top]
+            d = stack_d[top]
+            if fresh:
+                # branches at the start, with the contact memory as it now is
+                _penalties(q, qd, tv, gc, ground, cfg, True, m_start, force, knee, None, segt,
+                           hints)
+                no_penalty = True
+                for i in range(NMODES):
+                    if m_start[i] != 0:
+                        no_penalty = False
+                if not no_penalty:
+                    _penalty_jacobians(m_start, J, segt, gc, cfg, K, D)
+                fresh = False
+            _substep(q, qd, gc, moments, m_start, no_penalty, K, D, hh, ground, cfg, pt, A, A0,
+                     W, Js, KQ, KV, V, bvec, tvs, fs, piv, hints, yq, yv)
+            # branches at the end, with the memory of the start; the memory carried on
+            _tips(yq, yv, pt, Jy, tvy)
+            _penalties(yq, yv, tvy, gc, ground, cfg, True, m_end, f_end, k_end, newgc, s_end,
+                       hints)
+            if d > 0 and _modes_differ(m_start, m_end):
+                stack_h[top] = hh / 2
+                stack_d[top] = d - 1
+                stack_h[top + 1] = hh / 2
+                stack_d[top + 1] = d - 1
+                top += 2
+            else:
+                for i in range(7):
+                    q[i] = yq[i]
+                    qd[i] = yv[i]
+                for i in range(4):
+                    gc[i] = newgc[i]
+                for i in range(8):
+                    tv[i] = tvy[i]
+                for r in range(4):
+                    for c in range(7):
+                        J[r, c] = Jy[r, c]
+                fresh = True
+    for i in range(7):
+        x[i] = q[i]
+        x[7 + i] = qd[i]
+    for i in range(4):
+        x[14 + i] = gc[i]
+
+
+@njit
+def _sensors(x, p, cfg, ground, out):
+    """Touch sensors and tip forces at ``x``: ``out`` (6,) = [s_L, s_R, FLx, FLy, FRx, FRy]."""
+    pt = _as_tuple10(p)
+    J = np.empty((4, 7))
+    work = np.empty((3, 8))
+    tv, force, knee, segt = work[0], work[1, 0:4], work[1, 4:6], work[2, 0:4]
+    modes = np.zeros(NMODES, dtype=np.int64)
+    hints = np.array([-1, -1], dtype=np.int64)
+    q, qd, gc = x[0:7], x[7:14], x[14:18]
+    _tips(q, qd, pt, J, tv)
+    _penalties(q, qd, tv, gc, ground, cfg, True, modes, force, knee, None, segt, hints)
+    out[0] = float(modes[2])
+    out[1] = float(modes[5])
+    for i in range(4):
+        out[2 + i] = force[i]
+
+
+# -- one env step: simulator, divergence, sensors, health, reward, observation -----------
+@njit
+def _env_step(x, action, p, cfg, ground, envcfg, obs, res):
+    """One step of the env, as ``FiveLinkBipedEnv.step`` does it after checking the action.
+
+    ``x`` (18,) is advanced in place (left as it was if the step diverged); ``action`` (4,)
+    is the clipped normalized action; ``obs`` (16,) or (15,) and ``res`` (:data:`NRES`,)
+    receive the observation and the results (see ``RES_*``).
+    """
+    before = x.copy()
+    moments = np.empty(4)
+    for i in range(4):
+        moments[i] = envcfg[ENV_MAX_TORQUE] * action[i]
+    _step(x, moments, p, cfg, ground)
+    q, qd = x[0:7], x[7:14]
+    diverged = _shared.is_diverged(q, qd)
+    if diverged:
+        for i in range(18):
+            x[i] = before[i]
+        x_velocity = 0.0
+    else:
+        x_velocity = (x[0] - before[0]) / envcfg[ENV_ST]
+    sens = np.empty(6)
+    _sensors(x, p, cfg, ground, sens)
+    healthy = False
+    if not diverged:
+        points = np.empty((7, 2))
+        _link_points(q, p, points)
+        healthy = _shared.is_healthy(q, points, ground, envcfg[ENV_Z_LOW], envcfg[ENV_Z_HIGH],
+                                     envcfg[ENV_ANGLE_LOW], envcfg[ENV_ANGLE_HIGH])
+    reward, r_fwd, r_ctrl, r_surv = _shared.reward_terms(
+        x_velocity, action, healthy, envcfg[ENV_FORWARD_W], envcfg[ENV_CTRL_W],
+        envcfg[ENV_HEALTHY_REWARD])
+    terminated = diverged or ((not healthy) and envcfg[ENV_TERMINATE] != 0.0)
+    _shared.observation(q, qd, sens[0:2], envcfg[ENV_EXCLUDE_X0] != 0.0, obs)
+    res[RES_REWARD] = reward
+    res[RES_FORWARD] = r_fwd
+    res[RES_CTRL] = r_ctrl
+    res[RES_SURVIVE] = r_surv
+    res[RES_X_VELOCITY] = x_velocity
+    res[RES_HEALTHY] = 1.0 if healthy else 0.0
+    res[RES_DIVERGED] = 1.0 if diverged else 0.0
+    res[RES_TERMINATED] = 1.0 if terminated else 0.0
+    for i in range(6):
+        res[RES_SL + i] = sens[i]
+
+
+# -- cached entry points --------------------------------------------------------------------
+#: The sources compiled into the entry points. Every module whose functions the kernel
+#: compiles must be listed here, or edits to it could run stale.
+KERNEL_SOURCES = (Path(__file__), Path(gen.__file__), Path(_shared.__file__))
+
+
+def sources_hash(paths=KERNEL_SOURCES) -> str:
+    """sha256 over the given source files' bytes (hex)."""
+    h = hashlib.sha256()
+    for path in paths:
+        h.update(Path(path).name.encode())
+        h.update(Path(path).read_bytes())
+    return h.hexdigest()
+
+
+SOURCE_HASH = sources_hash()
+
+
+def _entry_points(key: str):
+    """The cached entry points, closures over ``key`` (the sources' hash) so that numba's
+    cache index, which hashes a closure's cell contents, changes with every source."""
+
+    @njit(cache=True)
+    def step(x, moments, p, cfg, ground):
+        _key = key  # noqa: F841  (ties the cache entry to the sources)
+        _step(x, moments, p, cfg, ground)
+
+    @njit(cache=True)
+    def sensors(x, p, cfg, ground, out):
+        _key = key  # noqa: F841
+        _sensors(x, p, cfg, ground, out)
+
+    @njit(cache=True)
+    def env_step(x, action, p, cfg, ground, envcfg, obs, res):
+        _key = key  # noqa: F841
+        _env_step(x, action, p, cfg, ground, envcfg, obs, res)
+
+    @njit(cache=True)
+    def env_step_batch(X, actions, active, p, cfg, ground, envcfg, obs, res):
+        _key = key  # noqa: F841
+        for i in range(X.shape[0]):
+            if active[i]:
+                _env_step(X[i], actions[i], p, cfg, ground, envcfg, obs[i], res[i])
+
+    @njit(cache=True, parallel=True)
+    def env_step_batch_parallel(X, actions, active, p, cfg, ground, envcfg, obs, res):
+        _key = key  # noqa: F841
+        for i in prange(X.shape[0]):
+            if active[i]:
+                _env_step(X[i], actions[i], p, cfg, ground, envcfg, obs[i], res[i])
+
+    return step, sensors, env_step, env_step_batch, env_step_batch_parallel
+
+
+(step, sensors, env_step, env_step_batch, env_step_batch_parallel) = _entry_points(SOURCE_HASH)
