@@ -220,13 +220,16 @@ class SimulationData:
 
     # -- replay -------------------------------------------------------------------------
     def replay(self, start: float, stop: float, initstate: Mapping[str, Any] | None = None,
-               backend: str = "reference") -> "SimulationData":
+               backend: str | None = None) -> "SimulationData":
         """Re-simulate from ``start`` to ``stop`` (s) with this run's recorded controls, open loop.
 
         Starts from ``initstate`` (e.g. a state file read back) or else from this data's state
         at ``start``, and applies ``controls`` of the rows from ``start`` to before ``stop``.
         The result's rows match this data's rows from ``start`` to ``stop``: the resume check.
+        ``backend``: the simulator backend; default the one the run used (``meta["backend"]``).
         """
+        if backend is None:
+            backend = str(self.meta.get("backend", "reference"))
         i, j = self.index_at(start), self.index_at(stop)
         if j <= i:
             raise ValueError(f"stop ({stop} s) must come after start ({start} s) by at least st")

@@ -444,3 +444,13 @@ def test_package_exports_the_tool():
     import biped_env.simdata as simdata
     assert biped_env.simulate is simdata.simulate and biped_env.load is simdata.load
     assert biped_env.SimulationData is simdata.SimulationData
+
+
+@pytest.mark.skipif("compiled" not in Simulator.BACKENDS, reason="no compiled backend")
+def test_resume_check_on_the_compiled_backend(tmp_path):
+    d = simulate(JointHold(), 3.0, initstate=AT_REST, backend="compiled")
+    assert d.meta["backend"] == "compiled"
+    path = write_state(tmp_path / "state.toml", d.state_at(1.5))
+    resumed = load(d.save(tmp_path / "run.npz")).replay(1.5, 2.5, initstate=read_state(path))
+    assert resumed.meta["backend"] == "compiled"
+    np.testing.assert_allclose(resumed.state, d.state[150:251], rtol=0, atol=1e-9)
