@@ -79,11 +79,23 @@ class Scenario:
     seed: int = 0
 
 
-#: The report's initial state on flat ground, and the same with the env's reset noise.
+#: Scenarios the objective can use (``--scenarios``): the report's initial state on flat
+#: ground, the env's reset noise, and gentle terrain (from the report's initial state).
 SCENARIOS: tuple[Scenario, ...] = (
     Scenario("flat", {"reset_noise_scale": 0.0}),
     Scenario("noise", {}, seed=1),
+    Scenario("noise2", {}, seed=2),
+    Scenario("uphill", {"reset_noise_scale": 0.0,
+                        "groundp": {"ground": {"builder": "slope", "degrees": 1.5}}}),
+    Scenario("downhill", {"reset_noise_scale": 0.0,
+                          "groundp": {"ground": {"builder": "slope", "degrees": -1.5}}}),
+    Scenario("rough", {"reset_noise_scale": 0.0,
+                       "groundp": {"ground": {"builder": "rough", "amplitude": 0.005, "seed": 3}}}),
+    Scenario("steps", {"reset_noise_scale": 0.0,
+                       "groundp": {"ground": {"builder": "steps", "height": 0.01, "length": 1.0}}}),
 )
+#: The scenarios of the shipped search.
+DEFAULT_SCENARIOS = ("flat", "noise", "noise2", "uphill", "downhill", "rough", "steps")
 
 
 def to_overrides(x: np.ndarray) -> dict[str, Any]:
@@ -176,9 +188,6 @@ def evaluate_point(args: tuple) -> tuple[float, list[dict[str, float]]]:
         m["cost"] = c
         per.append(m)
         total += c
-        if m["fell"] and m["time"] < 0.5 * seconds:
-            total += (len(scenarios) - len(per)) * 200.0  # skip the others: it will not walk
-            break
     return total, per
 
 
@@ -236,10 +245,17 @@ def _map(pool, fn, items):
 
 
 def search(evals: int, refine: int, seconds: float, speed: float, workers: int, seed: int,
-           backend: str | None, start: np.ndarray | None = None, sigma: float = 0.15,
-           scenarios: Sequence[Scenario] = SCENARIOS, log=print) -> dict[str, Any]:
+           backend: str | None, start: np.ndarray | None = None, sigma: float = 0.05,
+           scenarios: Sequence[Scenario] = (SCENARIOS[0],), spread: float | None = None,
+           lam: int = 12, log=print) -> dict[str, Any]:
     """Random search then the evolution strategy; returns the record (best point, cost,
-    metrics, evaluations, wall time)."""
+    metrics, evaluations, wall time, and every evaluated point with its cost).
+
+    The random stage draws uniformly in the box, or, with ``start`` and ``spread``, from a
+    normal distribution of that standard deviation (box units) about ``start``; ``start``
+    itself is evaluated first. The strategy starts from the best point found."""
+    if evals < 1:
+        raise ValueError(f"evals must be >= 1 (the strategy starts from the best of them), got {evals}")
     rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
     pool = None
@@ -261,14 +277,18 @@ def search(evals: int, refine: int, seconds: float, speed: float, workers: int, 
         return cs
 
     try:
-        us = rng.random((evals, len(NAMES)))
-        if start is not None:
-            us[0] = np.clip((start - LOW) / (HIGH - LOW), 0, 1)
+        u0 = None if start is None else np.clip((start - LOW) / (HIGH - LOW), 0, 1)
+        if u0 is not None and spread is not None:
+            us = np.clip(u0 + spread * rng.standard_normal((evals, len(NAMES))), 0, 1)
+        else:
+            us = rng.random((evals, len(NAMES)))
+        if u0 is not None and evals > 0:
+            us[0] = u0
         for i in range(0, evals, 20):
             batch(us[i:i + 20])
             log(f"random {min(i + 20, evals)}/{evals}: best cost {best_c:.3f} "
                 f"({time.perf_counter() - t0:.0f} s)")
-        es = SepCMA(best_u, sigma, lam=10, rng=rng)
+        es = SepCMA(best_u, sigma, lam=lam, rng=rng)
         done = 0
         while done < refine:
             pts = es.ask()
@@ -277,6 +297,12 @@ def search(evals: int, refine: int, seconds: float, speed: float, workers: int, 
             done += len(pts)
             log(f"refine {done}/{refine}: gen best {cs.min():.3f}, best {best_c:.3f}, "
                 f"sigma {es.sigma:.3f} ({time.perf_counter() - t0:.0f} s)")
+    except KeyboardInterrupt:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+            pool = None
+        raise
     finally:
         if pool is not None:
             pool.close()
@@ -285,7 +311,8 @@ def search(evals: int, refine: int, seconds: float, speed: float, workers: int, 
     return {"best": dict(zip(NAMES, map(float, best_x))), "cost": best_c, "metrics": best_m,
             "evaluations": len(history), "wall_s": time.perf_counter() - t0,
             "seconds": seconds, "speed": speed, "scenarios": [s.name for s in scenarios],
-            "backend": backend}
+            "backend": backend,
+            "history": [[float(c)] + (LOW + u * (HIGH - LOW)).tolist() for c, u in history]}
 
 
 def write_params(best: Mapping[str, float], path: Path = DEFAULTS_FILE) -> None:
@@ -304,9 +331,21 @@ def write_params(best: Mapping[str, float], path: Path = DEFAULTS_FILE) -> None:
         elif in_cycle and key in best:
             comment = line.split("#", 1)[1] if "#" in line else ""
             val = f"{key} = {best[key]:.6g}"
-            line = f"{val:<37}# {comment.strip()}" if comment else val
+            line = f"{val:<36} # {comment.strip()}" if comment else val
         out.append(line)
     Path(path).write_text("\n".join(out) + "\n")
+
+
+def _start_point(spec: str | None) -> np.ndarray | None:
+    if spec is None:
+        return None
+    if spec == "shipped":
+        return from_params()
+    best = json.loads(Path(spec).read_text())["best"]
+    missing = set(NAMES) - set(best)
+    if missing:
+        raise ValueError(f"{spec}: best point lacks {sorted(missing)}")
+    return np.array([best[n] for n in NAMES], dtype=float)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -317,10 +356,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--speed", type=float, default=0.49, help="target speed v* (m/s)")
     ap.add_argument("--workers", type=int, default=2, help="processes (2 at most)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--sigma", type=float, default=0.15, help="initial step of the strategy, box units")
-    ap.add_argument("--from-shipped", action="store_true",
-                    help="include the shipped constants as the first random point")
-    ap.add_argument("--scenarios", type=str, default=",".join(s.name for s in SCENARIOS),
+    ap.add_argument("--sigma", type=float, default=0.05, help="initial step of the strategy, box units")
+    ap.add_argument("--lam", type=int, default=12, help="population of the strategy")
+    ap.add_argument("--start", type=str, default=None,
+                    help="'shipped' (pdparams.toml) or a record JSON whose best point starts the search")
+    ap.add_argument("--spread", type=float, default=None,
+                    help="draw the random stage about --start with this deviation (box units)")
+    ap.add_argument("--scenarios", type=str, default=",".join(DEFAULT_SCENARIOS),
                     help="comma-separated scenario names of SCENARIOS")
     ap.add_argument("--backend", type=str, default=None, help="simulator backend (default: fastest)")
     ap.add_argument("--record", type=str, default=None, help="write the search record (JSON) here")
@@ -338,8 +380,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if bad or not names:
         ap.error(f"--scenarios: unknown {bad}; choose from {sorted(known)}")
     rec = search(args.evals, args.refine, args.seconds, args.speed, args.workers, args.seed,
-                 backend, start=from_params() if args.from_shipped else None, sigma=args.sigma,
-                 scenarios=[known[n] for n in names])
+                 backend, start=_start_point(args.start), sigma=args.sigma,
+                 scenarios=[known[n] for n in names], spread=args.spread, lam=args.lam)
     rec["command"] = "python -m baselines.tune_pd " + " ".join(sys.argv[1:] if argv is None else argv)
     from .evaluate import _jsonable
     text = json.dumps(_jsonable(rec), indent=2, allow_nan=False)
@@ -352,6 +394,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
+def _terminate(signum, frame):  # let ``search`` close its worker pool on kill
+    raise KeyboardInterrupt
+
+
 if __name__ == "__main__":
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import signal
+    signal.signal(signal.SIGTERM, _terminate)
     raise SystemExit(main())

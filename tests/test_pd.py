@@ -129,7 +129,8 @@ def test_leg_switch_after_two_samples_of_touchdown():
     c = ctrl()
     m = pdmod.initial_memory(c.params)
     m[pdmod.M_LIFTED] = 1.0  # the left leg has swung
-    m[pdmod.M_REF] = [0.02, -0.31, 0.25, 0.05]  # end-of-swing references (left swings)
+    a0 = c.params.ref[0]
+    m[pdmod.M_REF] = [a0, -0.31, 0.25, 0.05]  # end-of-swing references (left swings)
     before = c.references(m)
     s = _touchdown_state()
     _, m1 = c.step(s, m)
@@ -138,7 +139,7 @@ def test_leg_switch_after_two_samples_of_touchdown():
     assert m2[pdmod.M_LEFT_SWINGS] == 0.0 and m2[pdmod.M_STEPS] == 1
     assert m2[pdmod.M_LIFTED] == 0.0 and m2[pdmod.M_LATCH] == 0.0
     # stored references switched with the legs, so in the real frame they are unchanged
-    np.testing.assert_allclose(m2[pdmod.M_REF], [0.02, 0.31, 0.05, 0.25])
+    np.testing.assert_allclose(m2[pdmod.M_REF], [a0, 0.31, 0.05, 0.25])
     np.testing.assert_allclose(c.references(m2), before)
     tips = dynamics.tip_positions(s[:7], ROBOT)
     assert m2[pdmod.M_STEP_ERROR] == pytest.approx((tips[0] - tips[2]) - CYCLE["step_length"])
