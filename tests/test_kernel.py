@@ -1,0 +1,324 @@
+"""The compiled step (biped_env._kernel) against the reference integrator, and its cache.
+
+Oracle tests: each scenario is run for 1 s with the reference integrator; the compiled step
+must reproduce every single step from the reference's states to 1e-12 and the whole 1 s
+trajectory, run on its own with the same moments, to 1e-9. Each scenario also checks that
+it exercises what it is named after (contact, sliding, the knee limiter, flight).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from biped_env import _kernel, _shared, scenarios
+from biped_env.params import make_params
+from biped_env.simulator import SimState, Simulator
+
+#: Per step: |difference| <= STEP_TOL * (1 + |value|) for every component of
+#: [q, qd, gcstate]: two correct 7 x 7 solves (here Cholesky, in the reference LAPACK's LU)
+#: differ by about cond(A) * eps * |qdd| h, a few 1e-13 rad/s where the knee limiter acts.
+STEP_TOL = 1e-12
+TRAJECTORY_TOL = 1e-9
+STEPS = 100  # 1 s at st = 0.01
+
+
+@dataclass
+class Run:
+    params: object
+    states: np.ndarray    # (STEPS + 1, 18): [q, qd, gcstate] after each step
+    moments: np.ndarray   # (STEPS, 4)
+    touch: np.ndarray     # (STEPS + 1, 2)
+
+
+def _as_x(s: SimState) -> np.ndarray:
+    return np.concatenate([s.coordinates, s.speeds, s.gcstate])
+
+
+def _reference_run(params, moments_of) -> Run:
+    """1 s with the reference backend; ``moments_of(k, state)`` gives the moments of step k."""
+    sim = Simulator(params, "reference")
+    init = params.initstate
+    s = SimState(init.coordinates.copy(), init.speeds.copy(), init.gcstate.copy())
+    states, moments, touch = [_as_x(s)], [], [sim.sensors(s)[0]]
+    for k in range(STEPS):
+        m = np.asarray(moments_of(k, s), dtype=np.float64)
+        s = sim.step(s, m)
+        states.append(_as_x(s))
+        moments.append(m)
+        touch.append(sim.sensors(s)[0])
+    return Run(params, np.array(states), np.array(moments), np.array(touch))
+
+
+def _hip_pd(beta0, kp=60.0, kd=2.0, knees=(0.0, 0.0)):
+    def moments_of(k, s):
+        q, qd = s.coordinates, s.speeds
+        hips = -kp * (q[3:5] - beta0) - kd * qd[3:5]
+        return [hips[0], hips[1], knees[0], knees[1]]
+    return moments_of
+
+
+def _walking():
+    """The report's initial state (double support) under smooth open-loop moments."""
+    p = make_params()
+    def moments_of(k, s):
+        t = k * p.st
+        return [15 * np.sin(2 * np.pi * t), -15 * np.sin(2 * np.pi * t), 4 * np.cos(5 * t), 2.0]
+    return _reference_run(p, moments_of)
+
+
+def _drop(knee_angle=0.1, speed_x=0.0, **groundp):
+    """The drop test's posture with the knees bent by ``knee_angle`` (rad) and held there by
+    the limiter (``knees.max``) under the load, hips by a PD.
+
+    Not the drop test proper: with straight legs its knees carry no moment and sit exactly
+    on the limiter's bound (gamma ~ 1e-21), so that rounding decides each substep's branch
+    and any two correct implementations part ways at once."""
+    p0 = scenarios.drop_params()
+    q = p0.initstate.coordinates.copy()
+    q[5:7] = knee_angle
+    speeds = np.zeros(7)
+    speeds[0] = speed_x
+    p = make_params(knees=dict(min=0.0, max=knee_angle), groundp=groundp or None,
+                    initstate=dict(coordinates=q, speeds=speeds))
+    return _reference_run(p, _hip_pd(q[3:5]))
+
+
+def _standing():
+    """Dropped from 3 cm with bent knees: touchdown and settling in double support."""
+    return _drop()
+
+
+def _flight():
+    """High above the ground, knees free: no penalty force, RK4 substeps only."""
+    p = scenarios.flight_params()
+    return _reference_run(p, lambda k, s: [3.0, -2.0, 1.0, -1.0])
+
+
+def _flight_knee_limiter():
+    """In the air with the default knee limits and knee moments that hyperextend."""
+    p = make_params(initstate=dict(coordinates=[0, 8.0, 0.0, -0.1, 0.2, 0.3, 0.05],
+                                   speeds=[0.5, 1.0, 0.0, 0.5, -0.5, -2.0, -1.0]))
+    return _reference_run(p, lambda k, s: [0.0, 0.0, -6.0, -3.0])
+
+
+def _sliding():
+    """Dropped with 0.5 m/s forward speed onto a low-friction ground: the tips slide."""
+    return _drop(speed_x=0.5, mus=0.3, muk=0.2)
+
+
+def _slope():
+    """Dropped onto a 10 degree slope (tilted contact frames), knees bending under load."""
+    p0 = scenarios.drop_params()
+    q = p0.initstate.coordinates.copy()
+    q[1] += 0.1
+    p = make_params(groundp=dict(ground={"builder": "slope", "degrees": 10.0, "x_from": -1.0}),
+                    initstate=dict(coordinates=q, speeds=np.zeros(7)))
+    return _reference_run(p, _hip_pd(q[3:5], knees=(-5.0, -5.0)))
+
+
+def _knee_limiter_on_ground():
+    """The report's initial state with the left knee hyperextended and closing."""
+    p0 = make_params()
+    q = p0.initstate.coordinates.copy()
+    qd = p0.initstate.speeds.copy()
+    q[5], qd[5] = -0.03, -1.0
+    p = make_params(initstate=dict(coordinates=q, speeds=qd))
+    return _reference_run(p, lambda k, s: [0.0, 0.0, -3.0, 0.0])
+
+
+SCENARIOS = {
+    "walking": _walking, "standing": _standing, "flight": _flight,
+    "flight_knee_limiter": _flight_knee_limiter, "sliding": _sliding, "slope": _slope,
+    "knee_limiter_on_ground": _knee_limiter_on_ground,
+}
+
+
+@pytest.fixture(scope="module", params=sorted(SCENARIOS))
+def run(request) -> tuple[str, Run]:
+    return request.param, SCENARIOS[request.param]()
+
+
+def _kernel_args(params):
+    return (np.array(params.constants()), _kernel.make_cfg(params), _kernel.make_ground(params))
+
+
+def test_scenario_exercises_its_case(run):
+    name, r = run
+    q, gc, touch = r.states[:, :7], r.states[:, 14:], r.touch
+    kn = r.params.knees
+    if name.startswith("flight"):
+        assert not touch.any()
+    else:
+        assert touch.any()
+    both = (touch[1:] == 1) & (touch[:-1] == 1)
+    moved = np.abs(np.diff(gc[:, [0, 2]], axis=0)) > 1e-3
+    if name == "sliding":
+        assert (both & moved).any(), "no tip slid while in contact"
+    if name == "standing":
+        assert (touch == 1).all(axis=1)[-20:].all(), "not in double support at the end"
+        assert not (both & moved)[-50:].any(), "a tip slid while standing"
+    if "knee_limiter" in name:
+        assert ((q[:, 5:7] < kn.min) | (q[:, 5:7] > kn.max)).any(), "knee limiter never engaged"
+
+
+def test_each_step_equals_reference(run):
+    name, r = run
+    p, cfg, ground = _kernel_args(r.params)
+    worst = 0.0
+    for k in range(STEPS):
+        x = r.states[k].copy()
+        _kernel.step(x, r.moments[k].copy(), p, cfg, ground)
+        want = r.states[k + 1]
+        worst = max(worst, float((np.abs(x - want) / (1.0 + np.abs(want))).max()))
+    assert worst <= STEP_TOL, f"{name}: largest per-step difference {worst:.3g}"
+
+
+def test_one_second_trajectory_equals_reference(run):
+    name, r = run
+    p, cfg, ground = _kernel_args(r.params)
+    x = r.states[0].copy()
+    worst = 0.0
+    for k in range(STEPS):
+        _kernel.step(x, r.moments[k].copy(), p, cfg, ground)
+        worst = max(worst, float(np.abs(x - r.states[k + 1]).max()))
+    assert worst <= TRAJECTORY_TOL, f"{name}: 1 s trajectory apart by {worst:.3g}"
+
+
+def test_sensors_equal_reference(run):
+    name, r = run
+    ref = Simulator(r.params, "reference")
+    fast = Simulator(r.params, "compiled")
+    for k in range(0, STEPS + 1, 5):
+        x = r.states[k]
+        s = SimState(x[:7], x[7:14], x[14:])
+        (t0, f0), (t1, f1) = ref.sensors(s), fast.sensors(s)
+        np.testing.assert_array_equal(t0, t1)
+        np.testing.assert_allclose(f1, f0, rtol=1e-12, atol=1e-9)
+
+
+def test_simulator_backends_agree():
+    p = make_params()
+    init = p.initstate
+    a = b = SimState(init.coordinates, init.speeds, init.gcstate, 0.0)
+    ref, fast = Simulator(p, "reference"), Simulator(p, "compiled")
+    for _ in range(20):
+        a, b = ref.step(a, [5.0, -5.0, 1.0, 0.0]), fast.step(b, [5.0, -5.0, 1.0, 0.0])
+    assert b.t == a.t
+    np.testing.assert_allclose(b.coordinates, a.coordinates, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(b.gcstate, a.gcstate, rtol=0, atol=1e-10)
+
+
+def test_simulator_rejects_bad_moments():
+    sim = Simulator(make_params(), "compiled")
+    init = sim.params.initstate
+    s = SimState(init.coordinates, init.speeds, init.gcstate)
+    with pytest.raises(ValueError, match="moments"):
+        sim.step(s, np.zeros(3))
+    with pytest.raises(ValueError, match="backend"):
+        Simulator(make_params(), "fast")
+
+
+def test_ground_segment_matches_searchsorted(rng):
+    table = _kernel.make_ground(make_params(groundp=dict(ground={"builder": "rough"})))
+    xs = table[0]
+    probes = np.concatenate([rng.uniform(-6, 1001, 300), xs[::997], xs[::997] - 1e-12,
+                             [-np.inf, np.inf, np.nan, xs[0], xs[-1]]])
+    for v in probes:
+        want = min(max(int(np.searchsorted(xs, v, side="right")) - 1, 0), xs.size - 2)
+        for hint in (-1, want, want + 1, want - 1, 0, xs.size - 2, 17):
+            assert _shared.ground_segment(table, 0, float(v), hint) == want, (v, hint)
+
+
+def test_zero_pivot_gives_nan_not_an_exception():
+    """numpy's error model: a degenerate robot yields a non-finite state, which the env
+    reports as diverged, instead of an exception inside the kernel."""
+    p = make_params()
+    args = _kernel_args(p)
+    x = np.concatenate([p.initstate.coordinates, p.initstate.speeds, p.initstate.gcstate])
+    x[:7] = np.nan
+    _kernel.step(x, np.zeros(4), *args)
+    assert not np.isfinite(x[:14]).all()
+
+
+# -- the on-disk cache can not run stale ----------------------------------------------------
+_PROBE = textwrap.dedent("""
+    import json, sys
+    import numpy as np
+    from biped_env import _kernel, integrator
+    from biped_env.params import make_params
+    assert _kernel.__file__.startswith(sys.argv[1]), _kernel.__file__
+    p = make_params(groundp=dict(ground=[[-5.0, 0.0, 5.0], [0.1, 0.0, 0.1]]))
+    x = np.concatenate([p.initstate.coordinates, p.initstate.speeds, p.initstate.gcstate])
+    m = np.array([5.0, -5.0, 1.0, 0.0])
+    args = (np.array(p.constants()), _kernel.make_cfg(p), _kernel.make_ground(p))
+    out = np.empty(6)
+    _kernel.sensors(x, *args, out)
+    stats = _kernel.sensors.stats
+    model = integrator.Model(p)
+    touch, force = integrator.sensors(model, x[:7], x[7:14], x[14:])
+    print(json.dumps({"sensors": out.tolist(), "reference": touch.tolist() + force.tolist(),
+                      "hits": sum(stats.cache_hits.values()),
+                      "misses": sum(stats.cache_misses.values())}))
+""")
+
+
+def _probe(root: Path, cache: Path) -> dict:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+    env.update(PYTHONPATH=str(root), NUMBA_CACHE_DIR=str(cache))
+    out = subprocess.run([sys.executable, "-c", _PROBE, str(root)], env=env, cwd=root,
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _edit(path: Path, old: str, new: str) -> None:
+    text = path.read_text()
+    assert text.count(old) == 1, f"{old!r} not found once in {path.name}"
+    path.write_text(text.replace(old, new))
+
+
+def test_edited_callees_are_never_run_stale(tmp_path):
+    """Edit a copy of the generated code and of the shared functions, which the cached
+    kernel calls from other modules: the next process must compile afresh and see it."""
+    src = Path(_kernel.__file__).parent
+    root = tmp_path / "src"
+    shutil.copytree(src, root / "biped_env", ignore=shutil.ignore_patterns("__pycache__"))
+    cache = tmp_path / "numba_cache"
+
+    first = _probe(root, cache)
+    assert first["misses"] == 1 and first["hits"] == 0
+    np.testing.assert_allclose(first["sensors"], first["reference"], rtol=1e-12, atol=1e-9)
+    again = _probe(root, cache)
+    assert again["hits"] == 1 and again["misses"] == 0, "the warm cache was not used"
+    assert again["sensors"] == first["sensors"]
+
+    # a callee in the generated module: the left tip 1 cm lower
+    _edit(root / "biped_env" / "_generated.py",
+          "out[1] = -l1*cos(t0) - l2*cos(t1) - t3", "out[1] = -l1*cos(t0) - l2*cos(t1) - t3 - 0.01")
+    edited = _probe(root, cache)
+    assert edited["misses"] == 1, "the edit of _generated.py did not recompile the kernel"
+    assert edited["sensors"][3] != first["sensors"][3]
+    np.testing.assert_allclose(edited["sensors"], edited["reference"], rtol=1e-12, atol=1e-9)
+
+    # a callee in the shared module: every tip measured on the first ground segment
+    _edit(root / "biped_env" / "_shared.py", "    n = table.shape[1]\n",
+          "    n = table.shape[1]\n    return 0\n")
+    shared = _probe(root, cache)
+    assert shared["misses"] == 1, "the edit of _shared.py did not recompile the kernel"
+    assert shared["sensors"] != edited["sensors"]
+
+
+def test_sources_hash_covers_the_kernels_modules():
+    names = {p.name for p in _kernel.KERNEL_SOURCES}
+    assert names == {"_kernel.py", "_generated.py", "_shared.py"}
+    assert _kernel.SOURCE_HASH == _kernel.sources_hash()
