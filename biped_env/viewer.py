@@ -372,8 +372,10 @@ def gait_picture(data: Any, path: str | os.PathLike, start: float | None = None,
     pts = np.array([dynamics.link_points(data.coordinates[k], data.robot) for k in rows])
     x_lo = float(pts[:, :, 0].min()) - 0.2
     x_hi = float(pts[:, :, 0].max()) + 0.2
-    width_in = float(np.clip(height_in * (x_hi - x_lo) / 2.0, 4.0, 16.0))
-    fig = Figure(figsize=(width_in, height_in * 1.6))
+    y_span = float(pts[:, :, 1].max() - pts[:, :, 1].min()) + 0.3
+    # the stick figures at equal scale in x and y, ``height_in`` inches high
+    width_in = float(np.clip(height_in * (x_hi - x_lo) / y_span + 0.8, 5.0, 16.0))
+    fig = Figure(figsize=(width_in, height_in * 1.65), layout="constrained")
     ax, ax2 = fig.subplots(2, 1, gridspec_kw={"height_ratios": (2.2, 1.0)})
     g = np.asarray(data.groundp["ground"])
     ax.plot(g[0], g[1], color=GROUND_COLOUR, lw=1.5)
@@ -402,8 +404,7 @@ def gait_picture(data: Any, path: str | os.PathLike, start: float | None = None,
         ax2.plot(t, data.state[i0:i1 + 1, col], ls, color=colour, lw=1, label=name)
     ax2.set_xlabel("t (s)")
     ax2.set_ylabel("angles (rad)")
-    ax2.legend(loc="upper right", fontsize=7, ncol=5)
-    fig.tight_layout()
+    ax2.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), fontsize=7, ncol=5, frameon=False)
     path = Path(path)
     fig.savefig(path, dpi=dpi)
     return path
