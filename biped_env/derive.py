@@ -22,10 +22,7 @@ from pathlib import Path
 
 import sympy as sp
 
-#: Coordinate order, written down once: the generated file and everything else follow it.
-COORDINATES = ("x0", "y0", "alpha", "betaL", "betaR", "gammaL", "gammaR")
-#: Constant order of the generated functions' ``p`` argument.
-CONSTANTS = ("l0", "l1", "l2", "r0", "r1", "r2", "m0", "m1", "m2", "g")
+from .coordinates import CONSTANTS, COORDINATES
 
 GENERATED = Path(__file__).with_name("_generated.py")
 

@@ -17,7 +17,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from . import _generated as gen
-from .derive import COORDINATES, CONSTANTS  # noqa: F401  (re-exported: the one written order)
+from .coordinates import CONSTANTS, COORDINATES  # noqa: F401  (re-exported)
 
 NQ = 7
 
