@@ -8,6 +8,7 @@ env_kwargs:
   healthy_reward: 1.0           # per healthy step
   ctrl_cost_weight: 1.0e-2      # per step, on sum(action**2) with actions in [-1, 1]
 max_episode_steps: 1000         # 10 s training episodes
+forward_speed_cap: null        # m/s: pay the forward reward only up to this speed (null: no cap)
 n_envs: 8
 vec_env: dummy                  # one process: the compiled env step is cheaper than IPC
 normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0, clip_reward: 10.0}
@@ -29,5 +30,5 @@ hyperparams:
   vf_coef: 0.5
   max_grad_norm: 0.5
 action_noise: null
-eval: {freq: 50000, episodes: 5, max_episode_steps: 2000, deterministic: true}
+eval: {freq: 200000, episodes: 10, max_episode_steps: 2000, deterministic: true}
 checkpoint: {freq: 250000}

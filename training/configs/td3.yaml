@@ -8,6 +8,7 @@ env_kwargs:
   healthy_reward: 1.0           # per healthy step
   ctrl_cost_weight: 1.0e-2      # per step, on sum(action**2) with actions in [-1, 1]
 max_episode_steps: 1000         # 10 s training episodes
+forward_speed_cap: null        # m/s: pay the forward reward only up to this speed (null: no cap)
 n_envs: 1
 vec_env: dummy
 normalize: {norm_obs: true, norm_reward: false, clip_obs: 10.0}
