@@ -1,0 +1,358 @@
+"""A native vector env of the five-link biped: N envs stepped in one compiled, parallel call."""
+
+from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from . import _kernel
+from .env import FiveLinkBipedEnv
+
+#: Below this many envs one thread steps them all (starting threads costs more).
+PARALLEL_FROM = 4
+
+#: ``info`` keys of a step, in the single env's order, and of a reset.
+_STEP_INFO = ("x_position", "z_distance_from_origin", "x_velocity", "reward_forward",
+              "reward_ctrl", "reward_survive", "tip_forces", "s_L", "s_R", "gcstate",
+              "action_clipped", "diverged")
+_RESET_INFO = ("x_position", "s_L", "s_R", "gcstate")
+
+
+class FiveLinkBipedVectorEnv(VectorEnv):
+    r"""
+    ``num_envs`` copies of :class:`biped_env.env.FiveLinkBipedEnv` stepped together by the
+    compiled kernel (:mod:`biped_env._kernel`), in parallel across cores for
+    ``num_envs >= PARALLEL_FROM``. Made by
+    ``gym.make_vec("biped_env/FiveLinkBiped-v0", num_envs=N, vectorization_mode="vector_entry_point")``.
+
+    Each env gives the same observations, rewards, terminations, truncations and infos as a
+    ``gym.make("biped_env/FiveLinkBiped-v0", backend="compiled")`` env in a
+    ``gymnasium.vector.SyncVectorEnv`` with the same seeds and actions: the same kernel does
+    the physics and the same functions (:mod:`biped_env._shared`) the health check, the
+    reward and the observation; the reset noise comes from each env's own generator,
+    seeded ``seed + i`` by ``reset(seed=seed)``.
+
+    ## Arguments
+    Every argument of :class:`biped_env.env.FiveLinkBipedEnv` (checked by it), and
+
+    | argument | default | meaning |
+    |---|---|---|
+    | ``num_envs`` | 1 | number of envs |
+    | ``max_episode_steps`` | None | truncate each episode after this many steps (``make_vec`` passes the registration's 1000) |
+    | ``autoreset_mode`` | ``AutoresetMode.NEXT_STEP`` | Gymnasium 1.x autoreset: ``NEXT_STEP``, ``SAME_STEP`` or ``DISABLED`` (or their names) |
+
+    ``backend`` must be ``"compiled"`` (the default here); ``render_mode`` may be None or
+    ``"rgb_array"`` (:meth:`render` returns one frame per env).
+
+    ## Reset options
+    ``reset(options={"initstate": {...}})`` starts the envs that reset (all, or those of
+    ``options["reset_mask"]``) from a given state without noise, for that episode, as the
+    single env does; a different ground per episode (``"groundp"``) is not available here:
+    pass ``groundp`` when making the env.
+    """
+
+    def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+                 **kwargs: Any):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive whole number, got {num_envs!r}")
+        if max_episode_steps is not None and (isinstance(max_episode_steps, bool)
+                                              or int(max_episode_steps) != max_episode_steps
+                                              or max_episode_steps < 1):
+            raise ValueError(f"max_episode_steps must be None or a positive whole number, "
+                             f"got {max_episode_steps!r}")
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
+                             f"got {autoreset_mode!r}") from None
+        backend = kwargs.pop("backend", "compiled")
+        if backend != "compiled":
+            raise ValueError(f"the vector env runs the compiled kernel only, got backend={backend!r}; "
+                             "use vectorization_mode='sync' for the reference backend")
+        render_mode = kwargs.get("render_mode")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array' for the vector env, got {render_mode!r}")
+        # The single env checks every argument and holds the parameters, spaces and weights.
+        self._single = FiveLinkBipedEnv(backend="compiled", **kwargs)
+        single = self._single
+        self.num_envs = int(num_envs)
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
+        self.autoreset_mode = mode
+        self.render_mode = render_mode
+        self.metadata = {**single.metadata, "autoreset_mode": mode}
+        self.single_observation_space = single.observation_space
+        self.single_action_space = single.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.params = single.params
+        self.max_torque = single.max_torque
+        self._p, self._cfg, self._ground = single._sim.kernel_args
+        self._envcfg = self._make_envcfg(single)
+        self._obs_size = self.single_observation_space.shape[0]
+
+        n = self.num_envs
+        init = self.params.initstate
+        self._X = np.tile(np.concatenate([init.coordinates, init.speeds, init.gcstate]), (n, 1))
+        self._t = np.zeros(n)
+        self._y_start = np.full(n, float(init.coordinates[1]))  # per episode (z_distance)
+        self._touch = np.zeros((n, 2))
+        self._tipforce = np.zeros((n, 4))
+        self._obs = np.zeros((n, self._obs_size))
+        self._res = np.zeros((n, _kernel.NRES))
+        self._elapsed = np.zeros(n, dtype=np.int64)
+        self._autoreset = np.zeros(n, dtype=np.bool_)
+        self._ended = np.zeros(n, dtype=np.bool_)   # DISABLED mode: ended, not yet reset
+        self._rngs: list[np.random.Generator | None] = [None] * n
+        self._renderers: list[Any] = [None] * n
+        self._kernel_serial = _kernel.env_step_batch
+        self._kernel_parallel = _kernel.env_step_batch_parallel
+
+    # -- configuration ------------------------------------------------------------------
+    @staticmethod
+    def _make_envcfg(single: FiveLinkBipedEnv) -> np.ndarray:
+        c = np.zeros(_kernel.NENV)
+        c[_kernel.ENV_MAX_TORQUE] = single.max_torque
+        c[_kernel.ENV_FORWARD_W] = single._forward_reward_weight
+        c[_kernel.ENV_CTRL_W] = single._ctrl_cost_weight
+        c[_kernel.ENV_HEALTHY_REWARD] = single._healthy_reward
+        c[_kernel.ENV_TERMINATE] = float(single._terminate_when_unhealthy)
+        c[_kernel.ENV_Z_LOW], c[_kernel.ENV_Z_HIGH] = single._healthy_z_range
+        c[_kernel.ENV_ANGLE_LOW], c[_kernel.ENV_ANGLE_HIGH] = single._healthy_angle_range
+        c[_kernel.ENV_EXCLUDE_X0] = float(single._exclude_x0)
+        c[_kernel.ENV_ST] = single.params.st
+        return c
+
+    @property
+    def st(self) -> float:
+        """Sample time (s)."""
+        return self.params.st
+
+    @property
+    def dt(self) -> float:
+        return self.params.st
+
+    def env_np_random(self, i: int) -> np.random.Generator:
+        """The reset-noise generator of env ``i`` (made from OS entropy if never seeded)."""
+        if self._rngs[i] is None:
+            self._rngs[i], _ = seeding.np_random()
+        return self._rngs[i]
+
+    # -- state --------------------------------------------------------------------------
+    def get_state(self, i: int) -> dict[str, Any]:
+        """Env ``i``'s state as ``FiveLinkBipedEnv.get_state`` gives it."""
+        x = self._X[i]
+        return {"coordinates": x[0:7].copy(), "speeds": x[7:14].copy(),
+                "gcstate": x[14:18].copy(), "t": float(self._t[i])}
+
+    def _sense(self, i: int) -> None:
+        out = np.empty(6)
+        _kernel.sensors(self._X[i], self._p, self._cfg, self._ground, out)
+        self._touch[i], self._tipforce[i] = out[0:2], out[2:6]
+
+    def _observation(self, i: int) -> np.ndarray:
+        x = self._X[i]
+        obs = np.concatenate([x[0:7], x[7:14], self._touch[i]])
+        return obs[1:] if self._single._exclude_x0 else obs
+
+    def _reset_one(self, i: int, seed: int | None, initstate: Mapping | None) -> dict[str, Any]:
+        """Reset env ``i`` as ``FiveLinkBipedEnv.reset`` does; returns its info."""
+        if seed is not None:
+            self._rngs[i], _ = seeding.np_random(seed)
+        if initstate is not None:
+            init = initstate
+            q, qd = init.coordinates.copy(), init.speeds.copy()
+        else:
+            init = self.params.initstate
+            rng = self.env_np_random(i)
+            s = self._single._reset_noise_scale
+            q = init.coordinates + rng.uniform(-s, s, 7)
+            qd = init.speeds + rng.uniform(-s, s, 7)
+        self._X[i, 0:7], self._X[i, 7:14], self._X[i, 14:18] = q, qd, init.gcstate
+        self._t[i] = 0.0
+        self._y_start[i] = float(init.coordinates[1])
+        self._elapsed[i] = 0
+        self._autoreset[i] = False
+        self._ended[i] = False
+        self._sense(i)
+        self._obs[i] = self._observation(i)
+        if self._renderers[i] is not None:
+            self._renderers[i].reset(self.params)
+        return {"x_position": float(q[0]), "s_L": float(self._touch[i, 0]),
+                "s_R": float(self._touch[i, 1]), "gcstate": self._X[i, 14:18].copy()}
+
+    # -- gym API ------------------------------------------------------------------------
+    def reset(self, *, seed: int | Sequence[int | None] | None = None,
+              options: dict[str, Any] | None = None):
+        """Reset all envs, or those of ``options["reset_mask"]`` (a bool array (N,)).
+
+        ``seed``: None (keep each env's generator), an int (env i gets ``seed + i``) or one
+        seed (or None) per env."""
+        n = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            super().reset(seed=int(seed))
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"seed: give one per env ({n}), got {len(seeds)}")
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if mask is None:
+            mask = np.ones(n, dtype=np.bool_)
+        else:
+            if not isinstance(mask, np.ndarray) or mask.shape != (n,) or mask.dtype != np.bool_:
+                raise ValueError(f"options['reset_mask'] must be a bool numpy array of shape ({n},)")
+            if not mask.any():
+                raise ValueError("options['reset_mask'] must select at least one env")
+        unknown = set(options) - {"initstate", "groundp"}
+        if unknown:
+            raise ValueError(f"reset options: unknown key(s) {sorted(unknown)}; use initstate, reset_mask")
+        if "groundp" in options:
+            raise ValueError("reset option 'groundp' is not available in the vector env (one ground "
+                             "for all envs): pass groundp when making it")
+        initstate = None
+        if "initstate" in options:
+            from .params import make_params, to_dict
+            initstate = make_params(initstate=options["initstate"], base=to_dict(self.params)).initstate
+        infos: dict[str, Any] = {}
+        for i in np.flatnonzero(mask):
+            _add_info(infos, self._reset_one(int(i), seeds[i], initstate), int(i), n)
+        return self._obs.copy(), infos
+
+    def _check_actions(self, actions: Any) -> tuple[np.ndarray, np.ndarray]:
+        try:
+            a = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"actions must be a ({self.num_envs}, 4) array of numbers") from None
+        if a.shape != (self.num_envs, 4):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 4), got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1))
+            raise ValueError(f"actions must be finite; env(s) {bad.tolist()} are not")
+        clipped = np.clip(a, -1.0, 1.0)
+        return clipped, np.any(clipped != a, axis=1)
+
+    def step(self, actions: Any):
+        actions, clipped = self._check_actions(actions)
+        n = self.num_envs
+        if self.autoreset_mode == AutoresetMode.DISABLED and self._ended.any():
+            raise ValueError(f"env(s) {np.flatnonzero(self._ended).tolist()} ended: reset them with "
+                             "reset(options={'reset_mask': ...}) before stepping (autoreset DISABLED)")
+        resetting = self._autoreset.copy() if self.autoreset_mode == AutoresetMode.NEXT_STEP \
+            else np.zeros(n, dtype=np.bool_)
+        active = ~resetting
+        reset_infos = {}
+        for i in np.flatnonzero(resetting):
+            reset_infos[int(i)] = self._reset_one(int(i), None, None)
+        kernel = self._kernel_parallel if n >= PARALLEL_FROM else self._kernel_serial
+        obs = self._obs
+        res = self._res
+        kernel(self._X, actions, active, self._p, self._cfg, self._ground, self._envcfg, obs, res)
+
+        rewards = np.where(active, res[:, _kernel.RES_REWARD], 0.0)
+        terminated = active & (res[:, _kernel.RES_TERMINATED] != 0.0)
+        self._elapsed[active] += 1
+        # a diverged step keeps the last finite state, and its time
+        self._t[active & (res[:, _kernel.RES_DIVERGED] == 0.0)] += self.params.st
+        truncated = np.zeros(n, dtype=np.bool_)
+        if self.max_episode_steps is not None:
+            truncated = active & (self._elapsed >= self.max_episode_steps)
+        self._touch[active] = res[active, _kernel.RES_SL:_kernel.RES_SR + 1]
+        self._tipforce[active] = res[active, _kernel.RES_FLX:_kernel.RES_FRY + 1]
+
+        step_info = self._step_info(active, clipped)
+        ended = terminated | truncated
+        infos: dict[str, Any] = {}
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and ended.any():
+            final_obs = np.full(n, None, dtype=object)
+            for i in np.flatnonzero(ended):
+                final_obs[i] = obs[i].copy()
+            infos["final_obs"], infos["_final_obs"] = final_obs, ended.copy()
+            infos["final_info"] = _masked(step_info, ended)
+            infos["_final_info"] = ended.copy()
+            for i in np.flatnonzero(ended):
+                reset_infos[int(i)] = self._reset_one(int(i), None, None)
+            stepped = active & ~ended
+        else:
+            stepped = active
+        infos.update(_masked(step_info, stepped))
+        for i, info in reset_infos.items():
+            _add_info(infos, info, i, n)
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            self._autoreset = ended
+        elif self.autoreset_mode == AutoresetMode.DISABLED:
+            self._ended = ended
+        return obs.copy(), rewards, terminated, truncated, infos
+
+    def _step_info(self, active: np.ndarray, clipped: np.ndarray) -> dict[str, np.ndarray]:
+        """The single env's step info, one array per key (values of inactive envs unused)."""
+        X, res = self._X, self._res
+        K = _kernel
+        return {
+            "x_position": X[:, 0].copy(),
+            "z_distance_from_origin": X[:, 1] - self._y_start,
+            "x_velocity": res[:, K.RES_X_VELOCITY].copy(),
+            "reward_forward": res[:, K.RES_FORWARD].copy(),
+            "reward_ctrl": res[:, K.RES_CTRL].copy(),
+            "reward_survive": res[:, K.RES_SURVIVE].copy(),
+            "tip_forces": res[:, K.RES_FLX:K.RES_FRY + 1].copy(),
+            "s_L": res[:, K.RES_SL].copy(), "s_R": res[:, K.RES_SR].copy(),
+            "gcstate": X[:, 14:18].copy(),
+            "action_clipped": clipped.copy(),
+            "diverged": res[:, K.RES_DIVERGED] != 0.0,
+        }
+
+    def render(self):
+        """One rgb frame (uint8 H x W x 3) per env, in ``"rgb_array"`` mode; else None."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        from . import rendering  # optional extra: imported only when rendering
+        frames = []
+        for i in range(self.num_envs):
+            if self._renderers[i] is None:
+                self._renderers[i] = rendering.Renderer(
+                    self.params, self._single.width, self._single.height, self.render_mode,
+                    fps=self.metadata["render_fps"])
+            frames.append(self._renderers[i].render(self._X[i, 0:7], self._touch[i], t=self._t[i]))
+        return tuple(frames)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        for r in self._renderers:
+            if r is not None:
+                r.close()
+        self._renderers = [None] * self.num_envs
+        self._single.close()
+
+
+def _masked(info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:
+    """Gymnasium's vector info layout: each key's values (zero where ``mask`` is False) and
+    its ``_key`` mask."""
+    out: dict[str, np.ndarray] = {}
+    if not mask.any():
+        return out
+    for key, value in info.items():
+        v = np.where(mask.reshape((-1,) + (1,) * (value.ndim - 1)), value, np.zeros_like(value))
+        out[key], out[f"_{key}"] = v, mask.copy()
+    return out
+
+
+def _add_info(infos: dict[str, Any], info: dict[str, Any], i: int, n: int) -> None:
+    """Add env ``i``'s single-env ``info`` to the vector ``infos`` (Gymnasium's layout)."""
+    for key, value in info.items():
+        if key not in infos:
+            if isinstance(value, np.ndarray):
+                infos[key] = np.zeros((n,) + value.shape, dtype=value.dtype)
+            else:
+                infos[key] = np.zeros(n, dtype=type(value))
+            infos[f"_{key}"] = np.zeros(n, dtype=np.bool_)
+        infos[key][i] = value
+        infos[f"_{key}"][i] = True
