@@ -2,48 +2,101 @@
 
 The report's recipe: simulate the PD-controlled biped for about 100 s, then
 ``[model, dataprop] = teach(data)`` and save it (pdmodel.mat). This command does that and
-writes ``baselines/pdmodel.npz`` (and, with ``--mat``, the same model as a .mat file):
+writes ``baselines/pdmodel.npz`` (with ``--mat`` also the .mat file for Matlab users):
 
-    python -m baselines.teach_default                       # the report's recipe
-    python -m baselines.teach_default --variant dagger ...  # see "Variants" below
+    python -m baselines.teach_default --variant report      # the report's recipe only
+    python -m baselines.teach_default                       # the shipped model (dagger)
 
-Variants (``--variant``); ``teach`` itself is always the report's, the variants only choose
-the data it is given:
+Variants (``--variant``). :func:`baselines.cr.teach` itself is always the report's; the
+variants only choose the data it is given:
 
 - ``report``: one PD run of ``--seconds`` from the report's initial state,
   ``teach(data, Nop, n, epochs, starti, stopi)``.
-- ``runs``: the same run plus ``--runs - 1`` PD runs from the initial state with the env's
-  reset noise (uniform, half-width ``--noise``, seeds 1, 2, ...), pooled by
-  :func:`baselines.cr.teach_runs` (``--starti`` applies to the first run; the noisy runs
-  are used from ``--runs-starti``).
+- ``runs``: that run plus ``--runs - 1`` PD runs of ``--runs-seconds`` with the env's reset
+  noise (uniform, half-width ``--noise``, seeds 1, 2, ...), pooled by
+  :func:`baselines.cr.teach_runs`; ``--starti`` applies to the first run, the noisy runs
+  are used from ``--runs-starti``. Where PD itself falls, its last ``--trim`` s are left out.
 - ``dagger``: the ``runs`` model, then ``--dagger-iters`` rounds of DAgger-style
-  relabelling: the taught controller walks (from the initial state and from
-  ``--dagger-episodes - 1`` noisy starts, ``--dagger-seconds`` each or until it falls),
-  the PD controller watches the same states (its memory following them) and its moments at
-  those states become new teaching data (the last ``--dagger-trim`` s before a fall are
-  left out); the model is taught again from all data so far. With ``--beta`` > 0 the
-  applied moments are ``beta * PD + (1 - beta) * taught`` (beta halves each round).
+  relabelling. In each round the taught controller walks ``--dagger-episodes`` episodes
+  (the first from the report's initial state, the others from noisy starts) of
+  ``--dagger-seconds`` or until it falls; a PD controller watches the same states (its
+  memory following them) and its moments at those states become new teaching data (the
+  last ``--trim`` s before a fall left out). The model is taught again from all data so
+  far and validated: it walks ``--validate-seconds`` from the report's initial state and
+  from ``--validate-starts - 1`` noisy starts; the round with the longest walks (from the
+  initial state first, then on average) gives the result. With ``--beta`` > 0 the applied
+  moments are ``beta * PD + (1 - beta) * taught``, beta halving each round.
 
-After teaching, ``--check SECONDS`` runs the taught controller from the report's initial
-state on flat ground beside PD and prints both walking times and mean speeds.
-``--data FILE`` reuses recorded PD data (:func:`biped_env.load`) for the first run;
-``--data-out FILE`` saves the first run's data.
+``--check SECONDS`` then walks the result from the report's initial state on flat ground
+beside PD and prints both walking times and mean speeds. ``--data FILE`` reuses recorded PD
+data (:func:`biped_env.load`) for the first run; ``--data-out FILE`` saves it.
+
+The shipped ``baselines/pdmodel.npz`` stores the command that made it (see
+:func:`baselines.cr.load_model_info`).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from .cr import (DEFAULT_MODEL_FILE, DEFAULT_SIGMA2, ClusteredRegressionController, DataProp,
                  LocalModel, save_model, teach, teach_runs)
+
+VARIANTS = ("report", "runs", "dagger")
+
+
+def _opt(default: Any, help: str) -> Any:
+    return field(default=default, metadata={"help": help})
+
+
+@dataclass
+class TeachConfig:
+    """How the default model is taught; each field is a command-line option."""
+    variant: str = _opt("dagger", "which data teach gets: report, runs or dagger")
+    seconds: float = _opt(100.0, "length of the first PD run, from the report's initial state (s)")
+    Nop: int = _opt(20, "operating points (local models)")
+    n: int = _opt(8, "latent variables per local model")
+    epochs: int = _opt(10, "clustering iterations")
+    starti: int = _opt(2001, "first row used of the first run (1-based, as the report's teach)")
+    stopi: int | None = _opt(None, "last row used of the first run (1-based; default: the end)")
+    seed: int = _opt(0, "seed of the clustering")
+    runs: int = _opt(5, "PD runs in all (runs, dagger)")
+    runs_seconds: float = _opt(60.0, "length of each noisy PD run (s)")
+    runs_starti: int = _opt(1, "first row used of the noisy PD runs (1-based)")
+    noise: float = _opt(5e-3, "half-width of the env's uniform reset noise for noisy starts")
+    trim: float = _opt(0.3, "seconds before a fall left out of the teaching data")
+    dagger_iters: int = _opt(10, "DAgger rounds")
+    dagger_episodes: int = _opt(4, "episodes per DAgger round")
+    dagger_seconds: float = _opt(30.0, "length of a DAgger episode (s)")
+    beta: float = _opt(0.0, "share of PD in the applied moments in the first DAgger round")
+    validate_seconds: float = _opt(60.0, "length of each validation walk (s)")
+    validate_starts: int = _opt(3, "validation walks per round: the initial state, then noisy starts")
+    sigma2: float = _opt(DEFAULT_SIGMA2, "averaging width of the controller in DAgger and checks")
+    backend: str | None = _opt(None, "simulator backend (default: the fastest available)")
+
+    def check(self) -> None:
+        """Raise ``ValueError`` for values that cannot work."""
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        for name in ("seconds", "runs_seconds", "dagger_seconds", "validate_seconds", "sigma2"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        for name in ("runs", "dagger_episodes", "validate_starts"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.dagger_iters < 0 or self.noise < 0 or self.trim < 0:
+            raise ValueError("dagger_iters, noise and trim must be >= 0")
+        if not 0 <= self.beta <= 1:
+            raise ValueError(f"beta must lie in [0, 1], got {self.beta}")
 
 
 def best_backend() -> str:
@@ -66,7 +119,7 @@ def pd_run(seconds: float, seed: int | None = None, backend: str | None = None,
 @dataclass
 class Walk:
     """A closed-loop run: ``time`` walked (s) before a fall or the end, ``distance`` (m)
-    of the torso, mean ``speed`` (m/s), ``fell``."""
+    of the torso, mean ``speed`` (m/s) over the run, ``fell``."""
     time: float
     distance: float
     speed: float
@@ -80,10 +133,6 @@ def walk(policy: Any, seconds: float, seed: int | None = None, backend: str | No
     import biped_env
     data = biped_env.simulate(policy, seconds, seed=seed, reset_noise_scale=noise,
                               backend=backend or best_backend(), **env_kwargs)
-    return _walk_of(data)
-
-
-def _walk_of(data: Any) -> Walk:
     t = data.duration
     d = float(data.state[-1, 0] - data.state[0, 0])
     return Walk(t, d, d / t if t > 0 else 0.0, bool(data.meta.get("terminated", False)))
@@ -93,7 +142,7 @@ class Relabel:
     """A policy for DAgger-style data: applies the learner's moments (blended with the
     expert's by ``beta``) and records the expert's moments (N m) at every state it sees.
 
-    Both controllers are run through their direct API (``reset``, ``moments`` in N m) so the
+    Both controllers run through their direct API (``reset``, ``moments`` in N m), so the
     expert's memory follows the visited states. ``labels`` holds one row per call.
     """
 
@@ -116,153 +165,161 @@ class Relabel:
         return np.clip(m / self.max_torque, -1.0, 1.0).astype(np.float32), None
 
 
+def _trimmed_rows(data: Any, trim: float) -> int:
+    """Rows kept of a run: all, or all but the last ``trim`` s if it fell."""
+    T = len(data)
+    if data.meta.get("terminated"):
+        T -= int(round(trim / data.st))
+    return T
+
+
 def relabelled_run(learner: ClusteredRegressionController, seconds: float, seed: int | None,
-                   backend: str | None, noise: float, beta: float, trim: float) -> dict[str, Any] | None:
-    """One DAgger episode: the states the learner visits with PD's moments at them, as a
-    data dict (state, controls, robot), the last ``trim`` s before a fall left out (None if
-    nothing is left)."""
+                   backend: str | None, noise: float, beta: float, trim: float
+                   ) -> tuple[dict[str, Any] | None, float]:
+    """One DAgger episode: ``(run, walked)``, the run the states the learner visits with PD's
+    moments at them (a data dict: state, controls, robot; the last ``trim`` s before a fall
+    left out; None if nothing is left) and the time walked (s)."""
     import biped_env
     from .pd import PDController
     policy = Relabel(learner, PDController(), beta, learner.max_torque)
     data = biped_env.simulate(policy, seconds, seed=seed, reset_noise_scale=noise,
                               backend=backend or best_backend())
-    labels = np.array(policy.labels)
-    T = len(data)
-    if data.meta.get("terminated"):
-        T -= int(round(trim / data.st))
+    T = _trimmed_rows(data, trim)
     if T < 2:
-        return None
-    return {"state": data.state[:T], "controls": labels[:T], "robot": data.robot,
-            "walked": data.duration, "fell": bool(data.meta.get("terminated"))}
+        return None, data.duration
+    return {"state": data.state[:T], "controls": np.array(policy.labels)[:T], "robot": data.robot}, data.duration
 
 
-def build(variant: str = "report", seconds: float = 100.0, Nop: int = 20, n: int = 8,
-          epochs: int = 10, starti: int = 2001, stopi: int | None = None, seed: int = 0,
-          runs: int = 5, runs_seconds: float | None = None, runs_starti: int = 1,
-          noise: float = 5e-3, dagger_iters: int = 3, dagger_episodes: int = 3,
-          dagger_seconds: float = 30.0, dagger_trim: float = 0.3, beta: float = 0.0,
-          sigma2: float = DEFAULT_SIGMA2, backend: str | None = None, data: Any = None,
-          log: Any = print) -> tuple[list[LocalModel], DataProp, dict[str, Any], Any]:
-    """Gather PD data for ``variant`` and teach; returns ``(model, dataprop, info,
+def validate(model: list[LocalModel], dataprop: DataProp, cfg: TeachConfig) -> list[Walk]:
+    """Walks of the taught controller: from the report's initial state, then from
+    ``validate_starts - 1`` noisy starts (seeds 9001, 9002, ...)."""
+    ctrl = ClusteredRegressionController(model, dataprop, cfg.sigma2)
+    seeds = [None] + [9000 + k for k in range(1, cfg.validate_starts)]
+    return [walk(ctrl, cfg.validate_seconds, s, cfg.backend, cfg.noise) for s in seeds]
+
+
+def build(cfg: TeachConfig, data: Any = None, log: Callable[[str], Any] = print
+          ) -> tuple[list[LocalModel], DataProp, dict[str, Any], Any]:
+    """Gather PD data for ``cfg.variant`` and teach; returns ``(model, dataprop, info,
     first_run_data)``, ``info`` saying how the model was made (stored with the model)."""
-    if variant not in ("report", "runs", "dagger"):
-        raise ValueError(f"variant must be report, runs or dagger, got {variant!r}")
-    backend = backend or best_backend()
-    info: dict[str, Any] = {"variant": variant, "seconds": seconds, "Nop": Nop, "n": n,
-                            "epochs": epochs, "starti": starti, "stopi": stopi, "seed": seed,
-                            "backend": backend}
+    cfg = dataclasses.replace(cfg, backend=cfg.backend or best_backend())
+    cfg.check()
+    info: dict[str, Any] = {"config": dataclasses.asdict(cfg)}
     t0 = time.perf_counter()
     if data is None:
-        log(f"simulating {seconds:g} s of PD gait from the report's initial state ({backend})")
-        data = pd_run(seconds, None, backend)
+        log(f"simulating {cfg.seconds:g} s of PD gait from the report's initial state ({cfg.backend})")
+        data = pd_run(cfg.seconds, None, cfg.backend)
     if data.meta.get("terminated"):
         log(f"warning: the PD run fell after {data.duration:.2f} s")
-    if variant == "report":
-        model, dataprop = teach(data, Nop, n, epochs, starti, stopi, seed=seed)
+    if cfg.variant == "report":
+        model, dataprop = teach(data, cfg.Nop, cfg.n, cfg.epochs, cfg.starti, cfg.stopi, seed=cfg.seed)
         info["elapsed_s"] = time.perf_counter() - t0
         return model, dataprop, info, data
 
     run_list: list[Any] = [data]
-    starts: list[int] = [starti]
-    stops: list[int | None] = [stopi]
-    rs = seconds if runs_seconds is None else runs_seconds
-    for k in range(1, runs):
-        log(f"PD run {k + 1}/{runs}: {rs:g} s, reset noise {noise:g}, seed {k}")
-        d = pd_run(rs, k, backend, noise)
-        if d.meta.get("terminated"):
-            log(f"  (fell after {d.duration:.2f} s)")
-        if len(d) >= runs_starti:
+    starts: list[int] = [cfg.starti]
+    stops: list[int | None] = [cfg.stopi]
+    for k in range(1, cfg.runs):
+        d = pd_run(cfg.runs_seconds, k, cfg.backend, cfg.noise)
+        log(f"PD run {k + 1}/{cfg.runs} (reset noise {cfg.noise:g}, seed {k}): "
+            f"{'fell after' if d.meta.get('terminated') else 'walked'} {d.duration:.2f} s")
+        T = _trimmed_rows(d, cfg.trim)
+        if T >= cfg.runs_starti:
             run_list.append(d)
-            starts.append(runs_starti)
-            stops.append(None)
-    info.update(runs=runs, runs_seconds=rs, runs_starti=runs_starti, noise=noise)
-    model, dataprop = teach_runs(run_list, Nop, n, epochs, starts, stops, seed=seed)
-    if variant == "runs":
+            starts.append(cfg.runs_starti)
+            stops.append(T)
+
+    def fit() -> tuple[list[LocalModel], DataProp]:
+        return teach_runs(run_list, cfg.Nop, cfg.n, cfg.epochs, starts, stops, seed=cfg.seed)
+
+    model, dataprop = fit()
+    if cfg.variant == "runs":
         info["elapsed_s"] = time.perf_counter() - t0
         return model, dataprop, info, data
 
-    info.update(dagger_iters=dagger_iters, dagger_episodes=dagger_episodes,
-                dagger_seconds=dagger_seconds, dagger_trim=dagger_trim, beta=beta, sigma2=sigma2,
-                dagger_walked=[])
-    b = beta
-    for it in range(dagger_iters):
-        learner = ClusteredRegressionController(model, dataprop, sigma2)
+    def score(walks: list[Walk]) -> tuple[float, float]:
+        return walks[0].time, float(np.mean([w.time for w in walks]))
+
+    walks = validate(model, dataprop, cfg)
+    best = (score(walks), 0, model, dataprop)
+    rounds = [{"round": 0, "validation_walked": [round(w.time, 2) for w in walks]}]
+    log(f"runs model: validation walks {rounds[0]['validation_walked']} s")
+    beta = cfg.beta
+    for it in range(1, cfg.dagger_iters + 1):
+        learner = ClusteredRegressionController(model, dataprop, cfg.sigma2)
         walked = []
-        for e in range(dagger_episodes):
-            ep_seed = None if e == 0 else 1000 * (it + 1) + e
-            d = relabelled_run(learner, dagger_seconds, ep_seed, backend, noise, b, dagger_trim)
-            if d is None:
-                continue
-            walked.append(round(d["walked"], 2))
-            run_list.append(d)
-            starts.append(1)
-            stops.append(None)
-        info["dagger_walked"].append(walked)
-        log(f"DAgger round {it + 1}/{dagger_iters} (beta {b:g}): taught controller walked {walked} s")
-        model, dataprop = teach_runs(run_list, Nop, n, epochs, starts, stops, seed=seed)
-        b *= 0.5
-    info["elapsed_s"] = time.perf_counter() - t0
+        for e in range(cfg.dagger_episodes):
+            ep_seed = None if e == 0 else 1000 * it + e
+            run, t = relabelled_run(learner, cfg.dagger_seconds, ep_seed, cfg.backend, cfg.noise,
+                                    beta, cfg.trim)
+            walked.append(round(t, 2))
+            if run is not None:
+                run_list.append(run)
+                starts.append(1)
+                stops.append(None)
+        model, dataprop = fit()
+        walks = validate(model, dataprop, cfg)
+        rounds.append({"round": it, "dagger_walked": walked,
+                       "validation_walked": [round(w.time, 2) for w in walks]})
+        log(f"DAgger round {it}/{cfg.dagger_iters} (beta {beta:g}): episodes walked {walked} s; "
+            f"validation walks {rounds[-1]['validation_walked']} s")
+        if score(walks) > best[0]:
+            best = (score(walks), it, model, dataprop)
+        beta *= 0.5
+    _, best_round, model, dataprop = best
+    log(f"result: the model of round {best_round}")
+    info.update(rounds=rounds, best_round=best_round, elapsed_s=time.perf_counter() - t0)
     return model, dataprop, info, data
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+_TYPES = {"int": int, "float": float, "str": str, "int | None": int, "str | None": str}
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m baselines.teach_default",
                                  description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    ap.add_argument("--variant", choices=("report", "runs", "dagger"), default="report",
-                    help="which data teach gets (see the module docstring)")
-    ap.add_argument("--seconds", type=float, default=100.0, help="length of the first PD run (s)")
-    ap.add_argument("--Nop", type=int, default=20, help="operating points (local models)")
-    ap.add_argument("--n", type=int, default=8, help="latent variables per local model")
-    ap.add_argument("--epochs", type=int, default=10, help="clustering iterations")
-    ap.add_argument("--starti", type=int, default=2001, help="first row of the first run (1-based)")
-    ap.add_argument("--stopi", type=int, default=None, help="last row of the first run (1-based)")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the clustering")
-    ap.add_argument("--runs", type=int, default=5, help="PD runs for the runs/dagger variants")
-    ap.add_argument("--runs-seconds", type=float, default=None, help="length of the noisy PD runs (s)")
-    ap.add_argument("--runs-starti", type=int, default=1, help="first row used of the noisy runs")
-    ap.add_argument("--noise", type=float, default=5e-3, help="reset noise half-width")
-    ap.add_argument("--dagger-iters", type=int, default=3, help="DAgger rounds")
-    ap.add_argument("--dagger-episodes", type=int, default=3, help="episodes per DAgger round")
-    ap.add_argument("--dagger-seconds", type=float, default=30.0, help="length of a DAgger episode (s)")
-    ap.add_argument("--dagger-trim", type=float, default=0.3, help="seconds before a fall left out")
-    ap.add_argument("--beta", type=float, default=0.0, help="share of PD in the applied moments")
-    ap.add_argument("--sigma2", type=float, default=DEFAULT_SIGMA2, help="averaging width for DAgger and --check")
-    ap.add_argument("--backend", type=str, default=None, help="simulator backend (default: fastest)")
+    for f in dataclasses.fields(TeachConfig):
+        kind = _TYPES[str(f.type)]
+        kwargs: dict[str, Any] = {"type": kind, "default": f.default, "help": f.metadata["help"]}
+        if f.name == "variant":
+            kwargs["choices"] = VARIANTS
+        ap.add_argument("--" + f.name.replace("_", "-"), dest=f.name, **kwargs)
     ap.add_argument("--data", type=str, default=None, help="recorded PD data for the first run")
     ap.add_argument("--data-out", type=str, default=None, help="save the first run's PD data here")
     ap.add_argument("--out", type=str, default=str(DEFAULT_MODEL_FILE), help="model file (.npz or .mat)")
     ap.add_argument("--mat", action="store_true", help="also write the model as .mat beside --out")
     ap.add_argument("--check", type=float, default=0.0, help="then walk this long (s) beside PD")
-    args = ap.parse_args(argv)
+    return ap
 
-    data = None
-    if args.data:
-        import biped_env
-        data = biped_env.load(args.data)
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    cfg = TeachConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(TeachConfig)})
     try:
-        model, dataprop, info, first = build(
-            args.variant, args.seconds, args.Nop, args.n, args.epochs, args.starti, args.stopi,
-            args.seed, args.runs, args.runs_seconds, args.runs_starti, args.noise,
-            args.dagger_iters, args.dagger_episodes, args.dagger_seconds, args.dagger_trim,
-            args.beta, args.sigma2, args.backend, data)
+        data = None
+        if args.data:
+            import biped_env
+            data = biped_env.load(args.data)
+        model, dataprop, info, first = build(cfg, data)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.data_out:
         first.save(args.data_out)
-    info["command"] = "python -m baselines.teach_default " + " ".join(sys.argv[1:] if argv is None else argv)
+    given = sys.argv[1:] if argv is None else list(argv)
+    info["command"] = " ".join(["python -m baselines.teach_default", *given])
     out = save_model(args.out, model, dataprop, info)
     print(f"wrote {out} ({len(model)} local models, n = {[m.n for m in model]})")
     if args.mat:
-        mat = save_model(Path(args.out).with_suffix(".mat"), model, dataprop, info)
-        print(f"wrote {mat}")
+        print(f"wrote {save_model(Path(args.out).with_suffix('.mat'), model, dataprop, info)}")
     if args.check > 0:
         from .pd import PDController
-        cr = ClusteredRegressionController(model, dataprop, args.sigma2)
-        w_cr = walk(cr, args.check, backend=args.backend)
-        w_pd = walk(PDController(), args.check, backend=args.backend)
-        print(json.dumps({"cr": w_cr.__dict__, "pd": w_pd.__dict__}, indent=1))
+        ctrl = ClusteredRegressionController(model, dataprop, cfg.sigma2)
+        backend = cfg.backend or best_backend()
+        w_cr = walk(ctrl, args.check, backend=backend)
+        w_pd = walk(PDController(), args.check, backend=backend)
+        print(json.dumps({"cr": dataclasses.asdict(w_cr), "pd": dataclasses.asdict(w_pd)}))
     return 0
 
 

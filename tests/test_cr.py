@@ -449,3 +449,71 @@ def test_teach_default_command_smoke(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "baselines.teach_default", "--seconds", "0.05",
                           "--out", str(tmp_path / "x.npz")], capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and "starti" in bad.stderr
+
+
+# --- on PD gait data (slow: simulations) ----------------------------------------------------------
+def _backend() -> str:
+    from baselines.teach_default import best_backend
+    return best_backend()
+
+
+@pytest.fixture(scope="module")
+def pd_data():
+    from baselines.teach_default import pd_run
+    return pd_run(40.0, backend=_backend())
+
+
+@pytest.mark.slow
+def test_pd_moments_reproduced_on_held_out_data(pd_data):
+    assert not pd_data.meta["terminated"], "the PD controller must walk for this test"
+    model, dp = teach(pd_data, Nop=20, n=8, starti=501, stopi=3000)
+    ctrl = ClusteredRegressionController(model, dp)
+    est = ctrl.replay(pd_data.state)  # the switch signal needs the run from its start
+    r2 = _r2(pd_data.controls[3000:], est[3000:])
+    assert np.all(r2 >= 0.9), r2
+    # the controller's switch detection agrees with the PD controller's, sample by sample
+    from baselines.pd import M_LEFT_SWINGS, PDController
+    pd = PDController()
+    sw_pd = []
+    for o in pd_data.state:
+        pd.moments(o)
+        sw_pd.append(pd.memory[M_LEFT_SWINGS])
+    np.testing.assert_array_equal(cr.detect_switch(pd_data.state, 1, pd_data.robot), sw_pd)
+
+
+@pytest.mark.slow
+def test_shipped_controller_walks_beside_pd():
+    from baselines.pd import PDController
+    from baselines.teach_default import walk
+    w_cr = walk(ClusteredRegressionController(), 60.0, backend=_backend())
+    w_pd = walk(PDController(), 60.0, backend=_backend())
+    assert not w_cr.fell and w_cr.time >= 60.0 - 1e-9
+    assert abs(w_cr.speed - w_pd.speed) <= 0.15 * w_pd.speed, (w_cr.speed, w_pd.speed)
+
+
+@pytest.mark.slow
+def test_shipped_controller_with_evaluate_policy():
+    import gymnasium as gym
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+    import biped_env
+    venv = make_vec_env(biped_env.ENV_ID, n_envs=2, seed=0,
+                        env_kwargs={"max_episode_steps": 300, "backend": _backend()})
+    mean, _ = evaluate_policy(ClusteredRegressionController(), venv, n_eval_episodes=2)
+    # 300 healthy steps, forward at about 0.5 m/s: reward about 300 + 0.5 * 300
+    assert mean > 400, mean
+
+
+@pytest.mark.slow
+def test_documented_command_reteaches_a_walker(tmp_path):
+    import json
+    import subprocess
+    import sys
+    out = tmp_path / "pdmodel.npz"
+    res = subprocess.run([sys.executable, "-m", "baselines.teach_default", "--out", str(out),
+                          "--check", "60"], capture_output=True, text=True, timeout=1800)
+    assert res.returncode == 0, res.stderr
+    walks = json.loads(res.stdout.strip().splitlines()[-1])
+    assert not walks["cr"]["fell"] and walks["cr"]["time"] >= 60.0 - 1e-9, walks
+    assert abs(walks["cr"]["speed"] - walks["pd"]["speed"]) <= 0.15 * walks["pd"]["speed"], walks
+    assert cr.load_model_info(out)["config"]["variant"] == "dagger"
