@@ -289,25 +289,29 @@ def test_policy_specs_and_table():
         C.compare([("a", "pd"), ("a", "pd")], episodes=1, seconds=0.1)
 
 
-def test_speed_cap_replaces_only_the_forward_term():
-    info = {"x_velocity": 2.0, "reward_forward": 6.0}
-    reward, capped = T.speed_capped_reward(7.0, info, cap=1.5)
-    assert capped == pytest.approx(4.5) and reward == pytest.approx(5.5)
-    info = {"x_velocity": 1.0, "reward_forward": 3.0}
-    assert T.speed_capped_reward(4.0, info, cap=1.5) == (4.0, 3.0)  # below the cap: unchanged
-    info = {"x_velocity": -0.5, "reward_forward": -1.5}
-    assert T.speed_capped_reward(-0.5, info, cap=1.5) == (-0.5, -1.5)  # backwards still costs
+def test_target_speed_reward_peaks_at_the_target():
+    info = {"x_velocity": 2.0, "reward_forward": 6.0}   # weight 3, above a 1.5 m/s target
+    reward, shaped = T.target_speed_reward(7.0, info, target=1.5)
+    assert shaped == pytest.approx(3.0) and reward == pytest.approx(4.0)
+    info = {"x_velocity": 1.0, "reward_forward": 3.0}   # below it: unchanged
+    assert T.target_speed_reward(4.0, info, target=1.5) == (4.0, 3.0)
+    info = {"x_velocity": -0.5, "reward_forward": -1.5}  # backwards still costs
+    assert T.target_speed_reward(-0.5, info, target=1.5) == (-0.5, -1.5)
+    vs = np.linspace(0.1, 3.0, 30)
+    shaped = [T.target_speed_reward(0.0, {"x_velocity": v, "reward_forward": 3.0 * v}, 1.5)[1] for v in vs]
+    assert vs[int(np.argmax(shaped))] == pytest.approx(1.5, abs=0.1)
 
 
-def test_speed_capped_env_reward_is_the_sum_of_its_terms():
+def test_target_speed_env_reward_is_the_sum_of_its_terms():
     import gymnasium as gym
     import biped_env  # noqa: F401
 
-    env = T.SpeedCappedReward(gym.make("biped_env/FiveLinkBiped-v0", forward_reward_weight=2.0), cap=0.2)
+    env = T.TargetSpeedReward(gym.make("biped_env/FiveLinkBiped-v0", forward_reward_weight=2.0), target=0.2)
     env.reset(seed=0)
     _, reward, _, _, info = env.step(np.zeros(4))
-    assert info["x_velocity"] > 0.2  # the initial state walks at about 0.49 m/s
-    assert info["reward_forward_capped"] == pytest.approx(2.0 * 0.2)
-    assert reward == pytest.approx(info["reward_forward_capped"] + info["reward_ctrl"] + info["reward_survive"])
-    with pytest.raises(ValueError, match="forward_speed_cap"):
-        T.SpeedCappedReward(env, cap=0.0)
+    vx = info["x_velocity"]
+    assert vx > 0.2  # the initial state walks at about 0.49 m/s
+    assert info["reward_forward_target"] == pytest.approx(2.0 * (0.2 - (vx - 0.2)))
+    assert reward == pytest.approx(info["reward_forward_target"] + info["reward_ctrl"] + info["reward_survive"])
+    with pytest.raises(ValueError, match="forward_speed_target"):
+        T.TargetSpeedReward(env, target=0.0)

@@ -69,7 +69,7 @@ CONFIG_KEYS = {
     "algo": "ppo, sac or td3 (must match --algo)",
     "env_kwargs": "keyword arguments of gym.make; backend: auto picks 'compiled' when it exists",
     "max_episode_steps": "episode length of the training envs (env steps of st = 10 ms)",
-    "forward_speed_cap": "m/s, or null: pay the forward reward only up to this torso speed (SpeedCappedReward)",
+    "forward_speed_target": "m/s, or null: the forward reward peaks at this torso speed (TargetSpeedReward)",
     "n_envs": "number of training envs",
     "vec_env": "dummy (one process) or subproc (one process per env)",
     "normalize": "VecNormalize kwargs (norm_obs, norm_reward, clip_obs, clip_reward), or null for none",
@@ -279,58 +279,60 @@ def build_action_noise(spec: Mapping[str, Any] | None, n_actions: int):
 # --------------------------------------------------------------------------------------
 # Envs
 # --------------------------------------------------------------------------------------
-def speed_capped_reward(reward: float, info: Mapping[str, Any], cap: float) -> tuple[float, float]:
-    """The env's reward with its forward term ``w * vx`` replaced by ``w * min(vx, cap)``.
+def target_speed_reward(reward: float, info: Mapping[str, Any], target: float) -> tuple[float, float]:
+    """The env's reward with its forward term ``w * vx`` replaced by
+    ``w * (target - |vx - target|)``: the same below the target speed, falling as fast
+    above it, so the forward reward peaks at ``target``.
 
     reward: the env's reward; info: its step info (``reward_forward``, ``x_velocity`` m/s);
-    cap: m/s. Returns (new reward, the capped forward term). Above the cap, speed earns
-    nothing more, so a gait no faster than needed (and cheaper in moments) is preferred.
+    target: m/s. Returns (new reward, the new forward term). With it a policy gains nothing
+    by going faster than ``target`` (left alone, PPO finds running gaits of 3 to 6 m/s).
     """
     vx, fwd = float(info["x_velocity"]), float(info["reward_forward"])
     weight = fwd / vx if vx != 0.0 else 0.0
-    capped = weight * min(vx, cap)
-    return reward - fwd + capped, capped
+    shaped = weight * (target - abs(vx - target))
+    return reward - fwd + shaped, shaped
 
 
 def _make_env_fn(env_kwargs: dict[str, Any], max_episode_steps: int,
-                 forward_speed_cap: float | None = None) -> Callable[[], Any]:
+                 forward_speed_target: float | None = None) -> Callable[[], Any]:
     def thunk():
         import biped_env  # noqa: F401  (registers the env in a fresh worker process)
 
         env = gym.make(ENV_ID, max_episode_steps=max_episode_steps, **env_kwargs)
-        if forward_speed_cap is not None:
-            env = SpeedCappedReward(env, forward_speed_cap)
+        if forward_speed_target is not None:
+            env = TargetSpeedReward(env, forward_speed_target)
         return env
     return thunk
 
 
-class SpeedCappedReward(gym.Wrapper):
-    """Pays the env's forward reward only up to ``cap`` m/s (:func:`speed_capped_reward`);
-    ``info["reward_forward_capped"]`` holds the paid term."""
+class TargetSpeedReward(gym.Wrapper):
+    """The env's reward with the forward term peaking at ``target`` m/s
+    (:func:`target_speed_reward`); ``info["reward_forward_target"]`` holds the paid term."""
 
-    def __init__(self, env: gym.Env, cap: float):
+    def __init__(self, env: gym.Env, target: float):
         super().__init__(env)
-        if not (np.isfinite(cap) and cap > 0):
-            raise ValueError(f"forward_speed_cap must be a positive speed (m/s), got {cap}")
-        self.cap = float(cap)
+        if not (np.isfinite(target) and target > 0):
+            raise ValueError(f"forward_speed_target must be a positive speed (m/s), got {target}")
+        self.target = float(target)
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        reward, info["reward_forward_capped"] = speed_capped_reward(reward, info, self.cap)
+        reward, info["reward_forward_target"] = target_speed_reward(reward, info, self.target)
         return obs, reward, terminated, truncated, info
 
 
 def make_vec_env(env_kwargs: dict[str, Any], n_envs: int, max_episode_steps: int, kind: str = "dummy",
-                 monitor_file: str | None = None, forward_speed_cap: float | None = None):
+                 monitor_file: str | None = None, forward_speed_target: float | None = None):
     """SB3 vector env of ``n_envs`` copies of ``gym.make(ENV_ID, **env_kwargs)`` (with
-    :class:`SpeedCappedReward` when ``forward_speed_cap`` is given), with VecMonitor."""
+    :class:`TargetSpeedReward` when ``forward_speed_target`` is given), with VecMonitor."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
     if kind not in ("dummy", "subproc"):
         raise ValueError(f"vec_env must be 'dummy' or 'subproc', got {kind!r}")
     if n_envs < 1:
         raise ValueError(f"n_envs must be >= 1, got {n_envs}")
-    fns = [_make_env_fn(env_kwargs, max_episode_steps, forward_speed_cap) for _ in range(n_envs)]
+    fns = [_make_env_fn(env_kwargs, max_episode_steps, forward_speed_target) for _ in range(n_envs)]
     venv = SubprocVecEnv(fns) if kind == "subproc" and n_envs > 1 else DummyVecEnv(fns)
     return VecMonitor(venv, filename=monitor_file, info_keywords=("x_position",))
 
@@ -523,11 +525,11 @@ def train(args: Args) -> Path:
     set_random_seed(args.seed)
 
     # 3. Training and evaluation envs (the evaluation env shares the normalization statistics).
-    cap = cfg.get("forward_speed_cap")
-    cap = None if cap is None else float(cap)
+    target = cfg.get("forward_speed_target")
+    target = None if target is None else float(target)
     venv = make_vec_env(env_kwargs, n_envs, max_steps, cfg.get("vec_env", "dummy"),
-                        monitor_file=str(run_dir / "monitor.csv"), forward_speed_cap=cap)
-    eval_venv = make_vec_env(env_kwargs, 1, int(ev["max_episode_steps"]), "dummy", forward_speed_cap=cap)
+                        monitor_file=str(run_dir / "monitor.csv"), forward_speed_target=target)
+    eval_venv = make_vec_env(env_kwargs, 1, int(ev["max_episode_steps"]), "dummy", forward_speed_target=target)
     norm = cfg.get("normalize")
     hyperparams = build_hyperparams(args.algo, cfg.get("hyperparams"))
     if norm is not None:

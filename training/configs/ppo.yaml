@@ -6,9 +6,9 @@ env_kwargs:
   exclude_current_positions_from_observation: true   # a walking policy must not see x0
   forward_reward_weight: 3.0    # reward per (m/s) of torso speed, per 10 ms step
   healthy_reward: 1.0           # per healthy step
-  ctrl_cost_weight: 1.0e-2      # per step, on sum(action**2) with actions in [-1, 1]
+  ctrl_cost_weight: 5.0e-2      # per step, on sum(action**2) with actions in [-1, 1]
 max_episode_steps: 1000         # 10 s training episodes
-forward_speed_cap: null        # m/s: pay the forward reward only up to this speed (null: no cap)
+forward_speed_target: 1.3      # m/s: the forward reward peaks here (train.target_speed_reward; null: plain env reward)
 n_envs: 8
 vec_env: dummy                  # one process: the compiled env step is cheaper than IPC
 normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0, clip_reward: 10.0}
