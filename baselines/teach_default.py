@@ -272,6 +272,58 @@ def build(cfg: TeachConfig, data: Any = None, log: Callable[[str], Any] = print
     return model, dataprop, info, data
 
 
+#: The grid of :func:`table`: (variant, starti, Nop, n, sigma2 values).
+TABLE_GRID: tuple[tuple[str, int, int, int, tuple[float, ...]], ...] = (
+    *[(v, s, Nop, n, (0.02, 0.05, 0.1)) for v, s in (("report", 2001), ("report", 1), ("runs", 2001))
+      for Nop, n in ((10, 6), (20, 8), (40, 10))],
+    *[("dagger", 2001, Nop, n, (s2,)) for Nop, n, s2 in
+      ((10, 6, 0.05), (20, 8, 0.05), (40, 10, 0.05), (20, 8, 0.02), (20, 8, 0.1))],
+)
+
+
+def table(cfg: TeachConfig, data: Any = None, noisy_starts: int = 5, seconds: float = 60.0,
+          grid: Sequence[tuple[str, int, int, int, tuple[float, ...]]] = TABLE_GRID,
+          log: Callable[[str], Any] = print) -> list[dict[str, Any]]:
+    """Walking time against variant, starti, Nop, n and sigma2 (the rest of ``cfg`` fixed).
+
+    For each row the model is taught as :func:`build` does (DAgger with that sigma2), then
+    the controller walks ``seconds`` from the report's initial state and from
+    ``noisy_starts`` noisy starts (seeds 501, 502, ...). Returns one dict per row.
+    """
+    backend = cfg.backend or best_backend()
+    if data is None:
+        data = pd_run(cfg.seconds, None, backend)
+    rows = []
+    for variant, starti, Nop, n, sigmas in grid:
+        built = None
+        for s2 in sigmas:
+            c = dataclasses.replace(cfg, variant=variant, starti=starti, Nop=Nop, n=n, sigma2=s2,
+                                    backend=backend)
+            if built is None or variant == "dagger":
+                built = build(c, data, log=lambda _: None)
+            ctrl = ClusteredRegressionController(built[0], built[1], s2)
+            w0 = walk(ctrl, seconds, None, backend)
+            noisy = [walk(ctrl, seconds, 500 + k, backend, cfg.noise).time for k in range(1, noisy_starts + 1)]
+            row = {"variant": variant, "starti": starti, "Nop": Nop, "n": n, "sigma2": s2,
+                   "walked_s": round(w0.time, 2), "speed": round(w0.speed, 3),
+                   "noisy_mean_s": round(float(np.mean(noisy)), 1),
+                   "noisy_full": sum(t >= seconds - 1e-9 for t in noisy)}
+            rows.append(row)
+            log(json.dumps(row))
+    return rows
+
+
+def format_table(rows: Sequence[dict[str, Any]], seconds: float = 60.0) -> str:
+    """The rows of :func:`table` as a Markdown table."""
+    head = ("| variant | starti | Nop | n | sigma2 | walked (s) | speed (m/s) | noisy starts: "
+            f"mean walked (s) | noisy starts walking {seconds:g} s |")
+    lines = [head, "|" + "---|" * 9]
+    for r in rows:
+        lines.append(f"| {r['variant']} | {r['starti']} | {r['Nop']} | {r['n']} | {r['sigma2']:g} | "
+                     f"{r['walked_s']:g} | {r['speed']:.3f} | {r['noisy_mean_s']:g} | {r['noisy_full']} |")
+    return "\n".join(lines)
+
+
 _TYPES = {"int": int, "float": float, "str": str, "int | None": int, "str | None": str}
 
 
@@ -290,6 +342,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", type=str, default=str(DEFAULT_MODEL_FILE), help="model file (.npz or .mat)")
     ap.add_argument("--mat", action="store_true", help="also write the model as .mat beside --out")
     ap.add_argument("--check", type=float, default=0.0, help="then walk this long (s) beside PD")
+    ap.add_argument("--table", action="store_true",
+                    help="instead of writing a model, print the table of walking times (TABLE_GRID)")
     return ap
 
 
@@ -301,6 +355,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.data:
             import biped_env
             data = biped_env.load(args.data)
+        if args.table:
+            print(format_table(table(cfg, data)))
+            return 0
         model, dataprop, info, first = build(cfg, data)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)

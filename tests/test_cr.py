@@ -7,7 +7,7 @@ import pytest
 
 from baselines import cr
 from baselines._switch import switch_legs_moments, switch_legs_state
-from baselines.cr import ClusteredRegressionController, LocalModel, teach
+from baselines.cr import ClusteredRegressionController, teach
 
 
 # --- synthetic gait-like data -----------------------------------------------------------------
@@ -433,15 +433,17 @@ def test_teach_default_command_smoke(tmp_path):
     out = tmp_path / "m.npz"
     cmd = [sys.executable, "-m", "baselines.teach_default", "--variant", "dagger", "--seconds", "0.5",
            "--runs", "2", "--runs-seconds", "0.3", "--dagger-iters", "1", "--dagger-episodes", "1",
-           "--dagger-seconds", "0.2", "--Nop", "2", "--n", "2", "--starti", "1", "--out", str(out),
-           "--mat", "--data-out", str(tmp_path / "pd.npz")]
+           "--dagger-seconds", "0.2", "--validate-seconds", "0.2", "--validate-starts", "2",
+           "--Nop", "2", "--n", "2", "--starti", "1", "--out", str(out),
+           "--mat", "--data-out", str(tmp_path / "pd.npz"), "--backend", "reference"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
     model, dp = cr.load_model(out)
     m2, _ = cr.load_model(out.with_suffix(".mat"))
     assert len(model) == len(m2) == 2
     info = cr.load_model_info(out)
-    assert info["variant"] == "dagger" and info["Nop"] == 2
+    assert info["config"]["variant"] == "dagger" and info["config"]["Nop"] == 2
+    assert info["command"].startswith("python -m baselines.teach_default --variant dagger")
     # the saved PD data teaches the same model again
     import biped_env
     data = biped_env.load(tmp_path / "pd.npz")
@@ -493,7 +495,6 @@ def test_shipped_controller_walks_beside_pd():
 
 @pytest.mark.slow
 def test_shipped_controller_with_evaluate_policy():
-    import gymnasium as gym
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.evaluation import evaluate_policy
     import biped_env
