@@ -52,6 +52,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from biped_env.env import DEFAULT_MAX_TORQUE  # moment of a full action (N m), the env's default
 
 from ._switch import switch_legs_moments, switch_legs_state
 
@@ -68,8 +69,6 @@ DEFAULT_H1 = np.diag([1.0] * 6 + [0.0] * 7 + [1.0] * 2)
 DEFAULT_SIGMA2 = 0.05
 #: The shipped model, taught by ``python -m baselines.teach_default``.
 DEFAULT_MODEL_FILE = Path(__file__).with_name("pdmodel.npz")
-#: Moment of a full action (N m), as the env's default ``max_torque``.
-DEFAULT_MAX_TORQUE = 50.0
 #: Latent directions whose variance is below this fraction of the cluster's largest are
 #: left out of the PCR (a cluster's rank guard).
 RANK_RTOL = 1e-9
