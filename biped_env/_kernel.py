@@ -332,17 +332,25 @@ def _row_tuple7(V, r):
 
 
 @njit
-def _evaluate(V, iq, iqd, moments, modes, gc, ground, cfg, pt, A, b, J, tv, f, hints):
+def _evaluate(V, iq, iqd, moments, modes, known, fk, gc, ground, cfg, pt, A, b, J, tv, f,
+              hints):
     """A(q) and b(q, qd, M, F) with the penalty branches ``modes`` frozen (the knee moments
     added to M, the tip forces F), as ``integrator.acceleration`` before its solve; q, qd
     are the rows ``iq``, ``iqd`` of ``V``.
 
+    ``known``: the penalty forces are already known, ``fk`` (6,) = [F (4), knee moments
+    (2)] (at the substep's start, where the branches were just decided from them).
     The one place where the generated functions are inlined: their sines and cosines of the
-    same angles are computed once. ``J``, ``tv`` and ``f`` (4,) are work arrays.
+    same angles are computed once, the tips' included. ``J``, ``tv``, ``f`` (4,) are work
+    arrays.
     """
     qt = _row_tuple7(V, iq)
     qdt = _row_tuple7(V, iqd)
-    if modes[2] != 0 or modes[5] != 0:
+    if known:
+        for i in range(4):
+            f[i] = fk[i]
+        knee_l, knee_r = fk[4], fk[5]
+    else:
         _tip_positions(qt, pt, tv)
         _tip_jacobian(qt, pt, J)
         for r in range(4):
@@ -350,19 +358,19 @@ def _evaluate(V, iq, iqd, moments, modes, gc, ground, cfg, pt, A, b, J, tv, f, h
             for c in range(7):
                 s += J[r, c] * qdt[c]
             tv[4 + r] = s
-    knee_l, side = _knee(cfg, qt[5], qdt[5], False, modes[0])
-    knee_r, side = _knee(cfg, qt[6], qdt[6], False, modes[1])
-    for leg in range(2):
-        j = 2 + 3 * leg
-        fx, fy = 0.0, 0.0
-        if modes[j] != 0:
-            fx, fy, _t, _n, _s, _a, _sl, k = _leg_contact(
-                ground, cfg, tv[2 * leg], tv[2 * leg + 1], tv[4 + 2 * leg], tv[5 + 2 * leg],
-                gc[2 * leg], gc[2 * leg + 1], False, 1.0, float(modes[j + 1]),
-                float(modes[j + 2]), False, hints[leg])
-            hints[leg] = k
-        f[2 * leg] = fx
-        f[2 * leg + 1] = fy
+        knee_l, side = _knee(cfg, qt[5], qdt[5], False, modes[0])
+        knee_r, side = _knee(cfg, qt[6], qdt[6], False, modes[1])
+        for leg in range(2):
+            j = 2 + 3 * leg
+            fx, fy = 0.0, 0.0
+            if modes[j] != 0:
+                fx, fy, _t, _n, _s, _a, _sl, k = _leg_contact(
+                    ground, cfg, tv[2 * leg], tv[2 * leg + 1], tv[4 + 2 * leg],
+                    tv[5 + 2 * leg], gc[2 * leg], gc[2 * leg + 1], False, 1.0,
+                    float(modes[j + 1]), float(modes[j + 2]), False, hints[leg])
+                hints[leg] = k
+            f[2 * leg] = fx
+            f[2 * leg + 1] = fy
     _mass_matrix(qt, pt, A)
     _rhs(qt, qdt, (moments[0], moments[1], moments[2] + knee_l, moments[3] + knee_r),
          (f[0], f[1], f[2], f[3]), pt, b)
@@ -373,51 +381,58 @@ def _evaluate(V, iq, iqd, moments, modes, gc, ground, cfg, pt, A, b, J, tv, f, h
 # cost numba a pair of atomic reference-count updates per call.
 @njit
 def _cholesky_solve(A, b, X, r):
-    """X[r] = A^-1 b for the inertia matrix A (7, 7), factored in place (lower triangle).
+    """X[r] = A^-1 b for the inertia matrix A (7, 7), factored in place.
 
-    Rows and columns 0, 1 (x0, y0) are m_total * I: their factor is sqrt(m_total) * I, and
-    the rest is the Cholesky factor of the Schur complement."""
-    n = 7
-    s0 = math.sqrt(A[0, 0])
-    inv0 = 1.0 / s0
-    for i in range(2, n):
-        A[i, 0] *= inv0
-        A[i, 1] *= inv0
-    for j in range(2, n):
+    Rows and columns 0, 1 (x0, y0) are m_total * I (A[0, 1] = 0): they are eliminated first,
+    and the 5 x 5 Schur complement S = A22 - A21 A21^T / m_total is factored as L D L^T
+    (unit lower L below the diagonal of A[2:, 2:], 1/D on it): no square roots, and one
+    division per column instead of one per use."""
+    inv_m = 1.0 / A[0, 0]
+    # S into the lower triangle of A[2:, 2:]
+    for i in range(2, 7):
+        for j in range(2, i + 1):
+            A[i, j] -= (A[i, 0] * A[j, 0] + A[i, 1] * A[j, 1]) * inv_m
+    # L D L^T of S: L below the diagonal, D on it
+    for j in range(2, 7):
         d = A[j, j]
-        for k in range(j):
-            d -= A[j, k] * A[j, k]
-        d = math.sqrt(d)
+        for k in range(2, j):
+            d -= A[j, k] * A[j, k] * A[k, k]
         A[j, j] = d
-        inv = 1.0 / d
-        for i in range(j + 1, n):
+        inv_d = 1.0 / d
+        for i in range(j + 1, 7):
             s = A[i, j]
-            for k in range(j):
-                s -= A[i, k] * A[j, k]
-            A[i, j] = s * inv
-    # L y = b, then L^T x = y
-    X[r, 0] = b[0] * inv0
-    X[r, 1] = b[1] * inv0
-    for i in range(2, n):
-        s = b[i]
-        for k in range(i):
+            for k in range(2, j):
+                s -= A[i, k] * A[j, k] * A[k, k]
+            A[i, j] = s * inv_d
+    # right-hand side of the angular part: b2 - A21 b1 / m
+    for i in range(2, 7):
+        X[r, i] = b[i] - (A[i, 0] * b[0] + A[i, 1] * b[1]) * inv_m
+    # L y = rhs, y /= D, L^T x = y
+    for i in range(3, 7):
+        s = X[r, i]
+        for k in range(2, i):
             s -= A[i, k] * X[r, k]
-        X[r, i] = s / A[i, i]
-    for i in range(n - 1, 1, -1):
+        X[r, i] = s
+    for i in range(2, 7):
+        X[r, i] = X[r, i] / A[i, i]
+    for i in range(5, 1, -1):
         s = X[r, i]
-        for k in range(i + 1, n):
+        for k in range(i + 1, 7):
             s -= A[k, i] * X[r, k]
-        X[r, i] = s / A[i, i]
-    for i in range(1, -1, -1):
-        s = X[r, i]
-        for k in range(2, n):
-            s -= A[k, i] * X[r, k]
-        X[r, i] = s * inv0
+        X[r, i] = s
+    # x0, y0: (b1 - A21^T x2) / m
+    for c in range(2):
+        s = b[c]
+        for k in range(2, 7):
+            s -= A[k, c] * X[r, k]
+        X[r, c] = s * inv_m
 
 
 @njit
 def _lu_factor(W, piv):
-    """LU factorization with partial pivoting of W (7, 7), in place."""
+    """LU factorization with partial pivoting of W (7, 7), in place; the diagonal keeps the
+    reciprocals of the pivots (no longer needed by the elimination once a column is done),
+    so that the solves multiply."""
     n = 7
     for j in range(n):
         p = j
@@ -438,6 +453,7 @@ def _lu_factor(W, piv):
             l = W[i, j]
             for c in range(j + 1, n):
                 W[i, c] -= l * W[j, c]
+        W[j, j] = inv
 
 
 @njit
@@ -461,20 +477,23 @@ def _lu_solve(W, piv, B, rb, X, r):
         s = X[r, i]
         for k in range(i + 1, n):
             s -= W[i, k] * X[r, k]
-        X[r, i] = s / W[i, i]
+        X[r, i] = s * W[i, i]
 
 
 # -- substeps -------------------------------------------------------------------------------
 @njit
-def _substep(q, qd, gc, moments, modes, no_penalty, K, D, h, ground, cfg, pt, A, A0, W, Js,
-             KQ, KV, V, b, tvs, fs, piv, hints, yq, yv):
+def _substep(q, qd, gc, moments, modes, no_penalty, fk, retry, K, D, h, ground, cfg, pt, A,
+             A0, W, Js, KQ, KV, V, b, b0, tvs, fs, piv, hints, yq, yv):
     """One substep of ``h`` from (q, qd) with the branches ``modes`` frozen, into (yq, yv):
     classical RK4 where no penalty force is active (``integrator._rk4``), else ROS2 with the
-    penalty Jacobian K, D (``integrator.substep``).
+    penalty Jacobian K, D (``integrator.substep``); ``fk`` (6,): the penalty forces at the
+    start (see :func:`_evaluate`).
 
+    ``retry``: the same start as the previous call, with a shorter h: the first stage's
+    evaluation, which does not depend on h, is kept (RK4: KQ[0], KV[0]; ROS2: A0, b0).
     One loop over the stages, so that the evaluation is compiled once. Work arrays: A, A0, W,
     Js (7, 7); KQ, KV (4, 7), the stage slopes (RK4) or increments u (ROS2); V (6, 7) rows
-    tmp, rv, rq, rhs, stage q, stage qd; b (7,), tvs (8,), fs (4,).
+    tmp, rv, rq, rhs, stage q, stage qd; b, b0 (7,), tvs (8,), fs (4,).
     """
     if no_penalty:
         nstages = 4
@@ -490,6 +509,8 @@ def _substep(q, qd, gc, moments, modes, no_penalty, K, D, h, ground, cfg, pt, A,
     for st in range(nstages):
         # the stage state
         if st == 0:
+            if no_penalty and retry:
+                continue            # k1 kept
             for i in range(7):
                 V[SQ, i] = q[i]
                 V[SV, i] = qd[i]
@@ -502,7 +523,10 @@ def _substep(q, qd, gc, moments, modes, no_penalty, K, D, h, ground, cfg, pt, A,
             for i in range(7):
                 V[SQ, i] = q[i] + a21 * KQ[0, i]
                 V[SV, i] = qd[i] + a21 * KV[0, i]
-        _evaluate(V, SQ, SV, moments, modes, gc, ground, cfg, pt, A, b, Js, tvs, fs, hints)
+        if st > 0 or not retry:
+            # the forces are known at the start, and zero throughout an RK4 substep
+            _evaluate(V, SQ, SV, moments, modes, no_penalty or st == 0, fk, gc, ground, cfg, pt,
+                      A, b, Js, tvs, fs, hints)
         if no_penalty:
             for i in range(7):
                 KQ[st, i] = V[SV, i]
@@ -510,15 +534,19 @@ def _substep(q, qd, gc, moments, modes, no_penalty, K, D, h, ground, cfg, pt, A,
             continue
         # ROS2: (I/(gamma h) - J) u = r reduces to W uv = gh (A0 rv + gh K rq)
         if st == 0:
+            if not retry:
+                for i in range(7):
+                    b0[i] = b[i]
+                    for j in range(7):
+                        A0[i, j] = A[i, j]
             ghgh = gh * gh
             for i in range(7):
                 for j in range(7):
-                    A0[i, j] = A[i, j]
-                    W[i, j] = A[i, j] - gh * D[i, j] - ghgh * K[i, j]
+                    W[i, j] = A0[i, j] - gh * D[i, j] - ghgh * K[i, j]
             _lu_factor(W, piv)
             for i in range(7):
                 V[RQ, i] = qd[i]
-                V[RV, i] = b[i]   # A0 @ rv with rv = A0^-1 b is b itself
+                V[RV, i] = b0[i]   # A0 @ rv with rv = A0^-1 b is b itself
         else:
             for i in range(7):
                 V[RQ, i] = V[SV, i] + ch * KQ[0, i]
@@ -560,7 +588,7 @@ def _modes_differ(a, b):
 
 #: Work array sizes of one step (float64 and int64), and the deepest refinement they allow.
 MAX_DEPTH = 24
-_NWORK = 9 * 49 + 19 * 7 + 8 * 8 + 2 * MAX_DEPTH + 2
+_NWORK = 9 * 49 + 20 * 7 + 8 * 8 + 2 * MAX_DEPTH + 2
 _NIWORK = 2 * NMODES + 7 + 2 + 2 * MAX_DEPTH + 2
 
 
@@ -589,15 +617,16 @@ def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
     A, A0, W, Js, K, D, J, Jy = (mats[0], mats[1], mats[2], mats[3], mats[4], mats[5],
                                  mats[6], mats[7])
     o = 9 * 49
-    rows = w[o:o + 19 * 7].reshape((19, 7))
+    rows = w[o:o + 20 * 7].reshape((20, 7))
     KQ, KV, V = rows[0:4], rows[4:8], rows[8:14]
-    q, qd, yq, yv, bvec = rows[14], rows[15], rows[16], rows[17], rows[18]
-    o += 19 * 7
+    q, qd, yq, yv, bvec = rows[14], rows[15], rows[16], rows[17], rows[19]
+    o += 20 * 7
     small = w[o:o + 8 * 8].reshape((8, 8))
     tv, tvy, tvs = small[0], small[1], small[2]
     force, knee, fs = small[3, 0:4], small[3, 4:6], small[4, 0:4]
     segt, gc, newgc = small[4, 4:8], small[5, 0:4], small[5, 4:8]
     f_end, s_end, k_end = small[6, 0:4], small[6, 4:8], small[7, 0:2]
+    fk, b0 = small[7, 2:8], rows[18]
     o += 8 * 8
     stack_h = w[o:o + 2 * MAX_DEPTH + 2]
     imodes = iw[0:2 * NMODES].reshape((2, NMODES))
@@ -620,6 +649,7 @@ def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
         stack_d[0] = depth
         top = 1
         fresh = True
+        retry = False
         no_penalty = True
         while top > 0:
             top -= 1
@@ -635,9 +665,14 @@ def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
                         no_penalty = False
                 if not no_penalty:
                     _penalty_jacobians(m_start, J, segt, gc, cfg, K, D)
+                for i in range(4):
+                    fk[i] = force[i]
+                fk[4], fk[5] = knee[0], knee[1]
                 fresh = False
-            _substep(q, qd, gc, moments, m_start, no_penalty, K, D, hh, ground, cfg, pt, A, A0,
-                     W, Js, KQ, KV, V, bvec, tvs, fs, piv, hints, yq, yv)
+                retry = False
+            _substep(q, qd, gc, moments, m_start, no_penalty, fk, retry, K, D, hh, ground, cfg,
+                     pt, A, A0, W, Js, KQ, KV, V, bvec, b0, tvs, fs, piv, hints, yq, yv)
+            retry = True
             # branches at the end, with the memory of the start; the memory carried on
             _tips(yq, yv, pt, Jy, tvy)
             _penalties(yq, yv, tvy, gc, ground, cfg, True, m_end, f_end, k_end, newgc, s_end,

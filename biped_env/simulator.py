@@ -62,6 +62,18 @@ def is_diverged(q: np.ndarray, qd: np.ndarray) -> bool:
     return _shared.is_diverged(np.asarray(q, dtype=np.float64), np.asarray(qd, dtype=np.float64))
 
 
+_KERNEL = None
+
+
+def _compiled():
+    """The compiled kernel module, imported on first use (it imports numba)."""
+    global _KERNEL
+    if _KERNEL is None:
+        from . import _kernel
+        _KERNEL = _kernel
+    return _KERNEL
+
+
 class Simulator:
     """Advance a :class:`SimState` by ``st`` with moments held, and read the sensors.
 
@@ -78,8 +90,7 @@ class Simulator:
         self.backend = backend
         self._model = integrator.Model(params)
         if backend == "compiled":
-            from . import _kernel  # numba is imported only for this backend
-            self._kernel = _kernel
+            _kernel = _compiled()
             self._p = np.array(params.constants(), dtype=np.float64)
             self._cfg = _kernel.make_cfg(params)
             self._ground = _kernel.make_ground(params)
@@ -105,7 +116,7 @@ class Simulator:
         m = self._moments(moments)
         if self.backend == "compiled":
             x = np.concatenate((state.coordinates, state.speeds, state.gcstate))
-            self._kernel.step(x, m, self._p, self._cfg, self._ground)
+            _compiled().step(x, m, self._p, self._cfg, self._ground)
             return SimState(x[0:7], x[7:14], x[14:18], state.t + self.params.st)
         q, qd, gc = integrator.step(self._model, state.coordinates, state.speeds,
                                     state.gcstate, m)
@@ -116,7 +127,7 @@ class Simulator:
         if self.backend == "compiled":
             x = np.concatenate((state.coordinates, state.speeds, state.gcstate))
             out = self._sensor_out
-            self._kernel.sensors(x, self._p, self._cfg, self._ground, out)
+            _compiled().sensors(x, self._p, self._cfg, self._ground, out)
             return out[0:2].copy(), out[2:6].copy()
         return integrator.sensors(self._model, state.coordinates, state.speeds, state.gcstate)
 

@@ -24,9 +24,9 @@ from biped_env import _kernel, _shared, scenarios
 from biped_env.params import make_params
 from biped_env.simulator import SimState, Simulator
 
-#: Per step: |difference| <= STEP_TOL * (1 + |value|) for every component of
-#: [q, qd, gcstate]: two correct 7 x 7 solves (here Cholesky, in the reference LAPACK's LU)
-#: differ by about cond(A) * eps * |qdd| h, a few 1e-13 rad/s where the knee limiter acts.
+#: Largest difference of any component of [q, qd, gcstate] (m, rad, m/s, rad/s): two
+#: correct 7 x 7 solves (here L D L^T, in the reference LAPACK's LU) differ by about
+#: cond(A) eps |qdd| h, up to a few 1e-13 rad/s where the knee limiter acts.
 STEP_TOL = 1e-12
 TRAJECTORY_TOL = 1e-9
 STEPS = 100  # 1 s at st = 0.01
@@ -178,8 +178,7 @@ def test_each_step_equals_reference(run):
     for k in range(STEPS):
         x = r.states[k].copy()
         _kernel.step(x, r.moments[k].copy(), p, cfg, ground)
-        want = r.states[k + 1]
-        worst = max(worst, float((np.abs(x - want) / (1.0 + np.abs(want))).max()))
+        worst = max(worst, float(np.abs(x - r.states[k + 1]).max()))
     assert worst <= STEP_TOL, f"{name}: largest per-step difference {worst:.3g}"
 
 

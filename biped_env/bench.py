@@ -1,0 +1,317 @@
+"""Benchmark: speed of the env beside MuJoCo's Walker2d-v5, accuracy, start-up time.
+
+``python -m biped_env.bench`` prints a table and writes the figures as JSON (``--json``).
+Rates are medians over ``--repeats`` runs, in env steps per second (one step = ``st``);
+random actions uniform in the action box, episodes reset when they end.
+
+- single env through ``gym.make`` (the default, compiled backend), and the layers below it:
+  the bare env (``.unwrapped``), ``Simulator.step`` and the raw kernel call;
+- the native vector env through ``gym.make_vec`` for each ``--sizes`` N (env steps/s, N per
+  vector step);
+- Walker2d-v5 through ``gym.make`` when mujoco is installed (the ``bench`` extra), and the
+  ratios to it;
+- accuracy at the chosen ``sim_dt``: free-flight energy drift over 1 s, the drop test's
+  error against statics and its largest angle difference over 3 s from the same test at
+  ``sim_dt = 1e-5`` (issue 2's criteria: 1e-6, 0.1 %, 1e-3 rad), and the compiled step
+  against the reference one (1 s from the report's initial state);
+- start-up: a fresh process to its first env step, with an empty numba cache (cold: the
+  first-ever compile) and again with that cache (warm).
+
+No test asserts any of these figures; they depend on the machine and its load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+ENV_ID = "biped_env/FiveLinkBiped-v0"
+WALKER_ID = "Walker2d-v5"
+
+
+def _median_rate(run: Callable[[], int], repeats: int) -> float:
+    """Median over ``repeats`` of (steps done by ``run()``) / (its wall time)."""
+    rates = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        n = run()
+        rates.append(n / (time.perf_counter() - t))
+    return float(statistics.median(rates))
+
+
+def _env_loop(env, steps: int, seed: int) -> Callable[[], int]:
+    rng = np.random.default_rng(seed)
+    low, high = env.action_space.low, env.action_space.high
+    actions = rng.uniform(low, high, (steps,) + low.shape).astype(env.action_space.dtype)
+    env.reset(seed=seed)
+
+    def run() -> int:
+        for a in actions:
+            _, _, terminated, truncated, _ = env.step(a)
+            if terminated or truncated:
+                env.reset()
+        return steps
+    return run
+
+
+def single_env_rate(steps: int, repeats: int, sim_dt: float | None, seed: int = 0) -> dict:
+    """Steps/s of one env through gym.make, bare, of Simulator.step and of the kernel."""
+    import gymnasium as gym
+
+    from . import _kernel
+    from .simulator import SimState
+
+    kwargs = {} if sim_dt is None else {"sim_dt": sim_dt}
+    env = gym.make(ENV_ID, **kwargs)
+    out = {"gym_make": _median_rate(_env_loop(env, steps, seed), repeats)}
+    bare = env.unwrapped
+    out["unwrapped"] = _median_rate(_env_loop(bare, steps, seed), repeats)
+
+    sim, params = bare._sim, bare.params
+    init = params.initstate
+    rng = np.random.default_rng(seed)
+    moments = rng.uniform(-1, 1, (steps, 4)) * bare.max_torque
+    start = SimState(init.coordinates.copy(), init.speeds.copy(), init.gcstate.copy())
+
+    def run_sim() -> int:
+        s = start
+        for k, m in enumerate(moments):
+            if k % 100 == 0:   # restart every second, before a fall
+                s = start
+            s = sim.step(s, m)
+        return steps
+    out["simulator_step"] = _median_rate(run_sim, repeats)
+
+    p, cfg, ground = sim.kernel_args
+    x0 = np.concatenate([init.coordinates, init.speeds, init.gcstate])
+
+    def run_kernel() -> int:
+        x = x0.copy()
+        for k in range(steps):
+            if k % 100 == 0:
+                x[:] = x0
+            _kernel.step(x, moments[k], p, cfg, ground)
+        return steps
+    out["kernel_step"] = _median_rate(run_kernel, repeats)
+
+    # the kernel in its two regimes: double support (ROS2 substeps), flight (RK4)
+    from . import scenarios
+    for name, prm, m in (("kernel_standing", scenarios.drop_params(sim_dt), None),
+                         ("kernel_flight", scenarios.flight_params(sim_dt), np.zeros(4))):
+        args = (np.array(prm.constants()), _kernel.make_cfg(prm), _kernel.make_ground(prm))
+        xs = np.concatenate([prm.initstate.coordinates, prm.initstate.speeds,
+                             prm.initstate.gcstate])
+        if m is None:   # settle first: 1 s of the drop test's hip PD
+            beta0 = xs[3:5].copy()
+            for _ in range(100):
+                hips = -60.0 * (xs[3:5] - beta0) - 2.0 * xs[10:12]
+                _kernel.step(xs, np.array([hips[0], hips[1], 0.0, 0.0]), *args)
+            m = np.array([hips[0], hips[1], 0.0, 0.0])
+        n = max(steps // 4, 100)
+
+        def run_regime(xs=xs, m=m, args=args, n=n) -> int:
+            for _ in range(n):
+                x = xs.copy()
+                _kernel.step(x, m, *args)
+            return n
+        out[name] = _median_rate(run_regime, repeats)
+    env.close()
+    return out
+
+
+def vector_env_rates(sizes: list[int], env_steps: int, repeats: int, sim_dt: float | None,
+                     seed: int = 0) -> dict:
+    """Env steps/s of the native vector env for each N."""
+    import gymnasium as gym
+
+    kwargs = {} if sim_dt is None else {"sim_dt": sim_dt}
+    out = {}
+    for n in sizes:
+        env = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+        env.reset(seed=seed)
+        steps = max(env_steps // n, 10)
+        rng = np.random.default_rng(seed)
+        actions = rng.uniform(-1, 1, (steps, n, 4)).astype(np.float32)
+        env.step(actions[0])  # first call: load or compile the kernel
+
+        def run(env=env, actions=actions, n=n) -> int:
+            for a in actions:
+                env.step(a)
+            return len(actions) * n
+        out[str(n)] = _median_rate(run, repeats)
+        env.close()
+    return out
+
+
+def walker_rate(steps: int, repeats: int, seed: int = 0) -> float | None:
+    """Walker2d-v5's steps/s through gym.make, or None without mujoco."""
+    try:
+        import gymnasium as gym
+        env = gym.make(WALKER_ID)
+    except Exception:   # mujoco missing or broken: the comparison is optional
+        return None
+    rate = _median_rate(_env_loop(env, steps, seed), repeats)
+    env.close()
+    return rate
+
+
+def accuracy(sim_dt: float | None) -> dict:
+    """Issue 2's accuracy criteria on the compiled backend, and compiled vs reference."""
+    from . import scenarios
+    from .params import make_params
+    from .simulator import SimState, Simulator
+
+    e0, e1 = scenarios.free_flight(sim_dt=sim_dt, backend="compiled")
+    drop = scenarios.drop_test(sim_dt=sim_dt, backend="compiled")
+    fine = scenarios.drop_test(sim_dt=1e-5, backend="compiled")
+    out = {
+        "sim_dt": scenarios.drop_params(sim_dt).sim_dt,
+        "free_flight_energy_drift_rel": abs(e1 - e0) / abs(e0),
+        "drop_statics_error_rel": drop.statics_error,
+        "drop_vs_1e-5_max_angle_rad": float(np.abs(drop.coordinates[:, 2:]
+                                                   - fine.coordinates[:, 2:]).max()),
+        "drop_vs_1e-5_max_position_m": float(np.abs(drop.coordinates[:, :2]
+                                                    - fine.coordinates[:, :2]).max()),
+    }
+    # compiled against reference: 1 s from the report's initial state, smooth moments
+    p = make_params(sim_dt=sim_dt)
+    ref, fast = Simulator(p, "reference"), Simulator(p, "compiled")
+    init = p.initstate
+    a = b = SimState(init.coordinates.copy(), init.speeds.copy(), init.gcstate.copy())
+    step_diff = traj_diff = 0.0
+    for k in range(100):
+        t = k * p.st
+        m = np.array([15 * np.sin(2 * np.pi * t), -15 * np.sin(2 * np.pi * t),
+                      4 * np.cos(5 * t), 2.0])
+        a_next = ref.step(a, m)
+        one = fast.step(a, m)
+        b = fast.step(b, m)
+        ra = np.concatenate([a_next.coordinates, a_next.speeds, a_next.gcstate])
+        step_diff = max(step_diff, float(np.abs(
+            np.concatenate([one.coordinates, one.speeds, one.gcstate]) - ra).max()))
+        traj_diff = max(traj_diff, float(np.abs(
+            np.concatenate([b.coordinates, b.speeds, b.gcstate]) - ra).max()))
+        a = a_next
+    out["compiled_vs_reference_step_max"] = step_diff
+    out["compiled_vs_reference_1s_max"] = traj_diff
+    return out
+
+
+_STARTUP = """
+import time
+t0 = time.perf_counter()
+import gymnasium as gym
+import numpy as np
+import biped_env
+vector = {vector}
+if vector:
+    env = gym.make_vec("biped_env/FiveLinkBiped-v0", num_envs=4, vectorization_mode="vector_entry_point")
+    env.reset(seed=0)
+    env.step(np.zeros((4, 4), np.float32))
+else:
+    env = gym.make("biped_env/FiveLinkBiped-v0")
+    env.reset(seed=0)
+    env.step(np.zeros(4, np.float32))
+print(time.perf_counter() - t0)
+"""
+
+
+def startup(vector: bool = False) -> dict:
+    """Seconds from a fresh process's start to its first step: cold (empty numba cache) and
+    warm (that cache again); ``in_process`` excludes the interpreter's own start."""
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for name in ("cold", "warm"):
+            t = time.perf_counter()
+            done = subprocess.run([sys.executable, "-c", _STARTUP.format(vector=vector)],
+                                  env=env, capture_output=True, text=True, check=True)
+            out[name] = time.perf_counter() - t
+            out[f"{name}_in_process"] = float(done.stdout.strip().splitlines()[-1])
+    return out
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:,.0f}" if abs(v) >= 100 else f"{v:.3g}"
+    return str(v)
+
+
+def run(args: argparse.Namespace) -> dict:
+    sizes = [int(s) for s in args.sizes.split(",") if s]
+    res: dict[str, Any] = {"machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0],
+                                       "load_average": list(os.getloadavg())}}
+    res["single_env_steps_per_s"] = single_env_rate(args.steps, args.repeats, args.sim_dt)
+    res["vector_env_steps_per_s"] = vector_env_rates(sizes, args.vector_env_steps, args.repeats,
+                                                     args.sim_dt)
+    walker = None if args.no_walker else walker_rate(args.steps, args.repeats)
+    res["walker2d_v5_steps_per_s"] = walker
+    if walker:
+        res["ratio_to_walker2d"] = {
+            "single_env_gym_make": res["single_env_steps_per_s"]["gym_make"] / walker,
+            **{f"vector_{n}": r / walker for n, r in res["vector_env_steps_per_s"].items()}}
+    if not args.no_accuracy:
+        res["accuracy"] = accuracy(args.sim_dt)
+    if not args.no_startup:
+        res["startup_s"] = {"single_env": startup(False), "vector_env": startup(True)}
+    res["machine"]["load_average_after"] = list(os.getloadavg())
+    return res
+
+
+def print_table(res: dict) -> None:
+    rows = [("single env, gym.make (steps/s)", res["single_env_steps_per_s"]["gym_make"])]
+    for k, v in res["single_env_steps_per_s"].items():
+        if k != "gym_make":
+            rows.append((f"  {k.replace('_', ' ')} (steps/s)", v))
+    for n, v in res["vector_env_steps_per_s"].items():
+        rows.append((f"vector env, N = {n} (env steps/s)", v))
+    rows.append(("Walker2d-v5, gym.make (steps/s)", res["walker2d_v5_steps_per_s"]))
+    for k, v in res.get("ratio_to_walker2d", {}).items():
+        rows.append((f"ratio to Walker2d-v5: {k.replace('_', ' ')}", round(v, 2)))
+    for k, v in res.get("accuracy", {}).items():
+        rows.append((f"accuracy: {k}", f"{v:.3g}"))
+    for which, d in res.get("startup_s", {}).items():
+        for k, v in d.items():
+            rows.append((f"start-up {which.replace('_', ' ')}: {k.replace('_', ' ')} (s)", round(v, 2)))
+    width = max(len(r[0]) for r in rows)
+    for name, v in rows:
+        print(f"{name:<{width}}  {_fmt(v)}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m biped_env.bench", description=__doc__.split("\n")[0])
+    ap.add_argument("--steps", type=int, default=20000, help="single-env steps per repeat")
+    ap.add_argument("--vector-env-steps", type=int, default=100000,
+                    help="env steps per repeat of each vector env (N per vector step)")
+    ap.add_argument("--sizes", default="1,16,256,1024", help="vector env sizes, comma-separated")
+    ap.add_argument("--repeats", type=int, default=5, help="repeats; the median is reported")
+    ap.add_argument("--sim-dt", type=float, default=None, help="substep (s); default the parameter file's")
+    ap.add_argument("--json", default="bench.json", help="where to write the figures")
+    ap.add_argument("--no-walker", action="store_true", help="skip Walker2d-v5")
+    ap.add_argument("--no-accuracy", action="store_true", help="skip the accuracy runs")
+    ap.add_argument("--no-startup", action="store_true", help="skip the start-up subprocesses")
+    args = ap.parse_args(argv)
+    if args.steps < 1 or args.repeats < 1 or args.vector_env_steps < 1:
+        ap.error("--steps, --repeats and --vector-env-steps must be positive")
+    res = run(args)
+    res["arguments"] = vars(args)
+    print_table(res)
+    Path(args.json).write_text(json.dumps(res, indent=2))
+    print(f"figures written to {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
