@@ -202,6 +202,15 @@ def load_groundp(path: str | Path) -> dict[str, Any]:
     return dict(d["groundp"]) if "groundp" in d else d
 
 
+def resolve_backend(backend: str | None) -> str | None:
+    """``"auto"``: the compiled simulator backend where available, else the reference one;
+    anything else is passed on (None: the env's default)."""
+    if backend != "auto":
+        return backend
+    from biped_env.simulator import Simulator
+    return "compiled" if "compiled" in Simulator.BACKENDS else "reference"
+
+
 def make_env(seconds: float, groundp: Mapping[str, Any] | None = None,
              noise: float | None = None, sim_dt: float | None = None,
              backend: str | None = None, **kwargs: Any) -> gym.Env:
@@ -289,12 +298,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--noise", type=float, default=None,
                     help="reset_noise_scale (default: the env's); 0 starts from the report's initial state")
     ap.add_argument("--sim-dt", type=float, default=None, help="integrator substep (s)")
-    ap.add_argument("--backend", type=str, default=None, help="simulator backend")
+    ap.add_argument("--backend", type=str, default="auto",
+                    help="simulator backend; auto: compiled where available, else reference")
     ap.add_argument("--json", type=str, default=None, help="write the results here")
     args = ap.parse_args(argv)
     try:
         groundp = load_groundp(args.groundp) if args.groundp else None
-        env = make_env(args.seconds, groundp, args.noise, args.sim_dt, args.backend)
+        env = make_env(args.seconds, groundp, args.noise, args.sim_dt, resolve_backend(args.backend))
         results = {}
         for spec in args.policy:
             policy = load_policy(spec, env)

@@ -149,8 +149,9 @@ def make_pdparams(overrides: Mapping[str, Any] | None = None,
     ``overrides`` may name top-level entries (``st``, ``ref``, ``P``, ``D``) and, in a
     ``cycle`` dict, any of the cycle's constants. Raises ``ValueError`` naming what is wrong.
     """
-    d = _read_toml(DEFAULTS_FILE) if base is None else {**_read_toml(DEFAULTS_FILE), **base}
-    cyc = dict(_read_toml(DEFAULTS_FILE)["cycle"])
+    defaults = _read_toml(DEFAULTS_FILE)
+    d = {k: v for k, v in defaults.items() if k != "cycle"}
+    cyc = dict(defaults.get("cycle", {}))
     for src in (base, overrides):
         if src is None:
             continue
@@ -166,8 +167,7 @@ def make_pdparams(overrides: Mapping[str, Any] | None = None,
                 raise ValueError(f"PD parameters: unknown cycle constant(s) {sorted(bad)}; "
                                  f"known: {sorted(f.name for f in fields(Cycle))}")
             cyc.update(src["cycle"])
-    if overrides is not None:
-        d.update({k: v for k, v in overrides.items() if k != "cycle"})
+        d.update({k: v for k, v in src.items() if k != "cycle"})
     missing = {f.name for f in fields(Cycle)} - set(cyc)
     if missing:
         raise ValueError(f"PD parameters: cycle constant(s) {sorted(missing)} missing")

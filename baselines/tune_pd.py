@@ -52,7 +52,7 @@ from .pd import DEFAULTS_FILE, PDController, make_pdparams
 SPACE: dict[str, tuple[float, float]] = {
     "torso": (-0.10, 0.20),
     "dsp_lean": (-0.10, 0.25),
-    "dsp_ddbeta": (-0.02, 0.01),
+    "dsp_ddbeta": (-0.04, 0.01),
     "dsp_dgamma_rear": (0.0, 0.06),
     "ssp_ddbeta": (-0.03, -0.004),
     "ssp_dgamma_stance": (-0.02, 0.0),
@@ -62,6 +62,7 @@ SPACE: dict[str, tuple[float, float]] = {
     "dbeta_min": (-0.60, -0.15),
     "step_length": (0.20, 0.60),
     "step_length_gain": (-1.5, 1.5),
+    "dbeta_min_correction": (0.0, 0.3),
     "gamma_swing_max": (0.30, 1.30),
     "gamma_swing_min": (0.00, 0.40),
     "gamma_stance_min": (0.00, 0.15),
@@ -93,9 +94,12 @@ SCENARIOS: tuple[Scenario, ...] = (
                        "groundp": {"ground": {"builder": "rough", "amplitude": 0.005, "seed": 3}}}),
     Scenario("steps", {"reset_noise_scale": 0.0,
                        "groundp": {"ground": {"builder": "steps", "height": 0.01, "length": 1.0}}}),
+    Scenario("stepsdown", {"reset_noise_scale": 0.0,
+                           "groundp": {"ground": {"builder": "steps", "height": -0.01, "length": 1.0}}}),
 )
-#: The scenarios of the shipped search.
-DEFAULT_SCENARIOS = ("flat", "noise", "noise2", "uphill", "downhill", "rough", "steps")
+#: The scenarios of the random stage and of the strategy's stage.
+EXPLORE_SCENARIOS = ("flat",)
+DEFAULT_SCENARIOS = ("flat", "noise", "uphill", "downhill", "rough", "steps", "stepsdown")
 
 
 def to_overrides(x: np.ndarray) -> dict[str, Any]:
@@ -244,16 +248,29 @@ def _map(pool, fn, items):
     return pool.map(fn, items) if pool is not None else list(map(fn, items))
 
 
-def search(evals: int, refine: int, seconds: float, speed: float, workers: int, seed: int,
-           backend: str | None, start: np.ndarray | None = None, sigma: float = 0.05,
-           scenarios: Sequence[Scenario] = (SCENARIOS[0],), spread: float | None = None,
-           lam: int = 12, log=print) -> dict[str, Any]:
-    """Random search then the evolution strategy; returns the record (best point, cost,
-    metrics, evaluations, wall time, and every evaluated point with its cost).
+@dataclass(frozen=True)
+class Stage:
+    """Rollout length (s) and scenarios of one stage of the search."""
+    seconds: float
+    scenarios: tuple[Scenario, ...]
+
+
+def search(evals: int, refine: int, explore: Stage, robust: Stage, speed: float, workers: int,
+           seed: int, backend: str | None, start: np.ndarray | None = None, sigma: float = 0.05,
+           spread: float | None = None, lam: int = 12, log=None, checkpoint=None
+           ) -> dict[str, Any]:
+    """Random search (``evals`` points scored on ``explore``), then the evolution strategy
+    (``refine`` points scored on ``robust``) from the best of them. Returns the record: the
+    best point of the strategy (of the random stage if ``refine`` is 0), its cost and
+    per-scenario metrics, evaluations, wall time, and every point with its stage and cost.
 
     The random stage draws uniformly in the box, or, with ``start`` and ``spread``, from a
     normal distribution of that standard deviation (box units) about ``start``; ``start``
-    itself is evaluated first. The strategy starts from the best point found."""
+    itself is evaluated first. ``checkpoint``, if given, is called with the best point so far
+    after every generation."""
+    if log is None:
+        def log(msg: str) -> None:
+            print(msg, flush=True)
     if evals < 1:
         raise ValueError(f"evals must be >= 1 (the strategy starts from the best of them), got {evals}")
     rng = np.random.default_rng(seed)
@@ -262,19 +279,21 @@ def search(evals: int, refine: int, seconds: float, speed: float, workers: int, 
     if workers > 1:
         import multiprocessing as mp
         pool = mp.get_context("fork").Pool(min(workers, 2))
-    history: list[tuple[float, np.ndarray]] = []
-    best_c, best_u, best_m = math.inf, None, None
+    history: list[tuple[str, float, np.ndarray]] = []
+    best: dict[str, Any] = {}
 
-    def batch(us: np.ndarray) -> np.ndarray:
-        nonlocal best_c, best_u, best_m
-        res = _map(pool, evaluate_point, [(LOW + u * (HIGH - LOW), seconds, speed, backend, tuple(scenarios))
-                                          for u in us])
+    def batch(us: np.ndarray, stage: Stage, name: str) -> np.ndarray:
+        res = _map(pool, evaluate_point, [(LOW + u * (HIGH - LOW), stage.seconds, speed, backend,
+                                           stage.scenarios) for u in us])
         cs = np.array([r[0] for r in res])
         for u, (c, m) in zip(us, res):
-            history.append((c, u))
-            if c < best_c:
-                best_c, best_u, best_m = c, u.copy(), m
+            history.append((name, c, u))
+            if c < best.get(name, (math.inf,))[0]:
+                best[name] = (c, u.copy(), m)
         return cs
+
+    def point(u: np.ndarray) -> dict[str, float]:
+        return dict(zip(NAMES, map(float, LOW + u * (HIGH - LOW))))
 
     try:
         u0 = None if start is None else np.clip((start - LOW) / (HIGH - LOW), 0, 1)
@@ -282,21 +301,24 @@ def search(evals: int, refine: int, seconds: float, speed: float, workers: int, 
             us = np.clip(u0 + spread * rng.standard_normal((evals, len(NAMES))), 0, 1)
         else:
             us = rng.random((evals, len(NAMES)))
-        if u0 is not None and evals > 0:
+        if u0 is not None:
             us[0] = u0
         for i in range(0, evals, 20):
-            batch(us[i:i + 20])
-            log(f"random {min(i + 20, evals)}/{evals}: best cost {best_c:.3f} "
+            batch(us[i:i + 20], explore, "random")
+            log(f"random {min(i + 20, evals)}/{evals}: best cost {best['random'][0]:.3f} "
                 f"({time.perf_counter() - t0:.0f} s)")
-        es = SepCMA(best_u, sigma, lam=lam, rng=rng)
+        es = SepCMA(best["random"][1], sigma, lam=lam, rng=rng)
         done = 0
         while done < refine:
             pts = es.ask()
-            cs = batch(pts)
+            cs = batch(pts, robust, "refine")
             es.tell(pts, cs)
             done += len(pts)
-            log(f"refine {done}/{refine}: gen best {cs.min():.3f}, best {best_c:.3f}, "
+            log(f"refine {done}/{refine}: gen best {cs.min():.3f}, best {best['refine'][0]:.3f}, "
                 f"sigma {es.sigma:.3f} ({time.perf_counter() - t0:.0f} s)")
+            if checkpoint is not None:
+                checkpoint({"best": point(best["refine"][1]), "cost": best["refine"][0],
+                            "evaluations": len(history)})
     except KeyboardInterrupt:
         if pool is not None:
             pool.terminate()
@@ -307,12 +329,19 @@ def search(evals: int, refine: int, seconds: float, speed: float, workers: int, 
         if pool is not None:
             pool.close()
             pool.join()
-    best_x = LOW + best_u * (HIGH - LOW)
-    return {"best": dict(zip(NAMES, map(float, best_x))), "cost": best_c, "metrics": best_m,
+    final = "refine" if "refine" in best else "random"
+    c, u, m = best[final]
+    stage = robust if final == "refine" else explore
+    return {"best": point(u), "cost": c, "stage": final, "metrics": m,
+            "random_best": point(best["random"][1]), "random_cost": best["random"][0],
             "evaluations": len(history), "wall_s": time.perf_counter() - t0,
-            "seconds": seconds, "speed": speed, "scenarios": [s.name for s in scenarios],
-            "backend": backend,
-            "history": [[float(c)] + (LOW + u * (HIGH - LOW)).tolist() for c, u in history]}
+            "seconds": stage.seconds, "speed": speed,
+            "scenarios": [s.name for s in stage.scenarios],
+            "explore": {"seconds": explore.seconds, "scenarios": [s.name for s in explore.scenarios]},
+            "robust": {"seconds": robust.seconds, "scenarios": [s.name for s in robust.scenarios]},
+            "backend": backend, "names": list(NAMES),
+            "history": [[name, float(c)] + (LOW + u * (HIGH - LOW)).tolist()
+                        for name, c, u in history]}
 
 
 def write_params(best: Mapping[str, float], path: Path = DEFAULTS_FILE) -> None:
@@ -342,46 +371,60 @@ def _start_point(spec: str | None) -> np.ndarray | None:
     if spec == "shipped":
         return from_params()
     best = json.loads(Path(spec).read_text())["best"]
-    missing = set(NAMES) - set(best)
-    if missing:
-        raise ValueError(f"{spec}: best point lacks {sorted(missing)}")
-    return np.array([best[n] for n in NAMES], dtype=float)
+    shipped = dict(zip(NAMES, from_params()))  # for names the record does not have
+    return np.array([best.get(n, shipped[n]) for n in NAMES], dtype=float)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m baselines.tune_pd", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--evals", type=int, default=400, help="random-search evaluations")
-    ap.add_argument("--refine", type=int, default=600, help="evolution-strategy evaluations")
-    ap.add_argument("--seconds", type=float, default=20.0, help="length of each rollout (s)")
+    ap.add_argument("--evals", type=int, default=2000, help="random-search evaluations")
+    ap.add_argument("--refine", type=int, default=1200, help="evolution-strategy evaluations")
+    ap.add_argument("--explore-seconds", type=float, default=10.0,
+                    help="rollout length of the random stage (s)")
+    ap.add_argument("--explore-scenarios", type=str, default=",".join(EXPLORE_SCENARIOS),
+                    help="comma-separated scenario names for the random stage")
+    ap.add_argument("--seconds", type=float, default=40.0,
+                    help="rollout length of the strategy's stage (s)")
+    ap.add_argument("--scenarios", type=str, default=",".join(DEFAULT_SCENARIOS),
+                    help="comma-separated scenario names for the strategy's stage")
     ap.add_argument("--speed", type=float, default=0.49, help="target speed v* (m/s)")
     ap.add_argument("--workers", type=int, default=2, help="processes (2 at most)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--sigma", type=float, default=0.05, help="initial step of the strategy, box units")
     ap.add_argument("--lam", type=int, default=12, help="population of the strategy")
     ap.add_argument("--start", type=str, default=None,
-                    help="'shipped' (pdparams.toml) or a record JSON whose best point starts the search")
+                    help="'shipped' (pdparams.toml) or a record JSON whose best point starts the "
+                         "search (names it lacks: the shipped values)")
     ap.add_argument("--spread", type=float, default=None,
                     help="draw the random stage about --start with this deviation (box units)")
-    ap.add_argument("--scenarios", type=str, default=",".join(DEFAULT_SCENARIOS),
-                    help="comma-separated scenario names of SCENARIOS")
-    ap.add_argument("--backend", type=str, default=None, help="simulator backend (default: fastest)")
+    ap.add_argument("--backend", type=str, default="auto",
+                    help="simulator backend; auto: compiled where available, else reference")
     ap.add_argument("--record", type=str, default=None, help="write the search record (JSON) here")
     ap.add_argument("--write", action="store_true", help="write the best constants to pdparams.toml")
     args = ap.parse_args(argv)
     if args.workers > 2:
         ap.error("--workers: 2 at most (the machine is shared)")
-    backend = args.backend
-    if backend is None:
-        from biped_env.simulator import Simulator
-        backend = "compiled" if "compiled" in Simulator.BACKENDS else "reference"
+    from .evaluate import resolve_backend
+    backend = resolve_backend(args.backend)
     known = {s.name: s for s in SCENARIOS}
-    names = [n for n in args.scenarios.split(",") if n]
-    bad = [n for n in names if n not in known]
-    if bad or not names:
-        ap.error(f"--scenarios: unknown {bad}; choose from {sorted(known)}")
-    rec = search(args.evals, args.refine, args.seconds, args.speed, args.workers, args.seed,
-                 backend, start=_start_point(args.start), sigma=args.sigma,
-                 scenarios=[known[n] for n in names], spread=args.spread, lam=args.lam)
+
+    def stage(seconds: float, spec: str, flag: str) -> Stage:
+        names = [n for n in spec.split(",") if n]
+        bad = [n for n in names if n not in known]
+        if bad or not names:
+            ap.error(f"{flag}: unknown {bad}; choose from {sorted(known)}")
+        return Stage(seconds, tuple(known[n] for n in names))
+
+    explore = stage(args.explore_seconds, args.explore_scenarios, "--explore-scenarios")
+    robust = stage(args.seconds, args.scenarios, "--scenarios")
+    try:
+        start = _start_point(args.start)
+    except (ValueError, OSError, KeyError) as exc:
+        ap.error(f"--start: {exc}")
+    rec = search(args.evals, args.refine, explore, robust, args.speed, args.workers, args.seed,
+                 backend, start=start, sigma=args.sigma, spread=args.spread, lam=args.lam,
+                 checkpoint=(lambda r: Path(args.record).write_text(json.dumps(r, indent=1)))
+                 if args.record else None)
     rec["command"] = "python -m baselines.tune_pd " + " ".join(sys.argv[1:] if argv is None else argv)
     from .evaluate import _jsonable
     text = json.dumps(_jsonable(rec), indent=2, allow_nan=False)

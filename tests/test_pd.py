@@ -383,3 +383,36 @@ def test_from_env_checks_sample_time():
     env = gym.make("biped_env/FiveLinkBiped-v0", st=0.02, sim_dt=0.001)
     with pytest.raises(ValueError, match="sample time"):
         PDController.from_env(env)
+
+
+def test_tune_pd_smoke_and_write_round_trip(tmp_path: Path):
+    import json
+    import subprocess
+    import sys
+    from baselines import tune_pd
+    rec = tmp_path / "rec.json"
+    out = subprocess.run([sys.executable, "-m", "baselines.tune_pd", "--evals", "3", "--refine", "0",
+                          "--explore-seconds", "0.3", "--workers", "1", "--explore-scenarios", "flat",
+                          "--backend", "reference", "--record", str(rec)],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    r = json.loads(rec.read_text())
+    assert r["evaluations"] == 3 and len(r["history"]) == 3 and set(r["best"]) == set(tune_pd.NAMES)
+    # the writer keeps the file's layout and sets exactly the searched values
+    f = tmp_path / "pdparams.toml"
+    f.write_text(pdmod.DEFAULTS_FILE.read_text())
+    point = {n: 0.5 * (lo + hi) for n, (lo, hi) in tune_pd.SPACE.items()}
+    tune_pd.write_params(point, f)
+    p = pdmod.load_pdparams(f)
+    assert p.ref[0] == pytest.approx(point["torso"], rel=1e-5)
+    for n, v in point.items():
+        if n != "torso":
+            assert getattr(p.cycle, n) == pytest.approx(v, rel=1e-5, abs=1e-9)
+    np.testing.assert_array_equal(p.P, pdmod.load_pdparams().P)
+    assert f.read_text().count("#") == pdmod.DEFAULTS_FILE.read_text().count("#")
+
+
+def test_search_space_holds_the_shipped_constants():
+    from baselines import tune_pd
+    x = tune_pd.from_params()
+    assert np.all(x >= tune_pd.LOW) and np.all(x <= tune_pd.HIGH)
