@@ -11,13 +11,16 @@ accepted substep's end. The contact and knee laws are those of :mod:`biped_env.c
 
 - the generated A(q), b(q, qd, M, F) and tip kinematics are inlined into one function per
   evaluation, so that the sines and cosines of the shared angles are computed once;
-- qdd = A^-1 b by a Cholesky factorization that starts from the constant x0, y0 rows
-  (A[0, 0] = A[1, 1] = total mass, A[0, 1] = 0); the Rosenbrock matrix W by an LU
-  factorization with partial pivoting, factored once per substep; ROS2's first stage uses
-  A0 qdd = b directly instead of solving and multiplying back;
+- qdd = A^-1 b by eliminating the constant x0, y0 rows first (A[0, 0] = A[1, 1] = total
+  mass, A[0, 1] = 0) and an L D L^T (square-root-free Cholesky) factorization of the 5 x 5
+  rest; the Rosenbrock matrix W by an LU factorization with partial pivoting, factored once
+  per substep; ROS2's first stage uses A0 qdd = b directly instead of solving and
+  multiplying back, and keeps its evaluation when the substep is halved;
 - the ground segment of a tip is searched from the previous one, by bisection only when it
   moved further than one segment;
-- everything runs in place on preallocated work arrays.
+- everything runs in place on work arrays allocated once per step, passed as unmanaged
+  views (no reference counting), and the stage functions are inlined into the step
+  (numba ``inline="always"``): a call passing a dozen arrays cost as much as a Cholesky.
 
 Stale caches: numba's on-disk cache checks only the file of the cached function, not those
 of the functions it calls. The cached entry points here are therefore built as closures over
@@ -147,7 +150,7 @@ def _x_at_arc_length(ground, s, hint):
     return ground[0, k] + (s - ground[2, k]) * ground[3, k]
 
 
-@njit
+@njit(inline="always")
 def _leg_contact(ground, cfg, px, py, vx, vy, anchor, sliding, decide, m_touch, m_normal,
                  m_sign, memory, hint):
     """One tip's force, as :func:`biped_env.contact.leg_contact`.
@@ -229,7 +232,7 @@ def _knee(cfg, gamma, gammadot, decide, m_side):
 NMODES = 8
 
 
-@njit
+@njit(inline="always")
 def _penalties(q, qd, tv, gc, ground, cfg, decide, modes, force, knee, newgc, segt, hints):
     """Knee moments (2,) and tip forces (4,) at a state whose tip positions and velocities are
     ``tv`` (8,) = [xL, yL, xR, yR, vxL, vyL, vxR, vyR]; decide the branches into ``modes``
@@ -256,7 +259,7 @@ def _penalties(q, qd, tv, gc, ground, cfg, decide, modes, force, knee, newgc, se
             newgc[2 * leg + 1] = sliding
 
 
-@njit
+@njit(inline="always")
 def _penalty_jacobians(modes, J, segt, gc, cfg, K, D):
     """K = d(penalty forces)/dq, D = d/dqd (7, 7) of the branches ``modes`` (the active
     branches' derivatives, without the change of the tip Jacobian, as the reference)."""
@@ -312,7 +315,7 @@ def _penalty_jacobians(modes, J, segt, gc, cfg, K, D):
 
 
 # -- evaluations -------------------------------------------------------------------------
-@njit
+@njit(inline="always")
 def _tips(q, qd, pt, J, tv):
     """Tip positions and velocities ``tv`` (8,) = [xL, yL, xR, yR, vxL, vyL, vxR, vyR] and
     the tip Jacobian ``J`` (4, 7) at (q, qd)."""
@@ -331,7 +334,7 @@ def _row_tuple7(V, r):
     return (V[r, 0], V[r, 1], V[r, 2], V[r, 3], V[r, 4], V[r, 5], V[r, 6])
 
 
-@njit
+@njit(inline="always")
 def _evaluate(V, iq, iqd, moments, modes, known, fk, gc, ground, cfg, pt, A, b, J, tv, f,
               hints):
     """A(q) and b(q, qd, M, F) with the penalty branches ``modes`` frozen (the knee moments
@@ -481,7 +484,7 @@ def _lu_solve(W, piv, B, rb, X, r):
 
 
 # -- substeps -------------------------------------------------------------------------------
-@njit
+@njit(inline="always")
 def _substep(q, qd, gc, moments, modes, no_penalty, fk, retry, K, D, h, ground, cfg, pt, A,
              A0, W, Js, KQ, KV, V, b, b0, tvs, fs, piv, hints, yq, yv):
     """One substep of ``h`` from (q, qd) with the branches ``modes`` frozen, into (yq, yv):
