@@ -94,7 +94,7 @@ class FiveLinkBipedEnv(gym.Env):
     | ``healthy_angle_range`` | (-1.0, 1.0) | healthy torso angles alpha (rad) |
     | ``reset_noise_scale`` | 5e-3 | half-width of the uniform reset noise |
     | ``exclude_current_positions_from_observation`` | False | leave x0 out of the observation |
-    | ``backend`` | "reference" | simulator backend (:class:`biped_env.simulator.Simulator`) |
+    | ``backend`` | "compiled" | simulator backend: "compiled" (numba) or "reference" (numpy), equal to 1e-12 per step (:class:`biped_env.simulator.Simulator`) |
     | ``render_mode`` | None | "rgb_array" or "human" |
     | ``width``, ``height`` | 480, 360 | rendered image size (pixels) |
 
@@ -119,7 +119,7 @@ class FiveLinkBipedEnv(gym.Env):
                  healthy_angle_range: tuple[float, float] = (-1.0, 1.0),
                  reset_noise_scale: float = 5e-3,
                  exclude_current_positions_from_observation: bool = False,
-                 backend: str = "reference",
+                 backend: str = "compiled",
                  render_mode: str | None = None,
                  width: int = 480, height: int = 360):
         base = load_toml(params_file) if params_file is not None else None
