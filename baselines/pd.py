@@ -3,8 +3,9 @@
 Two parts, as in the report's *PD control* block:
 
 1. **Create references** (the walking cycle), written for "the left leg swings"; at every
-   other step the state is switched with :func:`baselines._switch.switch_legs_state` before
-   the cycle reads it, and the references it keeps are switched with it.
+   other step the state is switched (the permutation of
+   :func:`baselines._switch.switch_legs_state`) before the cycle reads it, and the references
+   it keeps are switched with it, so that in the real frame they run on without a jump.
 
    - *Phase and leg switch*: a new step starts when the swinging leg, having left the ground
      in this step, has touched down for two samples (and lies ahead of the stance leg). Then
@@ -34,8 +35,22 @@ Two parts, as in the report's *PD control* block:
    output added to the stance leg's hip moment (split equally when both or neither tip
    touches). The moments are clipped to ``+-max_torque``.
 
-The constants live in ``pdparams.toml`` beside this file (see :func:`load_pdparams`); the
-[cycle] section is found by ``python -m baselines.tune_pd``.
+The constants live in ``pdparams.toml`` beside this file (see :func:`load_pdparams`): P, D,
+st and the initial references are pdparams.m's; the [cycle] constants and the torso
+reference ref[0], which the report does not give, are found by ``python -m
+baselines.tune_pd`` (the search and its record are documented there).
+
+Choices the report leaves open, made here:
+
+- a touchdown switches the legs only if the swinging tip lies ahead of the stance tip (a
+  scuff behind it is not a step); the double-support changes run only before the rear leg
+  has lifted, and the sample of an unconfirmed touchdown holds the references;
+- the step-length error is 0 before the first step;
+- the D term is the backward difference of the error over one sample (a discrete PD);
+- the dbeta output goes whole to both hips (+ right, - left), so that it is the generalized
+  force on dbeta and no net moment on the torso; the torso output is split equally in flight
+  as in double support;
+- the moments are clipped to the env's ``max_torque``.
 
 Interfaces:
 

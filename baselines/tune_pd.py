@@ -129,36 +129,70 @@ def _env(kwargs: Mapping[str, Any], seconds: float, backend: str | None):
     return _ENVS[key]
 
 
+def _env_health_ranges() -> tuple[tuple[float, float], tuple[float, float]]:
+    """The env's default healthy ranges of y0 (m) and alpha (rad), read from its signature."""
+    import inspect
+    from biped_env.env import FiveLinkBipedEnv
+    sig = inspect.signature(FiveLinkBipedEnv.__init__).parameters
+    return tuple(sig["healthy_z_range"].default), tuple(sig["healthy_angle_range"].default)
+
+
 def run(overrides: Mapping[str, Any], scenario: Scenario, seconds: float,
         backend: str | None = None) -> dict[str, float]:
     """Roll the PD controller with ``overrides`` out in ``scenario``; gait metrics plus
-    ``steady_speed`` (m/s, over the second half) and ``fell``."""
+    ``steady_speed`` (m/s, over the second half) and ``fell``.
+
+    The env of the scenario makes the start (its reset, noise included) and the parameters;
+    the rollout then steps its :class:`biped_env.simulator.Simulator` directly with the env's
+    rules (the action clipped and scaled by max_torque, a diverged step or an unhealthy state
+    ends it, see the env's Episode End), which is several times faster than ``env.step`` and
+    gives the same trajectory (``tests/test_pd.py`` compares them).
+    """
     from biped_env import dynamics
+    from biped_env.simulator import SimState, Simulator, is_diverged
     env = _env(scenario.env_kwargs, seconds, backend)
     base = env.unwrapped
+    params = base.params
     ctrl = PDController.from_env(env, overrides)
     obs, _ = env.reset(seed=scenario.seed)
-    xs, touch, tips, Ms, q_prev, rates = [obs[0]], [], [], [], obs[3:7], []
+    start = base.get_state()
+    sim = Simulator(params, backend or "reference")
+    state = SimState(np.array(start["coordinates"]), np.array(start["speeds"]),
+                     np.array(start["gcstate"]), 0.0)
+    (zlo, zhi), (alo, ahi) = _env_health_ranges()
+    robot, mt, st = params.robot, ctrl.max_torque, params.st
+    steps = int(round(seconds / st))
+    q, qd, s = state.coordinates, state.speeds, obs[14:16]
+    xs, touch, tips, Ms, rates = [q[0]], [], [], [], []
     fell = False
-    while True:
-        M = ctrl.moments(obs)
-        touch.append(obs[14:16])
-        tp = dynamics.tip_positions(obs[:7], base.params.robot)
+    for _ in range(steps):
+        o = np.concatenate([q, qd, s])
+        M = mt * np.clip(ctrl.moments(o) / mt, -1.0, 1.0)  # what the env applies
+        touch.append(s)
+        tp = dynamics.tip_positions(q, robot)
         tips.append((tp[0], tp[2]))
-        obs, _, terminated, truncated, _ = env.step(M / ctrl.max_torque)
-        Ms.append(np.clip(M, -ctrl.max_torque, ctrl.max_torque))
-        xs.append(obs[0])
-        rates.append((obs[3:7] - q_prev) / base.params.st)
-        q_prev = obs[3:7]
-        if terminated or truncated:
-            fell = bool(terminated)
+        new = sim.step(state, M)
+        if is_diverged(new.coordinates, new.speeds):
+            fell = True  # the env ends the episode and keeps the last finite state
+            Ms.append(M)
+            xs.append(q[0])
+            rates.append(np.zeros(4))
+            break
+        rates.append((new.coordinates[3:7] - q[3:7]) / st)
+        state, q, qd = new, new.coordinates, new.speeds
+        s = sim.sensors(state)[0]
+        Ms.append(M)
+        xs.append(q[0])
+        pts = dynamics.link_points(q, robot)
+        if not (zlo < q[1] < zhi and alo < q[2] < ahi
+                and all(pts[i, 1] > sim.ground_height(pts[i, 0]) for i in (2, 3, 5))):
+            fell = True
             break
     T = len(Ms)
     out = metrics.gait_metrics(np.array(xs), np.array(touch), np.array(tips), np.array(Ms),
-                               np.array(rates), base.params.st, base.params.robot.total_mass,
-                               base.params.g, ctrl.max_torque)
+                               np.array(rates), st, robot.total_mass, params.g, mt)
     half = T // 2
-    out["steady_speed"] = float((xs[-1] - xs[half]) / ((T - half) * base.params.st)) if T > 1 else 0.0
+    out["steady_speed"] = float((xs[-1] - xs[half]) / ((T - half) * st)) if T > 1 else 0.0
     out["fell"] = fell
     return out
 

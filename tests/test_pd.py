@@ -416,3 +416,21 @@ def test_search_space_holds_the_shipped_constants():
     from baselines import tune_pd
     x = tune_pd.from_params()
     assert np.all(x >= tune_pd.LOW) and np.all(x <= tune_pd.HIGH)
+
+
+def test_search_rollout_matches_the_env():
+    # tune_pd.run steps the simulator directly; it must give the env's trajectory exactly
+    from baselines import tune_pd
+    sc = tune_pd.SCENARIOS[3]  # uphill, from the report's initial state
+    m = tune_pd.run({}, sc, 2.0, "reference")
+    env = gym.make("biped_env/FiveLinkBiped-v0", max_episode_steps=200, **sc.env_kwargs)
+    c = PDController.from_env(env)
+    obs, _ = env.reset(seed=sc.seed)
+    x_start, n = obs[0], 0
+    while True:
+        obs, _, term, trunc, _ = env.step(c.moments(obs) / c.max_torque)
+        n += 1
+        if term or trunc:
+            break
+    assert m["time"] == pytest.approx(n * 0.01) and m["fell"] == term
+    assert m["distance"] == pytest.approx(obs[0] - x_start, rel=1e-9, abs=1e-12)
