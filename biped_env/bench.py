@@ -5,14 +5,17 @@ Rates are medians over ``--repeats`` runs, in env steps per second (one step = `
 random actions uniform in the action box, episodes reset when they end.
 
 - single env through ``gym.make`` (the default, compiled backend), and the layers below it:
-  the bare env (``.unwrapped``), ``Simulator.step`` and the raw kernel call;
+  the bare env (``.unwrapped``), ``Simulator.step`` and the raw kernel call (also in three
+  regimes, :func:`kernel_regimes`); and a prototype of the env's step as one compiled call
+  (``one_call_env_gym_make``, :func:`_one_call_env_class`), what env.py would reach;
 - the native vector env through ``gym.make_vec`` for each ``--sizes`` N (env steps/s, N per
   vector step);
 - Walker2d-v5 through ``gym.make`` when mujoco is installed (the ``bench`` extra), and the
   ratios to it;
 - accuracy at the chosen ``sim_dt``: free-flight energy drift over 1 s, the drop test's
   error against statics and its largest angle difference over 3 s from the same test at
-  ``sim_dt = 1e-5`` (issue 2's criteria: 1e-6, 0.1 %, 1e-3 rad), and the compiled step
+  ``sim_dt = 1e-5`` (issue 2's criteria: 1e-6, 0.1 %, 1e-3 rad), diverged steps among
+  ``--stability-steps`` of random and of bang-bang actions (none), and the compiled step
   against the reference one (1 s from the report's initial state);
 - start-up: a fresh process to its first env step, with an empty numba cache (cold: the
   first-ever compile) and again with that cache (warm).
@@ -37,6 +40,57 @@ import numpy as np
 
 ENV_ID = "biped_env/FiveLinkBiped-v0"
 WALKER_ID = "Walker2d-v5"
+
+
+_ONE_CALL_ID = "biped_env/OneCallStepPrototype-v0"
+
+
+def _one_call_env_class():
+    """A prototype of ``FiveLinkBipedEnv.step`` as one compiled call (:func:`biped_env._kernel.env_step`:
+    simulator, divergence, sensors, health, reward and observation together), to measure
+    what env.py would gain; it returns what the env returns (checked by the vector env
+    tests through the same kernel function)."""
+    from . import _kernel
+    from .env import FiveLinkBipedEnv
+    from .simulator import SimState
+    from .vector import FiveLinkBipedVectorEnv
+
+    class OneCallStepEnv(FiveLinkBipedEnv):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self._envcfg = FiveLinkBipedVectorEnv._make_envcfg(self)
+            self._res = np.empty(_kernel.NRES)
+
+        def step(self, action):
+            action, clipped = self._check_action(action)
+            s = self._state
+            x = np.concatenate((s.coordinates, s.speeds, s.gcstate))
+            obs = np.empty(self.observation_space.shape[0])
+            res = self._res
+            p, cfg, ground = self._sim.kernel_args
+            _kernel.env_step(x, action, p, cfg, ground, self._envcfg, obs, res)
+            diverged = bool(res[_kernel.RES_DIVERGED])
+            self._state = SimState(x[0:7], x[7:14], x[14:18],
+                                   s.t if diverged else s.t + self.params.st)
+            self._touch = res[_kernel.RES_SL:_kernel.RES_SR + 1].copy()
+            self._tipforce = res[_kernel.RES_FLX:_kernel.RES_FRY + 1].copy()
+            info = {"x_position": float(x[0]),
+                    "z_distance_from_origin": float(x[1] - self.params.initstate.coordinates[1]),
+                    "x_velocity": float(res[_kernel.RES_X_VELOCITY]),
+                    "reward_forward": float(res[_kernel.RES_FORWARD]),
+                    "reward_ctrl": float(res[_kernel.RES_CTRL]),
+                    "reward_survive": float(res[_kernel.RES_SURVIVE]),
+                    "tip_forces": self._tipforce.copy(), "s_L": float(res[_kernel.RES_SL]),
+                    "s_R": float(res[_kernel.RES_SR]), "gcstate": x[14:18].copy(),
+                    "action_clipped": clipped, "diverged": diverged}
+            return obs, float(res[_kernel.RES_REWARD]), bool(res[_kernel.RES_TERMINATED]), False, info
+    return OneCallStepEnv
+
+
+def _register_one_call_env() -> None:
+    import gymnasium as gym
+    if _ONE_CALL_ID not in gym.registry:
+        gym.register(_ONE_CALL_ID, entry_point=_one_call_env_class(), max_episode_steps=1000)
 
 
 def _median_rate(run: Callable[[], int], repeats: int) -> float:
@@ -72,6 +126,7 @@ def single_env_rate(steps: int, repeats: int, sim_dt: float | None, seed: int = 
     from .simulator import SimState
 
     kwargs = {} if sim_dt is None else {"sim_dt": sim_dt}
+    _register_one_call_env()
     env = gym.make(ENV_ID, **kwargs)
     out = {"gym_make": _median_rate(_env_loop(env, steps, seed), repeats)}
     bare = env.unwrapped
@@ -104,40 +159,81 @@ def single_env_rate(steps: int, repeats: int, sim_dt: float | None, seed: int = 
         return steps
     out["kernel_step"] = _median_rate(run_kernel, repeats)
 
-    # the kernel in its two regimes: double support (ROS2 substeps), flight (RK4)
-    from . import scenarios
-    for name, prm, m in (("kernel_standing", scenarios.drop_params(sim_dt), None),
-                         ("kernel_flight", scenarios.flight_params(sim_dt), np.zeros(4))):
-        args = (np.array(prm.constants()), _kernel.make_cfg(prm), _kernel.make_ground(prm))
-        xs = np.concatenate([prm.initstate.coordinates, prm.initstate.speeds,
-                             prm.initstate.gcstate])
-        if m is None:   # settle first: 1 s of the drop test's hip PD
-            beta0 = xs[3:5].copy()
-            for _ in range(100):
-                hips = -60.0 * (xs[3:5] - beta0) - 2.0 * xs[10:12]
-                _kernel.step(xs, np.array([hips[0], hips[1], 0.0, 0.0]), *args)
-            m = np.array([hips[0], hips[1], 0.0, 0.0])
-        n = max(steps // 4, 100)
-
-        def run_regime(xs=xs, m=m, args=args, n=n) -> int:
-            for _ in range(n):
-                x = xs.copy()
-                _kernel.step(x, m, *args)
-            return n
-        out[name] = _median_rate(run_regime, repeats)
+    # the kernel in three regimes, the same work in every repeat
+    for name, (xs, ms, args) in kernel_regimes(sim_dt, seed).items():
+        def run_regime(xs=xs, ms=ms, args=args) -> int:
+            for x, m in zip(xs, ms):
+                _kernel.step(x.copy(), m, *args)
+            return len(xs)
+        out[f"kernel_{name}"] = _median_rate(run_regime, repeats)
+    out["one_call_env_gym_make"] = _median_rate(
+        _env_loop(gym.make(_ONE_CALL_ID, **kwargs), steps, seed), repeats)
     env.close()
     return out
 
 
+def kernel_regimes(sim_dt: float | None, seed: int = 0, n: int = 1000) -> dict:
+    """States and moments (N m) of three regimes, ``n`` each, with the kernel's arguments:
+
+    - ``random``: episodes of the default env under random actions (uniform moments of
+      +-50 N m, reset noise, restarted every 60 steps): falls, flight, knee stops, slips;
+    - ``standing``: double support, knees bent 0.1 rad against the limiter, hip PD (ROS2
+      substeps, no branch switching);
+    - ``flight``: high above the ground, knees free (RK4 substeps).
+    """
+    from . import _kernel, scenarios
+    from .params import make_params
+
+    def kargs(prm):
+        return np.array(prm.constants()), _kernel.make_cfg(prm), _kernel.make_ground(prm)
+
+    def state(prm):
+        i = prm.initstate
+        return np.concatenate([i.coordinates, i.speeds, i.gcstate])
+
+    out = {}
+    rng = np.random.default_rng(seed)
+    prm = make_params(sim_dt=sim_dt)
+    args = kargs(prm)
+    x0 = state(prm)
+    xs, ms = [], []
+    for k in range(n):
+        if k % 60 == 0:
+            x = x0 + np.concatenate([rng.uniform(-5e-3, 5e-3, 14), np.zeros(4)])
+        m = rng.uniform(-50.0, 50.0, 4)
+        xs.append(x.copy())
+        ms.append(m)
+        _kernel.step(x, m, *args)
+    out["random"] = (xs, ms, args)
+
+    drop = scenarios.drop_params(sim_dt)
+    q = drop.initstate.coordinates.copy()
+    q[5:7] = 0.1
+    prm = make_params(knees=dict(min=0.0, max=0.1), sim_dt=sim_dt,
+                      initstate=dict(coordinates=q, speeds=np.zeros(7)))
+    args = kargs(prm)
+    x = state(prm)
+    for _ in range(200):   # settle: 2 s
+        m = np.array([-60.0 * (x[3] - q[3]) - 2.0 * x[10], -60.0 * (x[4] - q[4]) - 2.0 * x[11],
+                      0.0, 0.0])
+        _kernel.step(x, m, *args)
+    out["standing"] = ([x.copy()] * n, [m] * n, args)
+
+    prm = scenarios.flight_params(sim_dt)
+    out["flight"] = ([state(prm)] * n, [np.zeros(4)] * n, kargs(prm))
+    return out
+
+
 def vector_env_rates(sizes: list[int], env_steps: int, repeats: int, sim_dt: float | None,
-                     seed: int = 0) -> dict:
-    """Env steps/s of the native vector env for each N."""
+                     seed: int = 0, num_threads: int | None = None) -> dict:
+    """Env steps/s of the native vector env for each N (``num_threads``: see the env)."""
     import gymnasium as gym
 
     kwargs = {} if sim_dt is None else {"sim_dt": sim_dt}
     out = {}
     for n in sizes:
-        env = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+        env = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
+                           num_threads=num_threads, **kwargs)
         env.reset(seed=seed)
         steps = max(env_steps // n, 10)
         rng = np.random.default_rng(seed)
@@ -207,6 +303,32 @@ def accuracy(sim_dt: float | None) -> dict:
     return out
 
 
+def stability(sim_dt: float | None, steps: int, seed: int = 0) -> dict:
+    """Diverged steps in ``steps`` env steps of random and of bang-bang actions (issue 2:
+    none in 1e5 each), run on 100 envs of the vector env."""
+    import gymnasium as gym
+
+    kwargs = {} if sim_dt is None else {"sim_dt": sim_dt}
+    n = 100
+    out = {}
+    for kind in ("random", "bang_bang"):
+        env = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+        env.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        diverged = 0
+        for _ in range(max(steps // n, 1)):
+            a = rng.uniform(-1.0, 1.0, (n, 4))
+            if kind == "bang_bang":
+                a = np.sign(a)
+            _, _, _, _, info = env.step(a.astype(np.float32))
+            if "diverged" in info:
+                diverged += int((info["diverged"] & info["_diverged"]).sum())
+        out[f"{kind}_diverged_steps"] = diverged
+        out[f"{kind}_steps"] = max(steps // n, 1) * n
+        env.close()
+    return out
+
+
 _STARTUP = """
 import time
 t0 = time.perf_counter()
@@ -256,14 +378,20 @@ def run(args: argparse.Namespace) -> dict:
     res["single_env_steps_per_s"] = single_env_rate(args.steps, args.repeats, args.sim_dt)
     res["vector_env_steps_per_s"] = vector_env_rates(sizes, args.vector_env_steps, args.repeats,
                                                      args.sim_dt)
+    res["vector_env_one_thread_steps_per_s"] = vector_env_rates(
+        sizes, args.vector_env_steps, args.repeats, args.sim_dt, num_threads=1)
     walker = None if args.no_walker else walker_rate(args.steps, args.repeats)
     res["walker2d_v5_steps_per_s"] = walker
     if walker:
         res["ratio_to_walker2d"] = {
             "single_env_gym_make": res["single_env_steps_per_s"]["gym_make"] / walker,
-            **{f"vector_{n}": r / walker for n, r in res["vector_env_steps_per_s"].items()}}
+            **{f"vector_{n}": r / walker for n, r in res["vector_env_steps_per_s"].items()},
+            **{f"vector_{n}_one_thread": r / walker
+               for n, r in res["vector_env_one_thread_steps_per_s"].items()}}
     if not args.no_accuracy:
         res["accuracy"] = accuracy(args.sim_dt)
+        if args.stability_steps:
+            res["accuracy"].update(stability(args.sim_dt, args.stability_steps))
     if not args.no_startup:
         res["startup_s"] = {"single_env": startup(False), "vector_env": startup(True)}
     res["machine"]["load_average_after"] = list(os.getloadavg())
@@ -277,6 +405,8 @@ def print_table(res: dict) -> None:
             rows.append((f"  {k.replace('_', ' ')} (steps/s)", v))
     for n, v in res["vector_env_steps_per_s"].items():
         rows.append((f"vector env, N = {n} (env steps/s)", v))
+    for n, v in res["vector_env_one_thread_steps_per_s"].items():
+        rows.append((f"vector env, N = {n}, one thread (env steps/s)", v))
     rows.append(("Walker2d-v5, gym.make (steps/s)", res["walker2d_v5_steps_per_s"]))
     for k, v in res.get("ratio_to_walker2d", {}).items():
         rows.append((f"ratio to Walker2d-v5: {k.replace('_', ' ')}", round(v, 2)))
@@ -298,6 +428,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sizes", default="1,16,256,1024", help="vector env sizes, comma-separated")
     ap.add_argument("--repeats", type=int, default=5, help="repeats; the median is reported")
     ap.add_argument("--sim-dt", type=float, default=None, help="substep (s); default the parameter file's")
+    ap.add_argument("--stability-steps", type=int, default=100000,
+                    help="env steps of random and of bang-bang actions checked for divergence (0: skip)")
     ap.add_argument("--json", default="bench.json", help="where to write the figures")
     ap.add_argument("--no-walker", action="store_true", help="skip Walker2d-v5")
     ap.add_argument("--no-accuracy", action="store_true", help="skip the accuracy runs")

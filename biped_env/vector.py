@@ -14,7 +14,7 @@ from . import _kernel
 from .env import FiveLinkBipedEnv
 
 #: Below this many envs one thread steps them all (starting threads costs more).
-PARALLEL_FROM = 4
+PARALLEL_FROM = 8
 
 #: ``info`` keys of a step, in the single env's order, and of a reset.
 _STEP_INFO = ("x_position", "z_distance_from_origin", "x_velocity", "reward_forward",
@@ -45,6 +45,7 @@ class FiveLinkBipedVectorEnv(VectorEnv):
     | ``num_envs`` | 1 | number of envs |
     | ``max_episode_steps`` | None | truncate each episode after this many steps (``make_vec`` passes the registration's 1000) |
     | ``autoreset_mode`` | ``AutoresetMode.NEXT_STEP`` | Gymnasium 1.x autoreset: ``NEXT_STEP``, ``SAME_STEP`` or ``DISABLED`` (or their names) |
+    | ``num_threads`` | None | threads of the parallel kernel (None: numba's default, all cores); 1 steps the envs in one thread, which is faster on a machine that other jobs keep busy |
 
     ``backend`` must be ``"compiled"`` (the default here); ``render_mode`` may be None or
     ``"rgb_array"`` (:meth:`render` returns one frame per env).
@@ -58,7 +59,7 @@ class FiveLinkBipedVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-                 **kwargs: Any):
+                 num_threads: int | None = None, **kwargs: Any):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive whole number, got {num_envs!r}")
         if max_episode_steps is not None and (isinstance(max_episode_steps, bool)
@@ -71,6 +72,11 @@ class FiveLinkBipedVectorEnv(VectorEnv):
         except ValueError:
             raise ValueError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
                              f"got {autoreset_mode!r}") from None
+        import numba
+        if num_threads is not None and (isinstance(num_threads, bool) or int(num_threads) != num_threads
+                                        or not 1 <= num_threads <= numba.config.NUMBA_NUM_THREADS):
+            raise ValueError(f"num_threads must be None or a whole number in [1, "
+                             f"{numba.config.NUMBA_NUM_THREADS}], got {num_threads!r}")
         backend = kwargs.pop("backend", "compiled")
         if backend != "compiled":
             raise ValueError(f"the vector env runs the compiled kernel only, got backend={backend!r}; "
@@ -110,8 +116,8 @@ class FiveLinkBipedVectorEnv(VectorEnv):
         self._ended = np.zeros(n, dtype=np.bool_)   # DISABLED mode: ended, not yet reset
         self._rngs: list[np.random.Generator | None] = [None] * n
         self._renderers: list[Any] = [None] * n
-        self._kernel_serial = _kernel.env_step_batch
-        self._kernel_parallel = _kernel.env_step_batch_parallel
+        self.num_threads = None if num_threads is None else int(num_threads)
+        self._parallel = self.num_envs >= PARALLEL_FROM and self.num_threads != 1
 
     # -- configuration ------------------------------------------------------------------
     @staticmethod
@@ -252,10 +258,21 @@ class FiveLinkBipedVectorEnv(VectorEnv):
         reset_infos = {}
         for i in np.flatnonzero(resetting):
             reset_infos[int(i)] = self._reset_one(int(i), None, None)
-        kernel = self._kernel_parallel if n >= PARALLEL_FROM else self._kernel_serial
         obs = self._obs
         res = self._res
-        kernel(self._X, actions, active, self._p, self._cfg, self._ground, self._envcfg, obs, res)
+        args = (self._X, actions, active, self._p, self._cfg, self._ground, self._envcfg, obs, res)
+        if not self._parallel:
+            _kernel.env_step_batch(*args)
+        elif self.num_threads is None:
+            _kernel.env_step_batch_parallel(*args)
+        else:
+            import numba
+            before = numba.get_num_threads()
+            numba.set_num_threads(self.num_threads)
+            try:
+                _kernel.env_step_batch_parallel(*args)
+            finally:
+                numba.set_num_threads(before)
 
         rewards = np.where(active, res[:, _kernel.RES_REWARD], 0.0)
         terminated = active & (res[:, _kernel.RES_TERMINATED] != 0.0)

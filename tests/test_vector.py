@@ -8,6 +8,10 @@ terminations, truncations and infos, bit for bit, for the same seeds and actions
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -20,9 +24,11 @@ from biped_env.vector import FiveLinkBipedVectorEnv
 MAX_STEPS = 25
 
 
-def _pair(num_envs: int, mode: AutoresetMode = AutoresetMode.NEXT_STEP, **kwargs):
+def _pair(num_envs: int, mode: AutoresetMode = AutoresetMode.NEXT_STEP, num_threads=None,
+          **kwargs):
     native = gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point",
-                          max_episode_steps=MAX_STEPS, autoreset_mode=mode, **kwargs)
+                          max_episode_steps=MAX_STEPS, autoreset_mode=mode,
+                          num_threads=num_threads, **kwargs)
     oracle = gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="sync",
                           vector_kwargs={"autoreset_mode": mode}, max_episode_steps=MAX_STEPS,
                           backend="compiled", **kwargs)
@@ -83,8 +89,10 @@ def test_each_env_equals_a_single_env(mode):
     assert terminations > 0 and truncations > 0, "the run must end episodes both ways"
 
 
-def test_parallel_kernel_equals_single_envs():
-    native, oracle = _pair(16)
+@pytest.mark.parametrize("num_threads", [None, 1])
+def test_parallel_kernel_equals_single_envs(num_threads):
+    native, oracle = _pair(16, num_threads=num_threads)
+    assert native.unwrapped._parallel == (num_threads is None)
     terminations, truncations = _run(native, oracle, 60, seed=5)
     assert terminations + truncations > 0
 
@@ -152,6 +160,7 @@ def test_bad_actions_raise_and_leave_the_env_usable(bad):
     (dict(autoreset_mode="later"), "autoreset_mode"),
     (dict(max_episode_steps=0), "max_episode_steps"),
     (dict(render_mode="human"), "render_mode"),
+    (dict(num_threads=0), "num_threads"),
     (dict(max_torque=-1.0), "max_torque"),
     (dict(knees={"min": 1.0, "max": 0.5}), "knees"),
 ])
@@ -190,3 +199,17 @@ def test_render_rgb_array():
     frames = native.render()
     assert len(frames) == 2 and frames[0].shape == (48, 64, 3) and frames[0].dtype == np.uint8
     native.close()
+
+
+def test_bench_smoke(tmp_path):
+    """The benchmark runs end to end with tiny sizes and writes its figures."""
+    out = tmp_path / "bench.json"
+    done = subprocess.run([sys.executable, "-m", "biped_env.bench", "--steps", "30",
+                           "--vector-env-steps", "40", "--sizes", "1,8", "--repeats", "1",
+                           "--no-startup", "--no-accuracy", "--no-walker", "--json", str(out)],
+                          capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr
+    res = json.loads(out.read_text())
+    assert res["single_env_steps_per_s"]["gym_make"] > 0
+    assert set(res["vector_env_steps_per_s"]) == {"1", "8"}
+    assert "vector env, N = 8" in done.stdout
