@@ -104,7 +104,13 @@ def leg_contact(geom: GroundGeometry, gp: GroundParams, pos: np.ndarray, vel: np
     if mode is not None:
         sign = mode[2]
     else:
-        sign = (1.0 if ft > 0 else -1.0) if abs(ft) > gp.mus * fn else 0.0
+        sign = 0.0
+        if abs(ft) > gp.mus * fn:
+            # kinetic friction opposes the tip's motion (the sticking force's sign at rest)
+            if xpd != 0.0:
+                sign = -1.0 if xpd > 0 else 1.0
+            else:
+                sign = 1.0 if ft > 0 else -1.0
     if sign:
         ft = sign * gp.muk * fn
         dft_dp, dft_dv = sign * gp.muk * dfn_dp, sign * gp.muk * dfn_dv
