@@ -6,8 +6,9 @@ segment is extended beyond the ends); x' runs along that segment, y' along its u
 
 - Normal force: ``Fn = -ky y' - by y'dot`` while y' < 0, kept >= 0.
 - Tangential force while sticking: ``Ft = -kx d - bx x'dot``, d the tip's distance along
-  the ground from its anchor. If ``|Ft| > mus Fn`` the tip slides with ``|Ft| = muk Fn`` (the
-  sign of the sticking force, which opposes the motion), and the anchor follows the tip.
+  the ground from its anchor. If ``|Ft| > mus Fn`` the tip slides with ``|Ft| = muk Fn``
+  opposing its motion (at rest: in the sticking force's direction), and the anchor follows
+  the tip.
 - Touch sensor: 1 while y' < 0.
 
 The contact memory ``gcstate = [x0'L, slidingL, x0'R, slidingR]``. Unlike the report, whose
