@@ -24,7 +24,8 @@ variants only choose the data it is given:
   last ``--trim`` s before a fall left out). The model is taught again from all data so
   far and validated: it walks ``--validate-seconds`` from the report's initial state and
   from ``--validate-starts - 1`` noisy starts; the round with the longest walks (from the
-  initial state first, then on average) gives the result. With ``--beta`` > 0 the applied
+  initial state first, then on average, then with the mean speed nearest PD's) gives the
+  result. With ``--beta`` > 0 the applied
   moments are ``beta * PD + (1 - beta) * taught``, beta halving each round.
 
 ``--check SECONDS`` then walks the result from the report's initial state on flat ground
@@ -237,12 +238,19 @@ def build(cfg: TeachConfig, data: Any = None, log: Callable[[str], Any] = print
         info["elapsed_s"] = time.perf_counter() - t0
         return model, dataprop, info, data
 
-    def score(walks: list[Walk]) -> tuple[float, float]:
-        return walks[0].time, float(np.mean([w.time for w in walks]))
+    from .pd import PDController
+    v_pd = walk(PDController(), cfg.validate_seconds, None, cfg.backend).speed
+    info["pd_speed"] = v_pd
+
+    def score(walks: list[Walk]) -> tuple[float, float, float]:
+        # longest walk from the initial state, then on average, then the speed nearest PD's
+        full = [abs(w.speed - v_pd) / abs(v_pd) for w in walks if not w.fell] or [np.inf]
+        return walks[0].time, float(np.mean([w.time for w in walks])), -float(np.mean(full))
 
     walks = validate(model, dataprop, cfg)
     best = (score(walks), 0, model, dataprop)
-    rounds = [{"round": 0, "validation_walked": [round(w.time, 2) for w in walks]}]
+    rounds = [{"round": 0, "validation_walked": [round(w.time, 2) for w in walks],
+               "validation_speed": [round(w.speed, 3) for w in walks]}]
     log(f"runs model: validation walks {rounds[0]['validation_walked']} s")
     beta = cfg.beta
     for it in range(1, cfg.dagger_iters + 1):
@@ -260,9 +268,11 @@ def build(cfg: TeachConfig, data: Any = None, log: Callable[[str], Any] = print
         model, dataprop = fit()
         walks = validate(model, dataprop, cfg)
         rounds.append({"round": it, "dagger_walked": walked,
-                       "validation_walked": [round(w.time, 2) for w in walks]})
+                       "validation_walked": [round(w.time, 2) for w in walks],
+                       "validation_speed": [round(w.speed, 3) for w in walks]})
         log(f"DAgger round {it}/{cfg.dagger_iters} (beta {beta:g}): episodes walked {walked} s; "
-            f"validation walks {rounds[-1]['validation_walked']} s")
+            f"validation walks {rounds[-1]['validation_walked']} s at "
+            f"{rounds[-1]['validation_speed']} m/s (PD {v_pd:.3f} m/s)")
         if score(walks) > best[0]:
             best = (score(walks), it, model, dataprop)
         beta *= 0.5
