@@ -10,7 +10,8 @@ accepted substep's end. The contact and knee laws are those of :mod:`biped_env.c
 :mod:`biped_env.knees`. What differs is only how it is computed:
 
 - the generated A(q), b(q, qd, M, F) and tip kinematics are inlined into one function per
-  evaluation, so that the sines and cosines of the shared angles are computed once;
+  evaluation, so that the sines and cosines of the shared angles are computed once, and
+  A and b take them from the five link angles' only (:mod:`biped_env._kernel_trig`);
 - qdd = A^-1 b by eliminating the constant x0, y0 rows first (A[0, 0] = A[1, 1] = total
   mass, A[0, 1] = 0) and an L D L^T (square-root-free Cholesky) factorization of the 5 x 5
   rest; the Rosenbrock matrix W by an LU factorization with partial pivoting, factored once
@@ -25,8 +26,9 @@ accepted substep's end. The contact and knee laws are those of :mod:`biped_env.c
 Stale caches: numba's on-disk cache checks only the file of the cached function, not those
 of the functions it calls. The cached entry points here are therefore built as closures over
 :data:`SOURCE_HASH`, a hash of every source compiled into them (this file,
-``_generated.py``, ``_shared.py``); numba keys a closure's cache entry on its cell contents,
-so any edit to any of those files compiles afresh. Only the entry points are cached.
+``_generated.py``, ``_shared.py``, ``_kernel_trig.py``); numba keys a closure's cache entry
+on its cell contents, so any edit to any of those files compiles afresh. Only the entry
+points are cached.
 
 Data layout (float64 unless said otherwise):
 
@@ -49,8 +51,9 @@ from numba.extending import intrinsic, register_jitable
 from numba.np.arrayobj import make_array, populate_array
 
 from . import _generated as gen
-from . import _shared
+from . import _kernel_trig, _shared
 from . import integrator
+from ._kernel_trig import share_trig
 from .contact import GroundGeometry
 from .params import BipedParams
 
@@ -120,8 +123,8 @@ for _fn in _shared.JITABLE:
     register_jitable(_fn)
 
 # -- generated functions, compiled; inlined where an evaluation shares their trig ----------
-_mass_matrix = njit(inline="always")(gen.mass_matrix)
-_rhs = njit(inline="always")(gen.rhs)
+_mass_matrix = njit(inline="always")(share_trig(gen.mass_matrix))
+_rhs = njit(inline="always")(share_trig(gen.rhs))
 _tip_positions = njit(inline="always")(gen.tip_positions)
 _tip_jacobian = njit(inline="always")(gen.tip_jacobian)
 _link_points = njit(gen.link_points)
@@ -188,7 +191,11 @@ def _leg_contact(ground, cfg, px, py, vx, vy, anchor, sliding, decide, m_touch, 
     ft = -cfg[CFG_KX] * d - cfg[CFG_BX] * xpd
     if decide:
         if abs(ft) > cfg[CFG_MUS] * fn:
-            sign = 1.0 if ft > 0 else -1.0
+            # kinetic friction opposes the tip's motion (the sticking force's sign at rest)
+            if xpd != 0.0:
+                sign = -1.0 if xpd > 0 else 1.0
+            else:
+                sign = 1.0 if ft > 0 else -1.0
         else:
             sign = 0.0
     else:
@@ -773,7 +780,8 @@ def _env_step(x, action, p, cfg, ground, envcfg, obs, res):
 # -- cached entry points --------------------------------------------------------------------
 #: The sources compiled into the entry points. Every module whose functions the kernel
 #: compiles must be listed here, or edits to it could run stale.
-KERNEL_SOURCES = (Path(__file__), Path(gen.__file__), Path(_shared.__file__))
+KERNEL_SOURCES = (Path(__file__), Path(gen.__file__), Path(_shared.__file__),
+                  Path(_kernel_trig.__file__))
 
 
 def sources_hash(paths=KERNEL_SOURCES) -> str:

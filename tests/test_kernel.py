@@ -24,9 +24,10 @@ from biped_env import _kernel, _shared, scenarios
 from biped_env.params import make_params
 from biped_env.simulator import SimState, Simulator
 
-#: Largest difference of any component of [q, qd, gcstate] (m, rad, m/s, rad/s): two
-#: correct 7 x 7 solves (here L D L^T, in the reference LAPACK's LU) differ by about
-#: cond(A) eps |qdd| h, up to a few 1e-13 rad/s where the knee limiter acts.
+#: Per step, every component of [q, qd, gcstate] (m, rad, m/s, rad/s) within
+#: STEP_TOL * (1 + |value|): rounding-level differences of A and b (here L D L^T and shared
+#: trig, in the reference LAPACK's LU) grow by cond(A) ~ 1e4 in qdd, to about 1e-12 rad/s
+#: per step where the knee limiter stops a knee swinging at several rad/s.
 STEP_TOL = 1e-12
 TRAJECTORY_TOL = 1e-9
 STEPS = 100  # 1 s at st = 0.01
@@ -178,7 +179,8 @@ def test_each_step_equals_reference(run):
     for k in range(STEPS):
         x = r.states[k].copy()
         _kernel.step(x, r.moments[k].copy(), p, cfg, ground)
-        worst = max(worst, float(np.abs(x - r.states[k + 1]).max()))
+        want = r.states[k + 1]
+        worst = max(worst, float((np.abs(x - want) / (1.0 + np.abs(want))).max()))
     assert worst <= STEP_TOL, f"{name}: largest per-step difference {worst:.3g}"
 
 
@@ -319,5 +321,32 @@ def test_edited_callees_are_never_run_stale(tmp_path):
 
 def test_sources_hash_covers_the_kernels_modules():
     names = {p.name for p in _kernel.KERNEL_SOURCES}
-    assert names == {"_kernel.py", "_generated.py", "_shared.py"}
+    assert names == {"_kernel.py", "_generated.py", "_shared.py", "_kernel_trig.py"}
     assert _kernel.SOURCE_HASH == _kernel.sources_hash()
+
+
+def test_shared_trig_equals_the_generated_functions(rng):
+    from biped_env import _generated as gen
+    from biped_env._kernel_trig import share_trig
+    mass, rhs = share_trig(gen.mass_matrix), share_trig(gen.rhs)
+    assert mass is not gen.mass_matrix and rhs is not gen.rhs, "the rewrite did not apply"
+    p = np.array(make_params().constants())
+    for _ in range(200):
+        q, qd = rng.uniform(-4, 4, 7), rng.uniform(-5, 5, 7)
+        m, f = rng.uniform(-50, 50, 4), rng.uniform(-500, 500, 4)
+        a0, a1, b0, b1 = np.empty((7, 7)), np.empty((7, 7)), np.empty(7), np.empty(7)
+        gen.mass_matrix(q, p, a0)
+        mass(q, p, a1)
+        gen.rhs(q, qd, m, f, p, b0)
+        rhs(q, qd, m, f, p, b1)
+        np.testing.assert_allclose(a1, a0, rtol=1e-13, atol=1e-14)
+        np.testing.assert_allclose(b1, b0, rtol=1e-12, atol=1e-11)
+
+
+def test_shared_trig_leaves_unexpected_source_alone():
+    from biped_env._kernel_trig import share_trig
+
+    def no_angles(q, p, out):
+        out[0] = q[0]
+    assert share_trig(no_angles) is no_angles
+    assert share_trig(len) is len
