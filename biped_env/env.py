@@ -163,6 +163,11 @@ class FiveLinkBipedEnv(gym.Env):
         self._sim = Simulator(params, self._backend)
 
     @property
+    def backend(self) -> str:
+        """The simulator backend in use ("compiled" or "reference")."""
+        return self._backend
+
+    @property
     def robot(self):
         """The robot dimensions (:class:`biped_env.params.Robot`)."""
         return self.params.robot

@@ -544,7 +544,7 @@ def simulate(policy: Policy, seconds: float, *, seed: int | None = None, progres
         wall = time.perf_counter() - wall
         meta = {"controller": _describe(policy), "max_torque": max_torque, "seconds": seconds,
                 "terminated": bool(terminated), "diverged": diverged, "seed": seed,
-                "backend": env_kwargs.get("backend", "reference"), "wall_time_s": wall}
+                "backend": base.backend, "wall_time_s": wall}
         p = base.params
         return SimulationData(
             state=np.array(states), controls=np.array(controls), gcstate=np.array(gcs),

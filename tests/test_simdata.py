@@ -103,7 +103,7 @@ def test_rows_align_initial_state_and_controls(falling_run):
     np.testing.assert_array_equal(d.gcstate[0], p.initstate.gcstate)
     np.testing.assert_allclose(d.t, 0.01 * np.arange(61), atol=1e-12)
     # state[k + 1] follows from state[k], gcstate[k] and controls[k]
-    sim = Simulator(d.params())
+    sim = Simulator(d.params(), d.meta["backend"])
     for k in (0, 17, 59):
         s = sim.step(SimState(d.state[k, :7], d.state[k, 7:14], d.gcstate[k]), d.controls[k])
         np.testing.assert_array_equal(s.coordinates, d.state[k + 1, :7])
