@@ -67,6 +67,8 @@ def test_each_algorithm_trains_a_few_hundred_steps(algo, tmp_path):
     record = json.loads((run_dir / "run.json").read_text())
     assert record["seed"] == 0 and record["algo"] == algo
     assert record["timesteps_done"] >= 256
+    assert record["best_model_timesteps"] in (128, 256)
+    assert set(record["source_sha256"]) == {"biped_env", "baselines", "training"}
     assert record["versions"]["stable-baselines3"] and record["versions"]["torch"]
     cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
     assert cfg["algo"] == algo

@@ -188,31 +188,36 @@ def plot_stick_figures(rollouts: Mapping[str, Any], params: Any, path: Path, t0:
     from biped_env import dynamics
 
     plt = _plt()
-    n = len(rollouts)
-    fig, axes = plt.subplots(n, 1, figsize=(12, 2.3 * n), squeeze=False)
     gx, gy = np.asarray(params.groundp.ground)[:, 0], np.asarray(params.groundp.ground)[:, 1]
-    for ax, (i, (label, ro)) in zip(axes[:, 0], enumerate(rollouts.items())):
+    frames = {}
+    for label, ro in rollouts.items():
         T = ro.q.shape[0]
         k_every = max(int(round(every_s / ro.st)), 1)
         k_win = int(round(window_s / ro.st))
         k0 = min(int(round(t0 / ro.st)), max(T - 1 - k_win, 0))
         ks = list(range(k0, min(k0 + k_win, T - 1) + 1, k_every))
-        xs = []
-        for j, k in enumerate(ks):
-            p = dynamics.link_points(ro.q[k], params.robot)
-            shade = 0.25 + 0.75 * j / max(len(ks) - 1, 1)
+        frames[label] = (ks, [dynamics.link_points(ro.q[k], params.robot) for k in ks], ro.st)
+    # One row per policy, all at the same scale (metres per inch) so the gaits compare.
+    spans = {l: (min(p[:, 0].min() for p in pts) - 0.3, max(p[:, 0].max() for p in pts) + 0.3)
+             for l, (_, pts, _) in frames.items()}
+    width = max(hi - lo for lo, hi in spans.values())
+    fig, axes = plt.subplots(len(frames), 1, figsize=(1.1 * width + 1.0, 2.6 * len(frames)), squeeze=False)
+    for ax, (label, (ks, pts, st)) in zip(axes[:, 0], frames.items()):
+        for j, p in enumerate(pts):
+            shade = 0.25 + 0.75 * j / max(len(pts) - 1, 1)
             c = (0.1, 0.2 + 0.5 * (1 - shade), 0.8 * shade)  # later frames darker blue
-            ax.plot(p[[0, 2], 0], p[[0, 2], 1], color=c, lw=2.0)            # torso
-            ax.plot(p[[2, 3, 4], 0], p[[2, 3, 4], 1], color=c, lw=1.2)      # left leg
+            ax.plot(p[[0, 2], 0], p[[0, 2], 1], color=c, lw=2.0)                # torso
+            ax.plot(p[[2, 3, 4], 0], p[[2, 3, 4], 1], color=c, lw=1.2)          # left leg
             ax.plot(p[[2, 5, 6], 0], p[[2, 5, 6], 1], color=c, lw=1.2, ls="--")  # right leg
-            xs.extend(p[:, 0])
-        lo, hi = (min(xs) - 0.3, max(xs) + 0.3) if xs else (-1, 1)
+        lo, hi = spans[label]
+        mid = 0.5 * (lo + hi)
+        lo, hi = mid - 0.5 * width, mid + 0.5 * width
         sel = (gx >= lo - 0.2) & (gx <= hi + 0.2)
         ax.plot(gx[sel], gy[sel], color="0.3", lw=1)
         ax.set_xlim(lo, hi)
         ax.set_ylim(min(gy[sel].min() if sel.any() else 0.0, 0.0) - 0.1, 2.0)
         ax.set_aspect("equal")
-        ax.set_title(f"{label}: t = {k0 * ro.st:.1f} to {ks[-1] * ro.st:.1f} s, every {every_s:g} s "
+        ax.set_title(f"{label}: t = {ks[0] * st:.1f} to {ks[-1] * st:.1f} s, every {every_s:g} s "
                      f"(solid: left leg, dashed: right)", fontsize=9)
         ax.set_xlabel("x (m)")
     fig.tight_layout()

@@ -366,6 +366,7 @@ def _callbacks():
             self.curve_path = curve_path
             self.start_time = start_time
             self._distances: list[float] = []
+            self.best_timesteps: int | None = None  # env steps of the best evaluation so far
 
         def _log_success_callback(self, locals_, globals_):
             super()._log_success_callback(locals_, globals_)
@@ -376,8 +377,11 @@ def _callbacks():
             due = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
             if due:
                 self._distances = []
+                best_before = self.best_mean_reward
             keep_going = super()._on_step()
             if due:
+                if self.best_mean_reward > best_before:
+                    self.best_timesteps = self.num_timesteps
                 lengths = self.evaluations_length[-1]
                 row = {"timesteps": self.num_timesteps,
                        "mean_reward": float(np.mean(self.evaluations_results[-1])),
@@ -413,25 +417,49 @@ def read_curve(path: str | os.PathLike) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) for r in rows]) for k in CURVE_FIELDS}
 
 
-def plot_curve(curve_csv: str | os.PathLike, out_png: str | os.PathLike, title: str = "") -> None:
-    """Plot the evaluation curve: mean return (+- std), episode length and distance walked."""
+def read_monitor(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """VecMonitor's ``monitor.csv`` -> ``steps`` (env steps at each episode's end, all envs
+    together), ``r`` (episode return), ``l`` (length)."""
+    with open(path, newline="") as fh:
+        first = fh.readline()
+        if not first.startswith("#"):
+            fh.seek(0)
+        rows = list(csv.DictReader(fh))
+    r = np.array([float(x["r"]) for x in rows])
+    length = np.array([float(x["l"]) for x in rows])
+    return {"steps": np.cumsum(length), "r": r, "l": length}
+
+
+def plot_curve(curve_csv: str | os.PathLike, out_png: str | os.PathLike, title: str = "",
+               monitor_csv: str | os.PathLike | None = None) -> None:
+    """Plot the training curve: training episode return (running mean of 100 episodes, from
+    ``monitor_csv`` if given), evaluation return (+- std), episode length, distance walked."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     c = read_curve(curve_csv)
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    panels = 4 if monitor_csv is not None and os.path.exists(monitor_csv) else 3
+    fig, axes = plt.subplots(1, panels, figsize=(4 * panels, 3.4))
+    if panels == 4:
+        m = read_monitor(monitor_csv)
+        k = min(100, max(len(m["r"]), 1))
+        smooth = np.convolve(m["r"], np.ones(k) / k, mode="valid") if len(m["r"]) >= k else m["r"]
+        axes[0].plot(m["steps"], m["r"], ",", color="0.6", alpha=0.5)
+        axes[0].plot(m["steps"][len(m["steps"]) - len(smooth):], smooth, color="C0")
+        axes[0].set_ylabel("training episode return (10 s)")
+        axes = axes[1:]
     t = c["timesteps"]
     axes[0].plot(t, c["mean_reward"], "o-", ms=3)
     axes[0].fill_between(t, c["mean_reward"] - c["std_reward"], c["mean_reward"] + c["std_reward"], alpha=0.25)
-    axes[0].set_ylabel("evaluation return")
+    axes[0].set_ylabel("evaluation return (20 s)")
     axes[1].plot(t, c["mean_ep_length"], "o-", ms=3, label="mean")
     axes[1].plot(t, c["min_ep_length"], ".-", ms=3, label="min")
-    axes[1].set_ylabel("episode length (steps of 10 ms)")
+    axes[1].set_ylabel("evaluation episode length (10 ms steps)", fontsize=9)
     axes[1].legend(fontsize=8)
     axes[2].plot(t, c["mean_distance_m"], "o-", ms=3)
-    axes[2].set_ylabel("distance walked (m)")
-    for ax in axes:
+    axes[2].set_ylabel("evaluation distance walked (m)")
+    for ax in fig.axes:
         ax.set_xlabel("env steps")
         ax.grid(alpha=0.3)
     fig.suptitle(title)
@@ -462,14 +490,33 @@ def machine_info() -> dict[str, Any]:
             versions[pkg] = md.version(pkg)
         except md.PackageNotFoundError:
             versions[pkg] = None
+    root = Path(__file__).resolve().parent.parent
     try:
-        root = Path(__file__).resolve().parent.parent
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
                                 timeout=10).stdout.strip() or None
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", "biped_env",
+                                "baselines", "training"], cwd=root, capture_output=True, text=True,
+                               timeout=10).stdout.split("\n")
+        dirty = [line[3:] for line in dirty if line.strip()]
     except (OSError, subprocess.SubprocessError):
-        commit = None
+        commit, dirty = None, None
     return {"python": platform.python_version(), "platform": platform.platform(), "cpu": cpu,
-            "cpu_count": os.cpu_count(), "git_commit": commit, "versions": versions}
+            "cpu_count": os.cpu_count(), "git_commit": commit, "git_modified": dirty,
+            "source_sha256": source_digest(root), "versions": versions}
+
+
+def source_digest(root: Path) -> dict[str, str]:
+    """SHA-256 of the Python sources of biped_env, baselines and training (the code a run
+    depends on, committed or not): equal digests mean the same simulator and scripts."""
+    import hashlib
+
+    out = {}
+    for pkg in ("biped_env", "baselines", "training"):
+        h = hashlib.sha256()
+        for f in sorted((root / pkg).glob("*.py")):
+            h.update(f.name.encode() + b"\0" + f.read_bytes())
+        out[pkg] = h.hexdigest()[:16]
+    return out
 
 
 def _plain(obj: Any) -> Any:
@@ -568,9 +615,11 @@ def train(args: Args) -> Path:
         model.get_vec_normalize_env().save(str(run_dir / "final_model_vecnormalize.pkl"))
     if (run_dir / "curve.csv").exists():
         plot_curve(run_dir / "curve.csv", run_dir / "curve.png",
-                   title=f"{args.algo.upper()} seed {args.seed}, {env_kwargs['backend']} backend")
+                   title=f"{args.algo.upper()} seed {args.seed}, {env_kwargs['backend']} backend",
+                   monitor_csv=run_dir / "monitor.csv")
     record.update(timesteps_done=int(model.num_timesteps), wall_s=round(time.time() - t_start, 1),
-                  best_mean_reward=float(callbacks[0].best_mean_reward))
+                  best_mean_reward=float(callbacks[0].best_mean_reward),
+                  best_model_timesteps=callbacks[0].best_timesteps)
     (run_dir / "run.json").write_text(json.dumps(record, indent=2) + "\n")
     venv.close()
     eval_venv.close()
