@@ -4,31 +4,44 @@ The report gives the PD controller's structure and gains (pdparams.m) but not th
 of its reference logic; this script finds them by search over rollouts and writes them to
 ``baselines/pdparams.toml`` (``--write``).
 
-Search space (:data:`SPACE`): the 15 constants below, each in a box; the search works in the
-box scaled to [0, 1]. Everything else (P, D, st, the initial references) stays pdparams.m's.
+Search space (:data:`SPACE`): 16 constants, each in a box: the torso reference ref[0] and
+15 of the [cycle] section; the search works in the box scaled to [0, 1]. Everything else
+(P, D, st, the initial references) stays pdparams.m's.
 
-Objective (:func:`cost`, lower is better), summed over the scenarios (:data:`SCENARIOS`) of
-``--seconds`` each:
+Objective (:func:`cost`, lower is better), summed over the scenarios of a stage
+(:data:`SCENARIOS`: the report's initial state on flat ground, the env's reset noise, slopes
+of +-1.5 degrees, rough ground of +-5 mm, steps of +-1 cm), each a rollout of T seconds:
 
-- a fall (the env terminates) costs ``100 + 100 (1 - t/T) - 10 min(d / (v* T), 1)``, so that
-  longer, further walks rank better among failures;
+- a fall (the env's termination rule) costs ``100 + 100 (1 - t/T) - 10 min(d / (v* T), 1)``,
+  so that longer, further walks rank better among failures;
 - a walk that covers less than a quarter of ``v* T`` costs 150 (standing still in double
   support must not beat falling forward while stepping);
 - otherwise ``20 |v - v*| / v* + 20 A_len + 10 A_period + 10 CV_len + 5 max(0, 1 - alt)``
   with v the mean speed over the second half, A the left/right asymmetries of step length
   and step period, CV the step lengths' coefficient of variation and alt the fraction of
-  alternating steps; v* = ``--speed`` (0.49 m/s, the report's initial speed).
+  alternating steps (:mod:`baselines.metrics`); v* = ``--speed`` (0.49 m/s, the report's
+  initial speed).
 
-Method: ``--evals`` random points in the box (a Sobol-like scrambled grid is not needed at
-this size), then ``--refine`` evaluations of a separable CMA-style evolution strategy
-((mu/mu_w, lambda) with a diagonal covariance and cumulative step-size adaptation) from the
-best point, both over ``--workers`` processes (2 at most; run it nice'd).
+Method, in two stages:
 
-Command that regenerated the shipped constants (record below):
+1. random search: ``--evals`` points uniform in the box, each scored on the explore stage
+   (``--explore-scenarios``, default flat ground only, ``--explore-seconds`` 10 s): cheap,
+   since most points fall within a second;
+2. a separable CMA-style evolution strategy (:class:`SepCMA`: (mu/mu_w, lambda), diagonal
+   covariance, cumulative step-size adaptation) from the best random point, ``--refine``
+   evaluations scored on the robust stage (``--scenarios``, default all seven, ``--seconds``
+   40 s).
 
-    nice -n 10 python -m baselines.tune_pd --evals 400 --refine 600 --seconds 20 --workers 2 --write
+Both stages run on ``--workers`` processes (2 at most; run it nice'd); the rollouts use the
+fastest simulator backend available. Everything is seeded, so a rerun with the same code and
+backend gives the same record.
 
-Result: see the record at the end of this docstring (filled in from the run's output).
+Command that produced the shipped constants:
+
+    nice -n 10 python -m baselines.tune_pd --evals 2000 --refine 960 --workers 2 \\
+        --record search.json --write
+
+Record of that run: RECORD_PLACEHOLDER
 """
 
 from __future__ import annotations
@@ -80,21 +93,27 @@ class Scenario:
     seed: int = 0
 
 
+#: The env's healthy torso heights are absolute (y0 in (0.9, 2.0) m, whatever the ground):
+#: on a slope the robot would be called fallen once the ground has dropped or risen far
+#: enough. Sloped scenarios therefore widen the range; a fall still ends the rollout through
+#: the env's other rules (hip or knee on the ground, torso angle).
+SLOPE_Z_RANGE = (-100.0, 100.0)
+
 #: Scenarios the objective can use (``--scenarios``): the report's initial state on flat
 #: ground, the env's reset noise, and gentle terrain (from the report's initial state).
 SCENARIOS: tuple[Scenario, ...] = (
     Scenario("flat", {"reset_noise_scale": 0.0}),
     Scenario("noise", {}, seed=1),
     Scenario("noise2", {}, seed=2),
-    Scenario("uphill", {"reset_noise_scale": 0.0,
+    Scenario("uphill", {"reset_noise_scale": 0.0, "healthy_z_range": SLOPE_Z_RANGE,
                         "groundp": {"ground": {"builder": "slope", "degrees": 1.5}}}),
-    Scenario("downhill", {"reset_noise_scale": 0.0,
+    Scenario("downhill", {"reset_noise_scale": 0.0, "healthy_z_range": SLOPE_Z_RANGE,
                           "groundp": {"ground": {"builder": "slope", "degrees": -1.5}}}),
     Scenario("rough", {"reset_noise_scale": 0.0,
                        "groundp": {"ground": {"builder": "rough", "amplitude": 0.005, "seed": 3}}}),
-    Scenario("steps", {"reset_noise_scale": 0.0,
+    Scenario("steps", {"reset_noise_scale": 0.0, "healthy_z_range": SLOPE_Z_RANGE,
                        "groundp": {"ground": {"builder": "steps", "height": 0.01, "length": 1.0}}}),
-    Scenario("stepsdown", {"reset_noise_scale": 0.0,
+    Scenario("stepsdown", {"reset_noise_scale": 0.0, "healthy_z_range": SLOPE_Z_RANGE,
                            "groundp": {"ground": {"builder": "steps", "height": -0.01, "length": 1.0}}}),
 )
 #: The scenarios of the random stage and of the strategy's stage.
@@ -129,12 +148,15 @@ def _env(kwargs: Mapping[str, Any], seconds: float, backend: str | None):
     return _ENVS[key]
 
 
-def _env_health_ranges() -> tuple[tuple[float, float], tuple[float, float]]:
-    """The env's default healthy ranges of y0 (m) and alpha (rad), read from its signature."""
+def _env_health_ranges(kwargs: Mapping[str, Any]) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The healthy ranges of y0 (m) and alpha (rad) an env made with ``kwargs`` uses: those
+    given, else the env's defaults (read from its signature)."""
     import inspect
     from biped_env.env import FiveLinkBipedEnv
     sig = inspect.signature(FiveLinkBipedEnv.__init__).parameters
-    return tuple(sig["healthy_z_range"].default), tuple(sig["healthy_angle_range"].default)
+    z = kwargs.get("healthy_z_range", sig["healthy_z_range"].default)
+    a = kwargs.get("healthy_angle_range", sig["healthy_angle_range"].default)
+    return tuple(map(float, z)), tuple(map(float, a))
 
 
 def run(overrides: Mapping[str, Any], scenario: Scenario, seconds: float,
@@ -159,7 +181,7 @@ def run(overrides: Mapping[str, Any], scenario: Scenario, seconds: float,
     sim = Simulator(params, backend or "reference")
     state = SimState(np.array(start["coordinates"]), np.array(start["speeds"]),
                      np.array(start["gcstate"]), 0.0)
-    (zlo, zhi), (alo, ahi) = _env_health_ranges()
+    (zlo, zhi), (alo, ahi) = _env_health_ranges(scenario.env_kwargs)
     robot, mt, st = params.robot, ctrl.max_torque, params.st
     steps = int(round(seconds / st))
     q, qd, s = state.coordinates, state.speeds, obs[14:16]
@@ -412,7 +434,7 @@ def _start_point(spec: str | None) -> np.ndarray | None:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m baselines.tune_pd", description=__doc__.split("\n\n")[0])
     ap.add_argument("--evals", type=int, default=2000, help="random-search evaluations")
-    ap.add_argument("--refine", type=int, default=1200, help="evolution-strategy evaluations")
+    ap.add_argument("--refine", type=int, default=960, help="evolution-strategy evaluations")
     ap.add_argument("--explore-seconds", type=float, default=10.0,
                     help="rollout length of the random stage (s)")
     ap.add_argument("--explore-scenarios", type=str, default=",".join(EXPLORE_SCENARIOS),

@@ -434,3 +434,16 @@ def test_search_rollout_matches_the_env():
             break
     assert m["time"] == pytest.approx(n * 0.01) and m["fell"] == term
     assert m["distance"] == pytest.approx(obs[0] - x_start, rel=1e-9, abs=1e-12)
+
+
+def _nyquist_fraction(M: np.ndarray) -> np.ndarray:
+    """Per joint, the fraction of samples where the moment's change flips sign: about 1 for an
+    oscillation at the sample rate (a discrete D term too large for the 10 ms hold)."""
+    d = np.diff(M, axis=0)
+    return np.mean(np.sign(d[1:]) * np.sign(d[:-1]) < 0, axis=0)
+
+
+def test_loops_do_not_ring_under_the_hold(walk):
+    c = PDController()
+    M = np.array([c.moments(o) for o in walk[:-1]])
+    assert np.all(_nyquist_fraction(M) < 0.35), _nyquist_fraction(M)
