@@ -15,7 +15,7 @@ Any object with SB3's ``predict(observation, state, episode_start, deterministic
 Command line (the metrics of each policy are printed as a table and written to --json):
 
     python -m baselines.evaluate --policy pd [--seconds 20 --episodes 10 --seed 0
-        --groundp FILE --noise 0.005 --sim-dt 0.001 --json out.json]
+        --groundp FILE --noise 0.005 --sim-dt 0.001 --healthy-z-range LOW HIGH --json out.json]
 
 ``--groundp FILE`` is a TOML file with the ground's fields (as bipedparams.toml's [groundp]
 table, at the top level or under [groundp]), e.g. ``ground = {builder = "slope", degrees = 2}``.
@@ -300,11 +300,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--sim-dt", type=float, default=None, help="integrator substep (s)")
     ap.add_argument("--backend", type=str, default="auto",
                     help="simulator backend; auto: compiled where available, else reference")
+    ap.add_argument("--healthy-z-range", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
+                    help="the env's healthy torso heights y0 (m); they are absolute, so on a long "
+                         "slope widen them (e.g. -100 100): falls still end an episode through "
+                         "the hip/knee and torso-angle rules")
     ap.add_argument("--json", type=str, default=None, help="write the results here")
     args = ap.parse_args(argv)
     try:
         groundp = load_groundp(args.groundp) if args.groundp else None
-        env = make_env(args.seconds, groundp, args.noise, args.sim_dt, resolve_backend(args.backend))
+        extra = {} if args.healthy_z_range is None else {"healthy_z_range": tuple(args.healthy_z_range)}
+        env = make_env(args.seconds, groundp, args.noise, args.sim_dt, resolve_backend(args.backend),
+                       **extra)
         results = {}
         for spec in args.policy:
             policy = load_policy(spec, env)

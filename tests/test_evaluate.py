@@ -150,7 +150,8 @@ def test_cli_writes_json(tmp_path: Path, capsys):
     ground = tmp_path / "ground.toml"
     ground.write_text('[groundp]\nground = { builder = "slope", degrees = 1.0 }\n')
     rc = evaluate.main(["--policy", "pd", "--seconds", "0.3", "--episodes", "2", "--seed", "3",
-                        "--groundp", str(ground), "--json", str(out)])
+                        "--groundp", str(ground), "--healthy-z-range", "-10", "10",
+                        "--json", str(out)])
     assert rc == 0
     printed = capsys.readouterr().out
     assert "cost_of_transport" in printed and "saturated_fraction" in printed
