@@ -802,21 +802,25 @@ def _entry_points(key: str):
 
     @njit(cache=True)
     def step(x, moments, p, cfg, ground):
+        """Advance ``x`` (18,) in place by st with ``moments`` (4,) (N m) held."""
         _key = key  # noqa: F841  (ties the cache entry to the sources)
         _step(x, moments, p, cfg, ground)
 
     @njit(cache=True)
     def sensors(x, p, cfg, ground, out):
+        """``out`` (6,) = [s_L, s_R, FLx, FLy, FRx, FRy] at ``x`` (18,)."""
         _key = key  # noqa: F841
         _sensors(x, p, cfg, ground, out)
 
     @njit(cache=True)
     def env_step(x, action, p, cfg, ground, envcfg, obs, res):
+        """One env step (:func:`_env_step`): ``x`` (18,) in place, ``obs`` and ``res`` out."""
         _key = key  # noqa: F841
         _env_step(x, action, p, cfg, ground, envcfg, obs, res)
 
     @njit(cache=True)
     def env_step_batch(X, actions, active, p, cfg, ground, envcfg, obs, res):
+        """:func:`env_step` for each row i of ``X`` (N, 18) with ``active[i]``, in one thread."""
         _key = key  # noqa: F841
         for i in range(X.shape[0]):
             if active[i]:
@@ -824,6 +828,7 @@ def _entry_points(key: str):
 
     @njit(cache=True, parallel=True)
     def env_step_batch_parallel(X, actions, active, p, cfg, ground, envcfg, obs, res):
+        """:func:`env_step_batch` across numba's threads."""
         _key = key  # noqa: F841
         for i in prange(X.shape[0]):
             if active[i]:

@@ -93,14 +93,20 @@ def _register_one_call_env() -> None:
         gym.register(_ONE_CALL_ID, entry_point=_one_call_env_class(), max_episode_steps=1000)
 
 
-def _median_rate(run: Callable[[], int], repeats: int) -> float:
-    """Median over ``repeats`` of (steps done by ``run()``) / (its wall time)."""
-    rates = []
+def _median_rate(run: Callable[[], int], repeats: int) -> dict[str, float]:
+    """Medians over ``repeats`` of (steps done by ``run()``) per second of wall time
+    (``"wall"``) and per second of this process's CPU time (``"cpu"``, all its threads).
+
+    On a machine that other jobs keep busy the wall rate drops with the share of a core this
+    process gets; the CPU rate of a one-thread loop hardly does, which makes it the fairer
+    comparison between two such loops measured at different moments."""
+    wall, cpu = [], []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         n = run()
-        rates.append(n / (time.perf_counter() - t))
-    return float(statistics.median(rates))
+        wall.append(n / (time.perf_counter() - t))
+        cpu.append(n / max(time.process_time() - c, 1e-9))
+    return {"wall": float(statistics.median(wall)), "cpu": float(statistics.median(cpu))}
 
 
 def _env_loop(env, steps: int, seed: int) -> Callable[[], int]:
@@ -249,7 +255,7 @@ def vector_env_rates(sizes: list[int], env_steps: int, repeats: int, sim_dt: flo
     return out
 
 
-def walker_rate(steps: int, repeats: int, seed: int = 0) -> float | None:
+def walker_rate(steps: int, repeats: int, seed: int = 0) -> dict[str, float] | None:
     """Walker2d-v5's steps/s through gym.make, or None without mujoco."""
     try:
         import gymnasium as gym
@@ -374,20 +380,32 @@ def _fmt(v: Any) -> str:
 def run(args: argparse.Namespace) -> dict:
     sizes = [int(s) for s in args.sizes.split(",") if s]
     res: dict[str, Any] = {"machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0],
-                                       "load_average": list(os.getloadavg())}}
+                                       "load_average_before": list(os.getloadavg())}}
+    # Walker2d-v5 before and after the rest, the rates of both runs pooled: the machine's
+    # load drifts during a run
+    walker = [] if args.no_walker else [walker_rate(args.steps, args.repeats)]
     res["single_env_steps_per_s"] = single_env_rate(args.steps, args.repeats, args.sim_dt)
     res["vector_env_steps_per_s"] = vector_env_rates(sizes, args.vector_env_steps, args.repeats,
                                                      args.sim_dt)
     res["vector_env_one_thread_steps_per_s"] = vector_env_rates(
         sizes, args.vector_env_steps, args.repeats, args.sim_dt, num_threads=1)
-    walker = None if args.no_walker else walker_rate(args.steps, args.repeats)
-    res["walker2d_v5_steps_per_s"] = walker
-    if walker:
-        res["ratio_to_walker2d"] = {
-            "single_env_gym_make": res["single_env_steps_per_s"]["gym_make"] / walker,
-            **{f"vector_{n}": r / walker for n, r in res["vector_env_steps_per_s"].items()},
-            **{f"vector_{n}_one_thread": r / walker
-               for n, r in res["vector_env_one_thread_steps_per_s"].items()}}
+    if walker and walker[0] is not None:
+        walker.append(walker_rate(args.steps, args.repeats))
+        res["walker2d_v5_steps_per_s"] = {
+            k: float(statistics.mean(w[k] for w in walker)) for k in ("wall", "cpu")}
+        res["walker2d_v5_runs"] = walker
+        ratios = {}
+        for kind in ("wall", "cpu"):
+            w = res["walker2d_v5_steps_per_s"][kind]
+            ratios[kind] = {
+                "single_env_gym_make": res["single_env_steps_per_s"]["gym_make"][kind] / w,
+                "one_call_env_gym_make": res["single_env_steps_per_s"]["one_call_env_gym_make"][kind] / w,
+                **{f"vector_{n}": r[kind] / w for n, r in res["vector_env_steps_per_s"].items()},
+                **{f"vector_{n}_one_thread": r[kind] / w
+                   for n, r in res["vector_env_one_thread_steps_per_s"].items()}}
+        res["ratio_to_walker2d"] = ratios
+    else:
+        res["walker2d_v5_steps_per_s"] = None
     if not args.no_accuracy:
         res["accuracy"] = accuracy(args.sim_dt)
         if args.stability_steps:
@@ -399,25 +417,36 @@ def run(args: argparse.Namespace) -> dict:
 
 
 def print_table(res: dict) -> None:
-    rows = [("single env, gym.make (steps/s)", res["single_env_steps_per_s"]["gym_make"])]
+    rows: list[tuple[str, Any, Any]] = []
+    head = ("", "wall", "per CPU-s")
+
+    def rate(name, r):
+        rows.append((name, None if r is None else r["wall"], None if r is None else r["cpu"]))
     for k, v in res["single_env_steps_per_s"].items():
-        if k != "gym_make":
-            rows.append((f"  {k.replace('_', ' ')} (steps/s)", v))
+        rate("single env, gym.make (steps/s)" if k == "gym_make"
+             else f"  {k.replace('_', ' ')} (steps/s)", v)
     for n, v in res["vector_env_steps_per_s"].items():
-        rows.append((f"vector env, N = {n} (env steps/s)", v))
+        rate(f"vector env, N = {n} (env steps/s)", v)
     for n, v in res["vector_env_one_thread_steps_per_s"].items():
-        rows.append((f"vector env, N = {n}, one thread (env steps/s)", v))
-    rows.append(("Walker2d-v5, gym.make (steps/s)", res["walker2d_v5_steps_per_s"]))
-    for k, v in res.get("ratio_to_walker2d", {}).items():
-        rows.append((f"ratio to Walker2d-v5: {k.replace('_', ' ')}", round(v, 2)))
+        rate(f"vector env, N = {n}, one thread (env steps/s)", v)
+    rate("Walker2d-v5, gym.make (steps/s)", res["walker2d_v5_steps_per_s"])
+    ratios = res.get("ratio_to_walker2d", {})
+    for k in ratios.get("wall", {}):
+        rows.append((f"ratio to Walker2d-v5: {k.replace('_', ' ')}", round(ratios["wall"][k], 2),
+                     round(ratios["cpu"][k], 2)))
     for k, v in res.get("accuracy", {}).items():
-        rows.append((f"accuracy: {k}", f"{v:.3g}"))
+        rows.append((f"accuracy: {k}", f"{v:.3g}", ""))
     for which, d in res.get("startup_s", {}).items():
         for k, v in d.items():
-            rows.append((f"start-up {which.replace('_', ' ')}: {k.replace('_', ' ')} (s)", round(v, 2)))
+            rows.append((f"start-up {which.replace('_', ' ')}: {k.replace('_', ' ')} (s)",
+                         round(v, 2), ""))
+    load = res["machine"]
+    rows.append(("load average before, after", " ".join(f"{x:.1f}" for x in load["load_average_before"][:1]
+                                                         + load["load_average_after"][:1]), ""))
     width = max(len(r[0]) for r in rows)
-    for name, v in rows:
-        print(f"{name:<{width}}  {_fmt(v)}")
+    print(f"{head[0]:<{width}}  {head[1]:>12}  {head[2]:>12}")
+    for name, a, b in rows:
+        print(f"{name:<{width}}  {_fmt(a):>12}  {_fmt(b):>12}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -350,3 +350,12 @@ def test_shared_trig_leaves_unexpected_source_alone():
         out[0] = q[0]
     assert share_trig(no_angles) is no_angles
     assert share_trig(len) is len
+
+
+def test_ground_table_is_the_same_for_both_backends():
+    p = make_params(groundp=dict(ground={"builder": "steps"}))
+    np.testing.assert_array_equal(Simulator(p, "reference").ground_table, _kernel.make_ground(p))
+    np.testing.assert_array_equal(Simulator(p, "compiled").ground_table, _kernel.make_ground(p))
+    sim = Simulator(p, "reference")
+    for x in (-5.5, -0.03, 1.005, 1.0, 3.3333, 999.0, 2000.0):
+        assert _shared.ground_height(sim.ground_table, x) == sim.ground_height(x)
