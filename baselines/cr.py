@@ -633,6 +633,12 @@ class ClusteredRegressionController:
         """Number of local models."""
         return len(self.model)
 
+    @property
+    def description(self) -> str:
+        """One line naming the controller and its settings (recorded with simulation data)."""
+        return (f"clustered regression (Nop {self.Nop}, n <= {max(m.n for m in self.model)}, "
+                f"sigma2 {self.sigma2:g})")
+
     # -- the regression, in standardized units -------------------------------------------
     def regress(self, u: np.ndarray) -> np.ndarray:
         """The clustered-regression estimate y (E, 4) at standardized inputs u (E, 15)."""
