@@ -459,7 +459,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sim-dt", type=float, default=None, help="substep (s); default the parameter file's")
     ap.add_argument("--stability-steps", type=int, default=100000,
                     help="env steps of random and of bang-bang actions checked for divergence (0: skip)")
-    ap.add_argument("--json", default="bench.json", help="where to write the figures")
+    ap.add_argument("--json", default="runs/bench.json", help="where to write the figures")
     ap.add_argument("--no-walker", action="store_true", help="skip Walker2d-v5")
     ap.add_argument("--no-accuracy", action="store_true", help="skip the accuracy runs")
     ap.add_argument("--no-startup", action="store_true", help="skip the start-up subprocesses")
@@ -469,6 +469,7 @@ def main(argv: list[str] | None = None) -> int:
     res = run(args)
     res["arguments"] = vars(args)
     print_table(res)
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(res, indent=2))
     print(f"figures written to {args.json}")
     return 0
