@@ -352,13 +352,16 @@ class FiveLinkBipedVectorEnv(VectorEnv):
 
 def _masked(info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:
     """Gymnasium's vector info layout: each key's values (zero where ``mask`` is False) and
-    its ``_key`` mask."""
+    its ``_key`` mask. The values of ``info`` are not changed."""
     out: dict[str, np.ndarray] = {}
     if not mask.any():
         return out
+    full = bool(mask.all())
     for key, value in info.items():
-        v = np.where(mask.reshape((-1,) + (1,) * (value.ndim - 1)), value, np.zeros_like(value))
-        out[key], out[f"_{key}"] = v, mask.copy()
+        if not full:
+            value = value.copy()
+            value[~mask] = 0
+        out[key], out[f"_{key}"] = value, mask.copy()
     return out
 
 
