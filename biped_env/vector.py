@@ -16,12 +16,6 @@ from .env import FiveLinkBipedEnv
 #: Below this many envs one thread steps them all (starting threads costs more).
 PARALLEL_FROM = 8
 
-#: ``info`` keys of a step, in the single env's order, and of a reset.
-_STEP_INFO = ("x_position", "z_distance_from_origin", "x_velocity", "reward_forward",
-              "reward_ctrl", "reward_survive", "tip_forces", "s_L", "s_R", "gcstate",
-              "action_clipped", "diverged")
-_RESET_INFO = ("x_position", "s_L", "s_R", "gcstate")
-
 
 class FiveLinkBipedVectorEnv(VectorEnv):
     r"""
@@ -49,6 +43,12 @@ class FiveLinkBipedVectorEnv(VectorEnv):
 
     ``backend`` must be ``"compiled"`` (the default here); ``render_mode`` may be None or
     ``"rgb_array"`` (:meth:`render` returns one frame per env).
+
+    ## Autoreset
+    As Gymnasium's ``SyncVectorEnv``: with ``NEXT_STEP`` an env that ended is reset by the
+    next ``step`` (its action ignored, reward 0); with ``SAME_STEP`` at once, the last
+    observation and info in ``info["final_obs"]``, ``info["final_info"]``; with ``DISABLED``
+    the caller resets it (``reset(options={"reset_mask": ...})``) before the next step.
 
     ## Reset options
     ``reset(options={"initstate": {...}})`` starts the envs that reset (all, or those of
