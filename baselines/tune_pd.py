@@ -36,12 +36,26 @@ Both stages run on ``--workers`` processes (2 at most; run it nice'd); the rollo
 fastest simulator backend available. Everything is seeded, so a rerun with the same code and
 backend gives the same record.
 
-Command that produced the shipped constants:
+Commands that produced the shipped constants (random search on flat ground, then the
+strategy on the seven scenarios from its best point):
 
-    nice -n 10 python -m baselines.tune_pd --evals 2000 --refine 960 --workers 2 \\
-        --record search.json --write
+    nice -n 10 python -m baselines.tune_pd --evals 2000 --refine 0 --seconds 10 \\
+        --workers 2 --scenarios flat --record rs2.json
+    nice -n 10 python -m baselines.tune_pd --evals 1 --start rs2.json --refine 1200 \\
+        --seconds 20 --workers 2 --record cma3.json --write
 
-Record of that run: RECORD_PLACEHOLDER
+Record of those runs (compiled backend, 2 shared cores): random search 2000 evaluations in
+56 s, best cost 1.92 (flat, 10 s); strategy 1200 evaluations in 2552 s, best summed cost
+24.46 over the seven 20 s scenarios. The shipped pdparams.toml holds that best point: 100 s
+on flat ground from the report's initial state at 0.497 m/s, steps of 0.420 m.
+
+A later run of the one-command form (``--evals 2000 --refine 960``, 40 s scenarios: 2960
+evaluations in 1455 s, summed cost 18.85, every scenario walked to the end; flat 0.492 m/s,
+steps 0.394 m) found constants that walk as well, but the clustered-regression controller
+re-taught from their gait (``python -m baselines.teach_default``) falls within 3 s, so they
+are not shipped. The search is deterministic for a given code and backend, but a walk is
+sensitive to rounding over tens of seconds, so a rerun after changes to the simulator may
+end elsewhere; check the gait with ``python -m baselines.evaluate``.
 """
 
 from __future__ import annotations
