@@ -4,8 +4,9 @@ Any object with SB3's ``predict(observation, state, episode_start, deterministic
 (action, state)`` is rolled out on ``biped_env/FiveLinkBiped-v0`` and scored with
 :mod:`baselines.metrics`. Policies are named by:
 
-- a registry name (:data:`POLICIES`): ``pd`` (:class:`baselines.pd.PDController`), ``cr``
-  (``baselines.cr.ClusteredRegressionController``, once that module exists);
+- a registry name (:data:`POLICIES`): ``pd`` (:class:`baselines.pd.PDController`),
+  ``pd-terrain`` (the same with the ``terrain`` preset of pdparams.toml), ``cr``
+  (``baselines.cr.ClusteredRegressionController``, where that module exists);
 - ``module:Class``, a class built with ``from_env(env)`` if it has one, else without
   arguments;
 - a path to an SB3 model ``.zip``, loaded with PPO, SAC, TD3, A2C or DDPG (whichever
@@ -38,10 +39,11 @@ import numpy as np
 
 from . import metrics
 
-#: Registry of named policies: name -> "module:attribute".
-POLICIES: dict[str, str] = {
-    "pd": "baselines.pd:PDController",
-    "cr": "baselines.cr:ClusteredRegressionController",
+#: Registry of named policies: name -> ("module:attribute", keyword arguments).
+POLICIES: dict[str, tuple[str, dict[str, Any]]] = {
+    "pd": ("baselines.pd:PDController", {}),
+    "pd-terrain": ("baselines.pd:PDController", {"preset": "terrain"}),
+    "cr": ("baselines.cr:ClusteredRegressionController", {}),
 }
 #: SB3 algorithms tried, in order, for a model zip.
 SB3_ALGOS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
@@ -121,7 +123,7 @@ def load_policy(spec: str, env: gym.Env) -> Any:
     """The policy named by ``spec`` (see the module docstring), built for ``env``."""
     if spec.endswith(".zip") or Path(spec).suffix == ".zip":
         return load_sb3(spec)
-    target = POLICIES.get(spec, spec)
+    target, kwargs = POLICIES.get(spec, (spec, {}))
     if ":" not in target:
         raise ValueError(f"unknown policy {spec!r}: use one of {sorted(POLICIES)}, "
                          f"module:Class, or a path to an SB3 .zip")
@@ -135,8 +137,8 @@ def load_policy(spec: str, env: gym.Env) -> Any:
     except AttributeError:
         raise ValueError(f"policy {spec!r}: module {mod_name} has no {attr}") from None
     if hasattr(cls, "from_env"):
-        return cls.from_env(env)
-    return cls()
+        return cls.from_env(env, **kwargs)
+    return cls(**kwargs)
 
 
 def _obs_size(policy: Any) -> int:

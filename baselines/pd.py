@@ -157,17 +157,28 @@ def _array(name: str, v: Any, shape: tuple[int, ...]) -> np.ndarray:
     return a
 
 
+def presets() -> list[str]:
+    """Names of the presets in pdparams.toml (alternative designed constants)."""
+    return sorted(_read_toml(DEFAULTS_FILE).get("presets", {}))
+
+
 def make_pdparams(overrides: Mapping[str, Any] | None = None,
-                  base: Mapping[str, Any] | None = None) -> PDParams:
-    """Defaults from pdparams.toml (or ``base``, a dict in that layout), then ``overrides``.
+                  base: Mapping[str, Any] | None = None, preset: str | None = None) -> PDParams:
+    """Defaults from pdparams.toml, then the ``preset`` of that file (if named), then
+    ``base`` (a dict in that layout, e.g. a parameter file), then ``overrides``.
 
     ``overrides`` may name top-level entries (``st``, ``ref``, ``P``, ``D``) and, in a
     ``cycle`` dict, any of the cycle's constants. Raises ``ValueError`` naming what is wrong.
     """
     defaults = _read_toml(DEFAULTS_FILE)
+    shipped = defaults.pop("presets", {})
+    if preset is not None and preset not in shipped:
+        raise ValueError(f"unknown PD preset {preset!r}; pdparams.toml has {sorted(shipped)}")
     d = {k: v for k, v in defaults.items() if k != "cycle"}
     cyc = dict(defaults.get("cycle", {}))
-    for src in (base, overrides):
+    if base is not None:  # a copy of pdparams.toml carries presets: only the shipped ones count
+        base = {k: v for k, v in base.items() if k != "presets"}
+    for src in (shipped.get(preset) if preset else None, base, overrides):
         if src is None:
             continue
         unknown = set(src) - {"st", "ref", "P", "D", "cycle"}
@@ -206,10 +217,10 @@ def make_pdparams(overrides: Mapping[str, Any] | None = None,
     return PDParams(st=st, ref=_array("ref", d["ref"], (4,)), P=P, D=D, cycle=c)
 
 
-def load_pdparams(path: str | Path | None = None) -> PDParams:
+def load_pdparams(path: str | Path | None = None, preset: str | None = None) -> PDParams:
     """Parameters from a TOML file laid out as pdparams.toml (only changed entries needed);
-    ``None`` gives the shipped defaults."""
-    return make_pdparams(base=None if path is None else _read_toml(path))
+    ``None`` gives the shipped defaults; ``preset`` applies a preset of pdparams.toml first."""
+    return make_pdparams(base=None if path is None else _read_toml(path), preset=preset)
 
 
 # --- memory ---------------------------------------------------------------------------
@@ -266,16 +277,19 @@ class PDController:
         ``r`` (3,) (m); default bipedparams' robot.
     max_torque: the env's moment of a full action (N m); actions are ``M / max_torque`` and
         the moments are clipped to +-max_torque.
+    preset: a preset of pdparams.toml (:func:`presets`) applied under ``params``.
     """
 
     def __init__(self, params: PDParams | str | Path | Mapping[str, Any] | None = None,
-                 robot: Any = None, max_torque: float = 50.0):
+                 robot: Any = None, max_torque: float = 50.0, preset: str | None = None):
         if params is None or isinstance(params, (str, Path)):
-            params = load_pdparams(params)
+            params = load_pdparams(params, preset=preset)
         elif isinstance(params, Mapping):
-            params = make_pdparams(params)
+            params = make_pdparams(params, preset=preset)
         elif not isinstance(params, PDParams):
             raise ValueError(f"params must be PDParams, a TOML path, a dict or None, got {type(params).__name__}")
+        elif preset is not None:
+            raise ValueError("preset applies to parameter files and dicts, not to PDParams")
         self.params = params
         if robot is None:
             from biped_env.params import make_params
@@ -299,12 +313,12 @@ class PDController:
         self._D = params.D.T.tolist()
 
     @classmethod
-    def from_env(cls, env: Any, params: PDParams | str | Path | Mapping[str, Any] | None = None
-                 ) -> "PDController":
+    def from_env(cls, env: Any, params: PDParams | str | Path | Mapping[str, Any] | None = None,
+                 preset: str | None = None) -> "PDController":
         """A controller for ``env`` (a FiveLinkBiped env, wrapped or not): its robot and
         max_torque; raises ``ValueError`` if the env's sample time differs from ``st``."""
         base = env.unwrapped if hasattr(env, "unwrapped") else env
-        ctrl = cls(params, robot=base.params.robot, max_torque=base.max_torque)
+        ctrl = cls(params, robot=base.params.robot, max_torque=base.max_torque, preset=preset)
         if abs(base.params.st - ctrl.params.st) > 1e-12:
             raise ValueError(f"the env's sample time st = {base.params.st} s differs from the "
                              f"controller's st = {ctrl.params.st} s")

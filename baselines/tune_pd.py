@@ -36,26 +36,46 @@ Both stages run on ``--workers`` processes (2 at most; run it nice'd); the rollo
 fastest simulator backend available. Everything is seeded, so a rerun with the same code and
 backend gives the same record.
 
-Commands that produced the shipped constants (random search on flat ground, then the
-strategy on the seven scenarios from its best point):
+Where the shipped constants come from.
 
-    nice -n 10 python -m baselines.tune_pd --evals 2000 --refine 0 --seconds 10 \\
-        --workers 2 --scenarios flat --record rs2.json
-    nice -n 10 python -m baselines.tune_pd --evals 1 --start rs2.json --refine 1200 \\
-        --seconds 20 --workers 2 --record cma3.json --write
+- The defaults of pdparams.toml come from two runs of an earlier version of this script:
+  random search (2000 points, flat ground, 10 s; 56 s wall, best cost 1.92), then the
+  strategy from its best point (1200 evaluations over seven 20 s scenarios, 2552 s wall,
+  best summed cost 24.46; compiled backend, 2 shared cores). That version's box had 15
+  dimensions (dbeta_min_correction fixed at 0.15, dsp_ddbeta in [-0.02, 0.01]), its
+  scenarios were flat, noise (seeds 1 and 2), uphill, downhill, rough and steps, and its
+  slopes still ran under the env's absolute torso-height range (see
+  :data:`SLOPE_Z_RANGE`), so the current script does not replay those runs. They walk
+  100 s on flat ground at 0.497 m/s (steps 0.420 m) and with the env's reset noise, and on
+  slopes of +-1 degree, but fall within seconds on ground rough by +-5 mm, on steps of
+  +-1 cm and up a 2 degree slope. They stay the defaults because the clustered-regression
+  controller (``baselines.cr``, ``python -m baselines.teach_default``) is taught from their
+  gait; re-taught from the preset's gait below, it fell within 3 s.
 
-Record of those runs (compiled backend, 2 shared cores): random search 2000 evaluations in
-56 s, best cost 1.92 (flat, 10 s); strategy 1200 evaluations in 2552 s, best summed cost
-24.46 over the seven 20 s scenarios. The shipped pdparams.toml holds that best point: 100 s
-on flat ground from the report's initial state at 0.497 m/s, steps of 0.420 m.
+- The ``terrain`` preset of pdparams.toml is the current script's one-command form,
 
-A later run of the one-command form (``--evals 2000 --refine 960``, 40 s scenarios: 2960
-evaluations in 1455 s, summed cost 18.85, every scenario walked to the end; flat 0.492 m/s,
-steps 0.394 m) found constants that walk as well, but the clustered-regression controller
-re-taught from their gait (``python -m baselines.teach_default``) falls within 3 s, so they
-are not shipped. The search is deterministic for a given code and backend, but a walk is
-sensitive to rounding over tens of seconds, so a rerun after changes to the simulator may
-end elsewhere; check the gait with ``python -m baselines.evaluate``.
+      nice -n 10 python -m baselines.tune_pd --evals 2000 --refine 960 --workers 2 \\
+          --record search.json --write --preset terrain
+
+  (``--write`` without ``--preset`` writes the defaults instead). Record: 2960 evaluations
+  (2000 random + 960 strategy) in 1455 s wall on 2 shared cores, compiled backend; best
+  random point cost 0.94 (flat, 10 s: 0.48 m/s); the strategy's best a summed cost of 18.85
+  over the seven 40 s scenarios, every one walked to the end:
+
+      scenario    speed (m/s)  step (m)  period (s)  L/R length asym.  cost
+      flat        0.492        0.394     0.788       0.007             0.58
+      noise       0.494        0.393     0.786       0.002             0.67
+      uphill      0.326        0.300     0.917       0.004             6.96
+      downhill    0.588        0.464     0.767       0.009             4.55
+      rough       0.496        0.397     0.790       0.004             0.98
+      steps       0.466        0.374     0.804       0.007             1.93
+      stepsdown   0.546        0.425     0.771       0.003             3.17
+
+  (uphill and downhill cost most: the speed follows the slope.)
+
+The search is deterministic for a given code and backend, but a walk is sensitive to
+rounding over tens of seconds, so a rerun after changes to the simulator may end elsewhere;
+check the gait with ``python -m baselines.evaluate``.
 """
 
 from __future__ import annotations
@@ -414,20 +434,26 @@ def search(evals: int, refine: int, explore: Stage, robust: Stage, speed: float,
                         for name, c, u in history]}
 
 
-def write_params(best: Mapping[str, float], path: Path = DEFAULTS_FILE) -> None:
-    """Rewrite ref[0] and the [cycle] values of a pdparams.toml in place, keeping comments."""
+def write_params(best: Mapping[str, float], path: Path = DEFAULTS_FILE,
+                 preset: str | None = None) -> None:
+    """Rewrite ref[0] and the cycle values of a pdparams.toml in place, keeping its comments:
+    the defaults (``ref`` at the top, ``[cycle]``), or those of ``[presets.<preset>]`` and
+    ``[presets.<preset>.cycle]``, which must exist in the file."""
+    top, cyc = ("", "cycle") if preset is None else (f"presets.{preset}", f"presets.{preset}.cycle")
     lines = Path(path).read_text().splitlines()
-    out, in_cycle = [], False
+    if preset is not None and f"[{top}]" not in (l.strip() for l in lines):
+        raise ValueError(f"{path} has no [{top}] table to write the preset into")
+    out, section = [], ""
     for line in lines:
         s = line.strip()
         if s.startswith("["):
-            in_cycle = s == "[cycle]"
+            section = s.strip("[]")
         key = s.split("=", 1)[0].strip() if "=" in s and not s.startswith("#") else None
-        if key == "ref" and not in_cycle:
-            ref = list(make_pdparams().ref)
+        if key == "ref" and section == top:
+            ref = list(make_pdparams().ref)  # ref[1:] are pdparams.m's
             ref[0] = best["torso"]
             line = "ref = [" + ", ".join(f"{v:.6g}" for v in ref) + "]"
-        elif in_cycle and key in best:
+        elif section == cyc and key in best:
             comment = line.split("#", 1)[1] if "#" in line else ""
             val = f"{key} = {best[key]:.6g}"
             line = f"{val:<36} # {comment.strip()}" if comment else val
@@ -471,6 +497,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="simulator backend; auto: compiled where available, else reference")
     ap.add_argument("--record", type=str, default=None, help="write the search record (JSON) here")
     ap.add_argument("--write", action="store_true", help="write the best constants to pdparams.toml")
+    ap.add_argument("--preset", type=str, default=None,
+                    help="with --write: write them to this preset of pdparams.toml instead of the defaults")
     args = ap.parse_args(argv)
     if args.workers > 2:
         ap.error("--workers: 2 at most (the machine is shared)")
@@ -502,8 +530,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.record:
         Path(args.record).write_text(text)
     if args.write:
-        write_params(rec["best"])
-        print(f"wrote {DEFAULTS_FILE}")
+        write_params(rec["best"], preset=args.preset)
+        print(f"wrote {DEFAULTS_FILE}" + (f" [presets.{args.preset}]" if args.preset else ""))
     return 0
 
 

@@ -404,6 +404,8 @@ def test_tune_pd_smoke_and_write_round_trip(tmp_path: Path):
     point = {n: 0.5 * (lo + hi) for n, (lo, hi) in tune_pd.SPACE.items()}
     tune_pd.write_params(point, f)
     p = pdmod.load_pdparams(f)
+    with pytest.raises(ValueError, match="no \\[presets.ice\\]"):
+        tune_pd.write_params(point, f, preset="ice")
     assert p.ref[0] == pytest.approx(point["torso"], rel=1e-5)
     for n, v in point.items():
         if n != "torso":
@@ -447,3 +449,30 @@ def test_loops_do_not_ring_under_the_hold(walk):
     c = PDController()
     M = np.array([c.moments(o) for o in walk[:-1]])
     assert np.all(_nyquist_fraction(M) < 0.35), _nyquist_fraction(M)
+
+
+def test_presets():
+    assert "terrain" in pdmod.presets()
+    p, d = pdmod.load_pdparams(preset="terrain"), pdmod.load_pdparams()
+    assert p.cycle != d.cycle
+    np.testing.assert_array_equal(p.P, d.P)
+    np.testing.assert_array_equal(p.ref[1:], d.ref[1:])
+    c = PDController({"cycle": {"dsp_lean": 0.01}}, preset="terrain")
+    assert c.params.cycle.dsp_lean == 0.01
+    assert c.params.cycle.dbeta_min == p.cycle.dbeta_min
+    with pytest.raises(ValueError, match="unknown PD preset"):
+        PDController(preset="ice")
+    from baselines import evaluate
+    env = evaluate.make_env(0.1)
+    assert evaluate.load_policy("pd-terrain", env).params.cycle == p.cycle
+
+
+@pytest.mark.parametrize("preset", [None, "terrain"])
+def test_terrain_preset_short_walk(preset):
+    env = gym.make("biped_env/FiveLinkBiped-v0", reset_noise_scale=0.0, max_episode_steps=300)
+    c = PDController.from_env(env, preset=preset)
+    obs, _ = env.reset(seed=0)
+    for _ in range(300):
+        obs, _, term, trunc, _ = env.step(c.moments(obs) / c.max_torque)
+        assert not term, "fell within 3 s"
+    assert obs[0] > 1.0
