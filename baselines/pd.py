@@ -74,6 +74,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from biped_env.params import load_toml
+
 from ._switch import STATE_SWITCH
 
 DEFAULTS_FILE = Path(__file__).with_name("pdparams.toml")
@@ -123,18 +125,6 @@ class PDParams:
                 "cycle": {f.name: getattr(self.cycle, f.name) for f in fields(Cycle)}}
 
 
-def _read_toml(path: str | Path) -> dict[str, Any]:
-    import tomllib
-    path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            return tomllib.load(f)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: not a valid TOML file: {exc}") from None
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read PD parameter file: {exc}") from None
-
-
 def _number(name: str, v: Any) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
         raise ValueError(f"{name} must be a number, got {v!r}")
@@ -159,7 +149,7 @@ def _array(name: str, v: Any, shape: tuple[int, ...]) -> np.ndarray:
 
 def presets() -> list[str]:
     """Names of the presets in pdparams.toml (alternative designed constants)."""
-    return sorted(_read_toml(DEFAULTS_FILE).get("presets", {}))
+    return sorted(load_toml(DEFAULTS_FILE).get("presets", {}))
 
 
 def make_pdparams(overrides: Mapping[str, Any] | None = None,
@@ -170,7 +160,7 @@ def make_pdparams(overrides: Mapping[str, Any] | None = None,
     ``overrides`` may name top-level entries (``st``, ``ref``, ``P``, ``D``) and, in a
     ``cycle`` dict, any of the cycle's constants. Raises ``ValueError`` naming what is wrong.
     """
-    defaults = _read_toml(DEFAULTS_FILE)
+    defaults = load_toml(DEFAULTS_FILE)
     shipped = defaults.pop("presets", {})
     if preset is not None and preset not in shipped:
         raise ValueError(f"unknown PD preset {preset!r}; pdparams.toml has {sorted(shipped)}")
@@ -220,7 +210,7 @@ def make_pdparams(overrides: Mapping[str, Any] | None = None,
 def load_pdparams(path: str | Path | None = None, preset: str | None = None) -> PDParams:
     """Parameters from a TOML file laid out as pdparams.toml (only changed entries needed);
     ``None`` gives the shipped defaults; ``preset`` applies a preset of pdparams.toml first."""
-    return make_pdparams(base=None if path is None else _read_toml(path), preset=preset)
+    return make_pdparams(base=None if path is None else load_toml(path), preset=preset)
 
 
 # --- memory ---------------------------------------------------------------------------
