@@ -19,9 +19,11 @@ accepted substep's end. The contact and knee laws are those of :mod:`biped_env.c
   multiplying back, and keeps its evaluation when the substep is halved;
 - the ground segment of a tip is searched from the previous one, by bisection only when it
   moved further than one segment;
-- everything runs in place on work arrays allocated once per step, passed as unmanaged
-  views (no reference counting), and the stage functions are inlined into the step
-  (numba ``inline="always"``): a call passing a dozen arrays cost as much as a Cholesky.
+- everything runs in place on work arrays that the caller allocates once (:func:`make_work`;
+  the env step allocates nothing, which also keeps the parallel batch free of contention on
+  numba's allocator), passed as unmanaged views (no reference counting), and the stage
+  functions are inlined into the step (numba ``inline="always"``): a call passing a dozen
+  arrays cost as much as a Cholesky.
 
 Stale caches: numba's on-disk cache checks only the file of the cached function, not those
 of the functions it calls. The cached entry points here are therefore built as closures over
@@ -94,9 +96,12 @@ NENV = 11
 
 #: Layout of :func:`env_step`'s result row (``res``, float64): reward and its terms, the
 #: torso's mean x speed, flags (0 or 1), touch sensors and tip forces.
+#: ``RES_BAD_ACTION``: the action was not finite, and nothing was done; ``RES_CLIPPED``: the
+#: action was clipped to [-1, 1].
 (RES_REWARD, RES_FORWARD, RES_CTRL, RES_SURVIVE, RES_X_VELOCITY, RES_HEALTHY, RES_DIVERGED,
- RES_TERMINATED, RES_SL, RES_SR, RES_FLX, RES_FLY, RES_FRX, RES_FRY) = range(14)
-NRES = 14
+ RES_TERMINATED, RES_SL, RES_SR, RES_FLX, RES_FLY, RES_FRX, RES_FRY, RES_BAD_ACTION,
+ RES_CLIPPED) = range(16)
+NRES = 16
 
 
 def make_cfg(params: BipedParams) -> np.ndarray:
@@ -111,6 +116,22 @@ def make_cfg(params: BipedParams) -> np.ndarray:
     cfg[CFG_GAMMA], cfg[CFG_A21], cfg[CFG_C21] = ros2.gamma, ros2.a[1][0], ros2.c[1][0]
     cfg[CFG_M1], cfg[CFG_M2] = ros2.m
     return cfg
+
+
+def make_envcfg(config, st: float) -> np.ndarray:
+    """The ``envcfg`` vector of an env's settings (:class:`biped_env.env.EnvConfig`) and its
+    sample time ``st`` (s)."""
+    c = np.zeros(NENV)
+    c[ENV_MAX_TORQUE] = config.max_torque
+    c[ENV_FORWARD_W] = config.forward_reward_weight
+    c[ENV_CTRL_W] = config.ctrl_cost_weight
+    c[ENV_HEALTHY_REWARD] = config.healthy_reward
+    c[ENV_TERMINATE] = float(config.terminate_when_unhealthy)
+    c[ENV_Z_LOW], c[ENV_Z_HIGH] = config.healthy_z_range
+    c[ENV_ANGLE_LOW], c[ENV_ANGLE_HIGH] = config.healthy_angle_range
+    c[ENV_EXCLUDE_X0] = float(config.exclude_current_positions_from_observation)
+    c[ENV_ST] = st
+    return c
 
 
 def make_ground(params: BipedParams) -> np.ndarray:
@@ -278,8 +299,6 @@ def _penalty_jacobians(modes, J, segt, gc, cfg, K, D):
         if modes[i] != 0:
             K[5 + i, 5 + i] = -cfg[CFG_KK]
             D[5 + i, 5 + i] = -cfg[CFG_BK]
-    dp = np.empty((2, 2))
-    dv = np.empty((2, 2))
     for leg in range(2):
         j = 2 + 3 * leg
         if modes[j] == 0:
@@ -303,19 +322,18 @@ def _penalty_jacobians(modes, J, segt, gc, cfg, K, D):
             else:
                 dft_p = (-cfg[CFG_KX] * tx, -cfg[CFG_KX] * ty)
             dft_v = (-cfg[CFG_BX] * tx, -cfg[CFG_BX] * ty)
-        for a in range(2):
-            ta = tx if a == 0 else ty
-            na = nx if a == 0 else ny
-            for b in range(2):
-                dp[a, b] = ta * dft_p[b] + na * dfn_p[b]
-                dv[a, b] = ta * dft_v[b] + na * dfn_v[b]
+        # d(force)/d(tip position, velocity) (2, 2): row a = force component
+        dp00, dp01 = tx * dft_p[0] + nx * dfn_p[0], tx * dft_p[1] + nx * dfn_p[1]
+        dp10, dp11 = ty * dft_p[0] + ny * dfn_p[0], ty * dft_p[1] + ny * dfn_p[1]
+        dv00, dv01 = tx * dft_v[0] + nx * dfn_v[0], tx * dft_v[1] + nx * dfn_v[1]
+        dv10, dv11 = ty * dft_v[0] + ny * dfn_v[0], ty * dft_v[1] + ny * dfn_v[1]
         r = 2 * leg
         # K += Jl^T dp Jl, Jl = J[r:r+2] (2, 7)
         for c in range(7):
-            g0 = dp[0, 0] * J[r, c] + dp[0, 1] * J[r + 1, c]
-            g1 = dp[1, 0] * J[r, c] + dp[1, 1] * J[r + 1, c]
-            h0 = dv[0, 0] * J[r, c] + dv[0, 1] * J[r + 1, c]
-            h1 = dv[1, 0] * J[r, c] + dv[1, 1] * J[r + 1, c]
+            g0 = dp00 * J[r, c] + dp01 * J[r + 1, c]
+            g1 = dp10 * J[r, c] + dp11 * J[r + 1, c]
+            h0 = dv00 * J[r, c] + dv01 * J[r + 1, c]
+            h1 = dv10 * J[r, c] + dv11 * J[r + 1, c]
             for i in range(7):
                 K[i, c] += J[r, i] * g0 + J[r + 1, i] * g1
                 D[i, c] += J[r, i] * h0 + J[r + 1, i] * h1
@@ -598,8 +616,22 @@ def _modes_differ(a, b):
 
 #: Work array sizes of one step (float64 and int64), and the deepest refinement they allow.
 MAX_DEPTH = 24
-_NWORK = 9 * 49 + 20 * 7 + 8 * 8 + 2 * MAX_DEPTH + 2
-_NIWORK = 2 * NMODES + 7 + 2 + 2 * MAX_DEPTH + 2
+_NWORK_STEP = 9 * 49 + 20 * 7 + 8 * 8 + 2 * MAX_DEPTH + 2
+_NIWORK_STEP = 2 * NMODES + 7 + 2 + 2 * MAX_DEPTH + 2
+#: Work of one env step (:func:`_env_step`): the step's, then the state before the step
+#: (18), the clipped action (4), the moments (4), the sensors (6, with 22 of their own
+#: scratch: tip velocities 8, forces 4, knee moments 2, tangents 4, 4 spare), the link
+#: points (14) and the sensors' tip Jacobian (28); integers: branches and segment hints.
+NWORK = _NWORK_STEP + 18 + 4 + 4 + 6 + 22 + 14 + 28
+NIWORK = _NIWORK_STEP + NMODES + 2
+
+
+def make_work(n: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Work arrays of :func:`env_step` (``(NWORK,)``, ``(NIWORK,)`` int64), or of
+    ``n`` envs (``(n, NWORK)``, ``(n, NIWORK)``) for the batch entry points."""
+    if n is None:
+        return np.zeros(NWORK), np.zeros(NIWORK, dtype=np.int64)
+    return np.zeros((n, NWORK)), np.zeros((n, NIWORK), dtype=np.int64)
 
 
 @njit
@@ -608,8 +640,8 @@ def _step(x, moments, p, cfg, ground):
     (N m) held: ``cfg[CFG_SUBSTEPS]`` substeps of ``cfg[CFG_SIM_DT]``, each halved
     recursively (depth ``cfg[CFG_DEPTH]``) where the branches at its ends differ, as
     ``integrator.refined_substep`` (here with an explicit stack)."""
-    work = np.empty(_NWORK)
-    iwork = np.zeros(_NIWORK, dtype=np.int64)
+    work = np.empty(_NWORK_STEP)
+    iwork = np.zeros(_NIWORK_STEP, dtype=np.int64)
     _advance(x, moments, p, cfg, ground, work, iwork)
 
 
@@ -712,15 +744,13 @@ def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
         x[14 + i] = gc[i]
 
 
-@njit
-def _sensors(x, p, cfg, ground, out):
-    """Touch sensors and tip forces at ``x``: ``out`` (6,) = [s_L, s_R, FLx, FLy, FRx, FRy]."""
-    pt = _as_tuple10(p)
-    J = np.empty((4, 7))
-    work = np.empty((3, 8))
-    tv, force, knee, segt = work[0], work[1, 0:4], work[1, 4:6], work[2, 0:4]
-    modes = np.zeros(NMODES, dtype=np.int64)
-    hints = np.array([-1, -1], dtype=np.int64)
+@njit(inline="always")
+def _sense(x, pt, cfg, ground, out, J, tv, force, knee, segt, modes, hints):
+    """Touch sensors and tip forces at ``x`` into ``out`` (6,) = [s_L, s_R, FLx, FLy, FRx,
+    FRy], on the given work arrays (``J`` (4, 7), ``tv`` (8,), ``force`` (4,), ``knee`` (2,),
+    ``segt`` (4,), ``modes`` (NMODES,) and ``hints`` (2,) int64)."""
+    hints[0] = -1
+    hints[1] = -1
     q, qd, gc = x[0:7], x[7:14], x[14:18]
     _tips(q, qd, pt, J, tv)
     _penalties(q, qd, tv, gc, ground, cfg, True, modes, force, knee, None, segt, hints)
@@ -730,20 +760,59 @@ def _sensors(x, p, cfg, ground, out):
         out[2 + i] = force[i]
 
 
+@njit
+def _sensors(x, p, cfg, ground, out):
+    """Touch sensors and tip forces at ``x``: ``out`` (6,) = [s_L, s_R, FLx, FLy, FRx, FRy]."""
+    work = np.empty(50)
+    J = work[0:28].reshape((4, 7))
+    iwork = np.empty(NMODES + 2, dtype=np.int64)
+    _sense(x, _as_tuple10(p), cfg, ground, out, J, work[28:36], work[36:40], work[40:42],
+           work[42:46], iwork[0:NMODES], iwork[NMODES:NMODES + 2])
+
+
 # -- one env step: simulator, divergence, sensors, health, reward, observation -----------
 @njit
-def _env_step(x, action, p, cfg, ground, envcfg, obs, res):
-    """One step of the env, as ``FiveLinkBipedEnv.step`` does it after checking the action.
+def _env_step(x, action_in, p, cfg, ground, envcfg, obs, res, work_in, iwork_in):
+    """One step of the env, as ``FiveLinkBipedEnv.step`` does it on the reference backend.
 
-    ``x`` (18,) is advanced in place (left as it was if the step diverged); ``action`` (4,)
-    is the clipped normalized action; ``obs`` (16,) or (15,) and ``res`` (:data:`NRES`,)
-    receive the observation and the results (see ``RES_*``).
+    ``x`` (18,) is advanced in place (left as it was if the step diverged); ``action_in``
+    (4,) is the normalized action: if any value is not finite, ``res[RES_BAD_ACTION]`` is set
+    and nothing else is done; else it is clipped to [-1, 1] (``res[RES_CLIPPED]`` says if
+    it was). ``obs`` (16,) or (15,) and ``res`` (:data:`NRES`,) receive the observation and
+    the results (see ``RES_*``); ``work_in``, ``iwork_in``: see :func:`make_work`. No
+    allocations.
     """
-    before = x.copy()
-    moments = np.empty(4)
+    work, iwork = _unmanaged(work_in), _unmanaged(iwork_in)
+    o = _NWORK_STEP
+    before = work[o:o + 18]
+    action = work[o + 18:o + 22]
+    moments = work[o + 22:o + 26]
+    sens = work[o + 26:o + 32]
+    tv, force = work[o + 32:o + 40], work[o + 40:o + 44]
+    knee, segt = work[o + 44:o + 46], work[o + 46:o + 50]
+    points = work[o + 54:o + 68].reshape((7, 2))
+    J = work[o + 68:o + 96].reshape((4, 7))
+    modes = iwork[_NIWORK_STEP:_NIWORK_STEP + NMODES]
+    hints = iwork[_NIWORK_STEP + NMODES:_NIWORK_STEP + NMODES + 2]
+    for i in range(NRES):
+        res[i] = 0.0
+    clipped = False
     for i in range(4):
-        moments[i] = envcfg[ENV_MAX_TORQUE] * action[i]
-    _step(x, moments, p, cfg, ground)
+        a = action_in[i]
+        if not math.isfinite(a):
+            res[RES_BAD_ACTION] = 1.0
+            return
+        if a > 1.0:
+            a = 1.0
+            clipped = True
+        elif a < -1.0:
+            a = -1.0
+            clipped = True
+        action[i] = a
+        moments[i] = envcfg[ENV_MAX_TORQUE] * a
+    for i in range(18):
+        before[i] = x[i]
+    _advance(x, moments, p, cfg, ground, work, iwork)
     q, qd = x[0:7], x[7:14]
     diverged = _shared.is_diverged(q, qd)
     if diverged:
@@ -752,11 +821,10 @@ def _env_step(x, action, p, cfg, ground, envcfg, obs, res):
         x_velocity = 0.0
     else:
         x_velocity = (x[0] - before[0]) / envcfg[ENV_ST]
-    sens = np.empty(6)
-    _sensors(x, p, cfg, ground, sens)
+    pt = _as_tuple10(p)
+    _sense(x, pt, cfg, ground, sens, J, tv, force, knee, segt, modes, hints)
     healthy = False
     if not diverged:
-        points = np.empty((7, 2))
         _link_points(q, p, points)
         healthy = _shared.is_healthy(q, points, ground, envcfg[ENV_Z_LOW], envcfg[ENV_Z_HIGH],
                                      envcfg[ENV_ANGLE_LOW], envcfg[ENV_ANGLE_HIGH])
@@ -773,8 +841,27 @@ def _env_step(x, action, p, cfg, ground, envcfg, obs, res):
     res[RES_HEALTHY] = 1.0 if healthy else 0.0
     res[RES_DIVERGED] = 1.0 if diverged else 0.0
     res[RES_TERMINATED] = 1.0 if terminated else 0.0
+    res[RES_CLIPPED] = 1.0 if clipped else 0.0
     for i in range(6):
         res[RES_SL + i] = sens[i]
+
+
+@njit
+def _env_reset(x, p, cfg, ground, envcfg, obs, res, work_in, iwork_in):
+    """The sensors (into ``res[RES_SL:RES_FRY + 1]``) and the observation at a reset state
+    ``x``, as the env's reset computes them; no allocations."""
+    work, iwork = _unmanaged(work_in), _unmanaged(iwork_in)
+    o = _NWORK_STEP
+    sens = work[o + 26:o + 32]
+    tv, force = work[o + 32:o + 40], work[o + 40:o + 44]
+    knee, segt = work[o + 44:o + 46], work[o + 46:o + 50]
+    J = work[o + 68:o + 96].reshape((4, 7))
+    modes = iwork[_NIWORK_STEP:_NIWORK_STEP + NMODES]
+    hints = iwork[_NIWORK_STEP + NMODES:_NIWORK_STEP + NMODES + 2]
+    _sense(x, _as_tuple10(p), cfg, ground, sens, J, tv, force, knee, segt, modes, hints)
+    for i in range(6):
+        res[RES_SL + i] = sens[i]
+    _shared.observation(x[0:7], x[7:14], sens[0:2], envcfg[ENV_EXCLUDE_X0] != 0.0, obs)
 
 
 # -- cached entry points --------------------------------------------------------------------
@@ -813,28 +900,42 @@ def _entry_points(key: str):
         _sensors(x, p, cfg, ground, out)
 
     @njit(cache=True)
-    def env_step(x, action, p, cfg, ground, envcfg, obs, res):
+    def env_step(x, action, p, cfg, ground, envcfg, obs, res, work, iwork):
         """One env step (:func:`_env_step`): ``x`` (18,) in place, ``obs`` and ``res`` out."""
         _key = key  # noqa: F841
-        _env_step(x, action, p, cfg, ground, envcfg, obs, res)
+        _env_step(x, action, p, cfg, ground, envcfg, obs, res, work, iwork)
 
     @njit(cache=True)
-    def env_step_batch(X, actions, active, p, cfg, ground, envcfg, obs, res):
-        """:func:`env_step` for each row i of ``X`` (N, 18) with ``active[i]``, in one thread."""
+    def env_step_batch(X, actions, active, p, cfg, ground, envcfg, obs, res, work, iwork):
+        """:func:`env_step` for each row i of ``X`` (N, 18) with ``active[i]``, in one thread
+        (``work``, ``iwork``: one row per env)."""
         _key = key  # noqa: F841
         for i in range(X.shape[0]):
             if active[i]:
-                _env_step(X[i], actions[i], p, cfg, ground, envcfg, obs[i], res[i])
+                _env_step(X[i], actions[i], p, cfg, ground, envcfg, obs[i], res[i], work[i],
+                          iwork[i])
 
     @njit(cache=True, parallel=True)
-    def env_step_batch_parallel(X, actions, active, p, cfg, ground, envcfg, obs, res):
+    def env_step_batch_parallel(X, actions, active, p, cfg, ground, envcfg, obs, res, work,
+                                iwork):
         """:func:`env_step_batch` across numba's threads."""
         _key = key  # noqa: F841
         for i in prange(X.shape[0]):
             if active[i]:
-                _env_step(X[i], actions[i], p, cfg, ground, envcfg, obs[i], res[i])
+                _env_step(X[i], actions[i], p, cfg, ground, envcfg, obs[i], res[i], work[i],
+                          iwork[i])
 
-    return step, sensors, env_step, env_step_batch, env_step_batch_parallel
+    @njit(cache=True)
+    def reset_batch(X, mask, p, cfg, ground, envcfg, obs, res, work, iwork):
+        """Sensors (into ``res``) and observations (into ``obs``) of the rows of ``X`` with
+        ``mask[i]``, after a reset (:func:`_env_reset`)."""
+        _key = key  # noqa: F841
+        for i in range(X.shape[0]):
+            if mask[i]:
+                _env_reset(X[i], p, cfg, ground, envcfg, obs[i], res[i], work[i], iwork[i])
+
+    return step, sensors, env_step, env_step_batch, env_step_batch_parallel, reset_batch
 
 
-(step, sensors, env_step, env_step_batch, env_step_batch_parallel) = _entry_points(SOURCE_HASH)
+(step, sensors, env_step, env_step_batch, env_step_batch_parallel,
+ reset_batch) = _entry_points(SOURCE_HASH)

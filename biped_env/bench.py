@@ -42,57 +42,6 @@ ENV_ID = "biped_env/FiveLinkBiped-v0"
 WALKER_ID = "Walker2d-v5"
 
 
-_ONE_CALL_ID = "biped_env/OneCallStepPrototype-v0"
-
-
-def _one_call_env_class():
-    """A prototype of ``FiveLinkBipedEnv.step`` as one compiled call (:func:`biped_env._kernel.env_step`:
-    simulator, divergence, sensors, health, reward and observation together), to measure
-    what env.py would gain; it returns what the env returns (checked by the vector env
-    tests through the same kernel function)."""
-    from . import _kernel
-    from .env import FiveLinkBipedEnv
-    from .simulator import SimState
-    from .vector import FiveLinkBipedVectorEnv
-
-    class OneCallStepEnv(FiveLinkBipedEnv):
-        def __init__(self, **kwargs):
-            super().__init__(**kwargs)
-            self._envcfg = FiveLinkBipedVectorEnv._make_envcfg(self)
-            self._res = np.empty(_kernel.NRES)
-
-        def step(self, action):
-            action, clipped = self._check_action(action)
-            s = self._state
-            x = np.concatenate((s.coordinates, s.speeds, s.gcstate))
-            obs = np.empty(self.observation_space.shape[0])
-            res = self._res
-            p, cfg, ground = self._sim.kernel_args
-            _kernel.env_step(x, action, p, cfg, ground, self._envcfg, obs, res)
-            diverged = bool(res[_kernel.RES_DIVERGED])
-            self._state = SimState(x[0:7], x[7:14], x[14:18],
-                                   s.t if diverged else s.t + self.params.st)
-            self._touch = res[_kernel.RES_SL:_kernel.RES_SR + 1].copy()
-            self._tipforce = res[_kernel.RES_FLX:_kernel.RES_FRY + 1].copy()
-            info = {"x_position": float(x[0]),
-                    "z_distance_from_origin": float(x[1] - self.params.initstate.coordinates[1]),
-                    "x_velocity": float(res[_kernel.RES_X_VELOCITY]),
-                    "reward_forward": float(res[_kernel.RES_FORWARD]),
-                    "reward_ctrl": float(res[_kernel.RES_CTRL]),
-                    "reward_survive": float(res[_kernel.RES_SURVIVE]),
-                    "tip_forces": self._tipforce.copy(), "s_L": float(res[_kernel.RES_SL]),
-                    "s_R": float(res[_kernel.RES_SR]), "gcstate": x[14:18].copy(),
-                    "action_clipped": clipped, "diverged": diverged}
-            return obs, float(res[_kernel.RES_REWARD]), bool(res[_kernel.RES_TERMINATED]), False, info
-    return OneCallStepEnv
-
-
-def _register_one_call_env() -> None:
-    import gymnasium as gym
-    if _ONE_CALL_ID not in gym.registry:
-        gym.register(_ONE_CALL_ID, entry_point=_one_call_env_class(), max_episode_steps=1000)
-
-
 def _median_rate(run: Callable[[], int], repeats: int) -> dict[str, float]:
     """Medians over ``repeats`` of (steps done by ``run()``) per second of wall time
     (``"wall"``) and per second of this process's CPU time (``"cpu"``, all its threads).
@@ -132,7 +81,6 @@ def single_env_rate(steps: int, repeats: int, sim_dt: float | None, seed: int = 
     from .simulator import SimState
 
     kwargs = {} if sim_dt is None else {"sim_dt": sim_dt}
-    _register_one_call_env()
     env = gym.make(ENV_ID, **kwargs)
     out = {"gym_make": _median_rate(_env_loop(env, steps, seed), repeats)}
     bare = env.unwrapped
@@ -172,8 +120,6 @@ def single_env_rate(steps: int, repeats: int, sim_dt: float | None, seed: int = 
                 _kernel.step(x.copy(), m, *args)
             return len(xs)
         out[f"kernel_{name}"] = _median_rate(run_regime, repeats)
-    out["one_call_env_gym_make"] = _median_rate(
-        _env_loop(gym.make(_ONE_CALL_ID, **kwargs), steps, seed), repeats)
     env.close()
     return out
 
@@ -399,7 +345,6 @@ def run(args: argparse.Namespace) -> dict:
             w = res["walker2d_v5_steps_per_s"][kind]
             ratios[kind] = {
                 "single_env_gym_make": res["single_env_steps_per_s"]["gym_make"][kind] / w,
-                "one_call_env_gym_make": res["single_env_steps_per_s"]["one_call_env_gym_make"][kind] / w,
                 **{f"vector_{n}": r[kind] / w for n, r in res["vector_env_steps_per_s"].items()},
                 **{f"vector_{n}_one_thread": r[kind] / w
                    for n, r in res["vector_env_one_thread_steps_per_s"].items()}}

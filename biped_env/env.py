@@ -2,17 +2,73 @@
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass, fields
 from typing import Any, Mapping
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from . import dynamics
+from . import _shared, dynamics
 from .params import BipedParams, load_toml, make_params, to_dict
-from .simulator import SimState, Simulator, is_diverged
+from .simulator import SimState, Simulator
 
 DEFAULT_MAX_TORQUE = 50.0
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The env's settings apart from the model's parameters: the action's scale, the reward,
+    when an episode ends, the reset noise and the observation (see
+    :class:`FiveLinkBipedEnv` for each). The one place of their defaults; checked on
+    construction (``ValueError`` naming the field)."""
+
+    max_torque: float = DEFAULT_MAX_TORQUE
+    forward_reward_weight: float = 1.0
+    ctrl_cost_weight: float = 1e-3
+    healthy_reward: float = 1.0
+    terminate_when_unhealthy: bool = True
+    healthy_z_range: tuple[float, float] = (0.9, 2.0)
+    healthy_angle_range: tuple[float, float] = (-1.0, 1.0)
+    reset_noise_scale: float = 5e-3
+    exclude_current_positions_from_observation: bool = False
+
+    def __post_init__(self):
+        for f in ("max_torque", "forward_reward_weight", "ctrl_cost_weight", "healthy_reward",
+                  "reset_noise_scale"):
+            v = getattr(self, f)
+            try:
+                v = float(v)
+            except (TypeError, ValueError):
+                raise ValueError(f"{f} must be a number, got {v!r}") from None
+            if not math.isfinite(v):
+                raise ValueError(f"{f} must be finite, got {v}")
+            object.__setattr__(self, f, v)
+        if self.max_torque <= 0:
+            raise ValueError(f"max_torque must be a finite positive number, got {self.max_torque}")
+        if self.reset_noise_scale < 0:
+            raise ValueError(f"reset_noise_scale must be a finite non-negative number, "
+                             f"got {self.reset_noise_scale}")
+        for f in ("healthy_z_range", "healthy_angle_range"):
+            rng = getattr(self, f)
+            try:
+                lo, hi = (float(v) for v in rng)
+            except (TypeError, ValueError):
+                raise ValueError(f"{f} must be (low, high) with low < high, got {rng!r}") from None
+            if not lo < hi:
+                raise ValueError(f"{f} must be (low, high) with low < high, got {rng!r}")
+            object.__setattr__(self, f, (lo, hi))
+        for f in ("terminate_when_unhealthy", "exclude_current_positions_from_observation"):
+            object.__setattr__(self, f, bool(getattr(self, f)))
+
+    @property
+    def obs_size(self) -> int:
+        """Length of the observation: 16, or 15 without x0."""
+        return 15 if self.exclude_current_positions_from_observation else 16
+
+
+_D = EnvConfig  # the defaults of the env's keyword arguments are EnvConfig's
 
 
 class FiveLinkBipedEnv(gym.Env):
@@ -110,62 +166,67 @@ class FiveLinkBipedEnv(gym.Env):
                  knees: Mapping | None = None, groundp: Mapping | None = None,
                  g: float | None = None, st: float | None = None, sim_dt: float | None = None,
                  params_file: str | None = None,
-                 max_torque: float = DEFAULT_MAX_TORQUE,
-                 forward_reward_weight: float = 1.0,
-                 ctrl_cost_weight: float = 1e-3,
-                 healthy_reward: float = 1.0,
-                 terminate_when_unhealthy: bool = True,
-                 healthy_z_range: tuple[float, float] = (0.9, 2.0),
-                 healthy_angle_range: tuple[float, float] = (-1.0, 1.0),
-                 reset_noise_scale: float = 5e-3,
-                 exclude_current_positions_from_observation: bool = False,
+                 max_torque: float = _D.max_torque,
+                 forward_reward_weight: float = _D.forward_reward_weight,
+                 ctrl_cost_weight: float = _D.ctrl_cost_weight,
+                 healthy_reward: float = _D.healthy_reward,
+                 terminate_when_unhealthy: bool = _D.terminate_when_unhealthy,
+                 healthy_z_range: tuple[float, float] = _D.healthy_z_range,
+                 healthy_angle_range: tuple[float, float] = _D.healthy_angle_range,
+                 reset_noise_scale: float = _D.reset_noise_scale,
+                 exclude_current_positions_from_observation: bool =
+                 _D.exclude_current_positions_from_observation,
                  backend: str = "compiled",
                  render_mode: str | None = None,
                  width: int = 480, height: int = 360):
         base = load_toml(params_file) if params_file is not None else None
         self._base_params = make_params(robot, initstate, knees, groundp, g, st, sim_dt, base=base)
-        for name, v in (("max_torque", max_torque), ("reset_noise_scale", reset_noise_scale)):
-            if not (np.isfinite(v) and v >= 0) or (name == "max_torque" and v == 0):
-                raise ValueError(f"{name} must be a finite {'positive' if name == 'max_torque' else 'non-negative'} number, got {v}")
-        for name, rng in (("healthy_z_range", healthy_z_range), ("healthy_angle_range", healthy_angle_range)):
-            if len(rng) != 2 or not rng[0] < rng[1]:
-                raise ValueError(f"{name} must be (low, high) with low < high, got {rng}")
+        self.config = EnvConfig(max_torque, forward_reward_weight, ctrl_cost_weight,
+                                healthy_reward, terminate_when_unhealthy, healthy_z_range,
+                                healthy_angle_range, reset_noise_scale,
+                                exclude_current_positions_from_observation)
         if int(width) < 16 or int(height) < 16:
             raise ValueError(f"width and height must be at least 16 pixels, got {width} x {height}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        self.max_torque = float(max_torque)
-        self._forward_reward_weight = float(forward_reward_weight)
-        self._ctrl_cost_weight = float(ctrl_cost_weight)
-        self._healthy_reward = float(healthy_reward)
-        self._terminate_when_unhealthy = bool(terminate_when_unhealthy)
-        self._healthy_z_range = tuple(map(float, healthy_z_range))
-        self._healthy_angle_range = tuple(map(float, healthy_angle_range))
-        self._reset_noise_scale = float(reset_noise_scale)
-        self._exclude_x0 = bool(exclude_current_positions_from_observation)
+        if backend not in ("compiled", "reference"):
+            raise ValueError(f"backend must be 'compiled' or 'reference', got {backend!r}")
         self._backend = backend
         self.render_mode = render_mode
         self.width, self.height = int(width), int(height)
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self._base_params.st))}
 
-        self._set_params(self._base_params)
-        obs_size = 15 if self._exclude_x0 else 16
-        self.observation_space = spaces.Box(-np.inf, np.inf, (obs_size,), np.float64)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (self.config.obs_size,), np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
+        # the state: x = [q, qd, gcstate] (18,), t; the sensors [s_L, s_R, tip forces (4)]
+        self._x = np.zeros(18)
+        self._t = 0.0
+        self._sens = np.zeros(6)
+        self._set_params(self._base_params)
         init = self.params.initstate
-        self._state = SimState(init.coordinates.copy(), init.speeds.copy(), init.gcstate.copy(), 0.0)
-        self._touch, self._tipforce = self._sim.sensors(self._state)
+        self._set_x(init.coordinates, init.speeds, init.gcstate, 0.0)
         self._renderer = None
 
     # -- parameters ---------------------------------------------------------------------
     def _set_params(self, params: BipedParams) -> None:
         self.params = params
         self._sim = Simulator(params, self._backend)
+        if self._backend == "compiled":
+            from . import _kernel
+            p, cfg, ground = self._sim.kernel_args
+            self._kargs = (p, cfg, ground, _kernel.make_envcfg(self.config, params.st))
+            self._res = np.zeros(_kernel.NRES)
+            self._work, self._iwork = _kernel.make_work()
 
     @property
     def backend(self) -> str:
         """The simulator backend in use ("compiled" or "reference")."""
         return self._backend
+
+    @property
+    def max_torque(self) -> float:
+        """Moment (N m) of a normalized action of 1."""
+        return self.config.max_torque
 
     @property
     def robot(self):
@@ -182,86 +243,136 @@ class FiveLinkBipedEnv(gym.Env):
         return self.params.st
 
     # -- state --------------------------------------------------------------------------
+    def _set_x(self, q, qd, gcstate, t: float) -> None:
+        x = self._x
+        x[0:7], x[7:14], x[14:18] = q, qd, gcstate
+        self._t = float(t)
+        touch, force = self._sim.sensors(self._state)
+        self._sens[0:2], self._sens[2:6] = touch, force
+
+    @property
+    def _state(self) -> SimState:
+        x = self._x
+        return SimState(x[0:7].copy(), x[7:14].copy(), x[14:18].copy(), self._t)
+
     def get_state(self) -> dict[str, Any]:
         """The report's Save state with the contact memory: dict(coordinates, speeds, gcstate, t)."""
         return self._state.as_dict()
 
     def set_state(self, state: Mapping[str, Any]) -> None:
         """Resume from a dict as :meth:`get_state` returns (``t`` optional, default 0)."""
-        self._state = SimState.from_mapping(state)
-        self._touch, self._tipforce = self._sim.sensors(self._state)
+        s = SimState.from_mapping(state)
+        self._set_x(s.coordinates, s.speeds, s.gcstate, s.t)
 
     def _get_obs(self) -> np.ndarray:
-        s = self._state
-        obs = np.concatenate([s.coordinates, s.speeds, self._touch])
-        return obs[1:] if self._exclude_x0 else obs
+        obs = np.empty(self.config.obs_size)
+        _shared.observation(self._x[0:7], self._x[7:14], self._sens[0:2],
+                            self.config.exclude_current_positions_from_observation, obs)
+        return obs
 
     # -- health -------------------------------------------------------------------------
-    def _joint_below_ground(self, q: np.ndarray) -> bool:
-        pts = dynamics.link_points(q, self.params.robot)
-        for idx in (2, 3, 5):  # hip, left knee, right knee
-            x, y = pts[idx]
-            if y <= self._sim.ground_height(x):
-                return True
-        return False
-
     @property
     def is_healthy(self) -> bool:
-        q = self._state.coordinates
-        zlo, zhi = self._healthy_z_range
-        alo, ahi = self._healthy_angle_range
-        return bool(zlo < q[1] < zhi and alo < q[2] < ahi and not self._joint_below_ground(q))
+        """The health rule (:func:`biped_env._shared.is_healthy`) at the current state."""
+        q = self._x[0:7]
+        c = self.config
+        points = dynamics.link_points(q, self.params.robot)
+        return bool(_shared.is_healthy(q, points, self._sim.ground_table, *c.healthy_z_range,
+                                       *c.healthy_angle_range))
 
     # -- gym API ------------------------------------------------------------------------
-    def _check_action(self, action: Any) -> tuple[np.ndarray, bool]:
+    @staticmethod
+    def _as_action(action: Any) -> np.ndarray:
         try:
             a = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError):
             raise ValueError(f"action must be 4 numbers, got {action!r}") from None
         if a.shape != (4,):
             raise ValueError(f"action must have shape (4,), got shape {a.shape}")
+        return a
+
+    def _check_action(self, action: Any) -> tuple[np.ndarray, bool]:
+        a = self._as_action(action)
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be finite, got {a.tolist()}")
         clipped = np.clip(a, -1.0, 1.0)
         return clipped, bool(np.any(clipped != a))
 
-    def _get_rew(self, x_velocity: float, action: np.ndarray, healthy: bool):
-        reward_forward = self._forward_reward_weight * x_velocity
-        reward_ctrl = -self._ctrl_cost_weight * float(np.sum(np.square(action)))
-        reward_survive = self._healthy_reward if healthy else 0.0
-        reward = reward_forward + reward_ctrl + reward_survive
-        return reward, {"reward_forward": reward_forward, "reward_ctrl": reward_ctrl,
-                        "reward_survive": reward_survive}
-
     def step(self, action):
+        if self._backend == "compiled":
+            obs, reward, terminated, info = self._step_compiled(action)
+        else:
+            obs, reward, terminated, info = self._step_reference(action)
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, terminated, False, info
+
+    def _step_compiled(self, action):
+        """The whole step in one compiled call (:func:`biped_env._kernel.env_step`): the
+        same operations as :meth:`_step_reference`, on the compiled simulator."""
+        from . import _kernel as K
+        a = self._as_action(action)
+        x, res = self._x, self._res
+        obs = np.empty(self.config.obs_size)
+        K.env_step(x, a, *self._kargs, obs, res, self._work, self._iwork)
+        r = res.tolist()
+        if r[K.RES_BAD_ACTION]:
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        diverged = r[K.RES_DIVERGED] != 0.0
+        if not diverged:
+            self._t += self.params.st
+        self._sens[:] = res[K.RES_SL:K.RES_FRY + 1]
+        info = {
+            "x_position": float(x[0]),
+            "z_distance_from_origin": float(x[1]) - self._y_start,
+            "x_velocity": r[K.RES_X_VELOCITY],
+            "reward_forward": r[K.RES_FORWARD],
+            "reward_ctrl": r[K.RES_CTRL],
+            "reward_survive": r[K.RES_SURVIVE],
+            "tip_forces": res[K.RES_FLX:K.RES_FRY + 1].copy(),
+            "s_L": r[K.RES_SL], "s_R": r[K.RES_SR],
+            "gcstate": x[14:18].copy(),
+            "action_clipped": r[K.RES_CLIPPED] != 0.0,
+            "diverged": diverged,
+        }
+        return obs, r[K.RES_REWARD], r[K.RES_TERMINATED] != 0.0, info
+
+    def _step_reference(self, action):
+        """The step in plain Python on the reference simulator: the slow, obvious path that
+        the compiled one is tested against."""
         action, clipped = self._check_action(action)
+        c = self.config
         before = self._state
-        new = self._sim.step(before, self.max_torque * action)
-        diverged = is_diverged(new.coordinates, new.speeds)
+        with np.errstate(all="ignore"):   # a diverging step is reported, not warned of
+            new = self._sim.step(before, c.max_torque * action)
+        diverged = _shared.is_diverged(new.coordinates, new.speeds)
         if diverged:
             new = before  # keep the last finite state; the episode ends here
             x_velocity = 0.0
         else:
             x_velocity = (new.coordinates[0] - before.coordinates[0]) / self.params.st
-        self._state = new
-        self._touch, self._tipforce = self._sim.sensors(new)
+        self._set_x(new.coordinates, new.speeds, new.gcstate, new.t)
         healthy = (not diverged) and self.is_healthy
-        reward, reward_info = self._get_rew(x_velocity, action, healthy)
-        terminated = diverged or ((not healthy) and self._terminate_when_unhealthy)
+        reward, r_fwd, r_ctrl, r_surv = _shared.reward_terms(
+            x_velocity, action, healthy, c.forward_reward_weight, c.ctrl_cost_weight,
+            c.healthy_reward)
+        terminated = diverged or ((not healthy) and c.terminate_when_unhealthy)
         info = {
             "x_position": float(new.coordinates[0]),
-            "z_distance_from_origin": float(new.coordinates[1] - self.params.initstate.coordinates[1]),
+            "z_distance_from_origin": float(new.coordinates[1]) - self._y_start,
             "x_velocity": float(x_velocity),
-            **reward_info,
-            "tip_forces": self._tipforce.copy(),
-            "s_L": float(self._touch[0]), "s_R": float(self._touch[1]),
+            "reward_forward": r_fwd, "reward_ctrl": r_ctrl, "reward_survive": r_surv,
+            "tip_forces": self._sens[2:6].copy(),
+            "s_L": float(self._sens[0]), "s_R": float(self._sens[1]),
             "gcstate": new.gcstate.copy(),
             "action_clipped": clipped,
             "diverged": diverged,
         }
-        if self.render_mode == "human":
-            self.render()
-        return self._get_obs(), float(reward), bool(terminated), False, info
+        return self._get_obs(), float(reward), bool(terminated), info
+
+    @property
+    def _y_start(self) -> float:
+        return float(self.params.initstate.coordinates[1])
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -280,13 +391,12 @@ class FiveLinkBipedEnv(gym.Env):
         if "initstate" in options:
             q, qd = init.coordinates.copy(), init.speeds.copy()
         else:
-            s = self._reset_noise_scale
+            s = self.config.reset_noise_scale
             q = init.coordinates + self.np_random.uniform(-s, s, 7)
             qd = init.speeds + self.np_random.uniform(-s, s, 7)
-        self._state = SimState(q, qd, init.gcstate.copy(), 0.0)
-        self._touch, self._tipforce = self._sim.sensors(self._state)
-        info = {"x_position": float(q[0]), "s_L": float(self._touch[0]),
-                "s_R": float(self._touch[1]), "gcstate": self._state.gcstate.copy()}
+        self._set_x(q, qd, init.gcstate, 0.0)
+        info = {"x_position": float(q[0]), "s_L": float(self._sens[0]),
+                "s_R": float(self._sens[1]), "gcstate": self._x[14:18].copy()}
         if self._renderer is not None:
             self._renderer.reset(self.params)  # new ground, camera jumps to the new start
         if self.render_mode == "human":
@@ -301,7 +411,7 @@ class FiveLinkBipedEnv(gym.Env):
         if self._renderer is None:
             self._renderer = rendering.Renderer(self.params, self.width, self.height, self.render_mode,
                                                 fps=self.metadata["render_fps"])
-        return self._renderer.render(self._state.coordinates, self._touch, t=self._state.t)
+        return self._renderer.render(self._x[0:7].copy(), self._sens[0:2].copy(), t=self._t)
 
     def close(self):
         if self._renderer is not None:

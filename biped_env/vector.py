@@ -15,6 +15,8 @@ from .env import FiveLinkBipedEnv
 
 #: Below this many envs one thread steps them all (starting threads costs more).
 PARALLEL_FROM = 8
+#: Envs per chunk of the parallel loop's dynamic schedule.
+PARALLEL_CHUNK = 4
 
 
 class FiveLinkBipedVectorEnv(VectorEnv):
@@ -99,7 +101,7 @@ class FiveLinkBipedVectorEnv(VectorEnv):
         self.params = single.params
         self.max_torque = single.max_torque
         self._p, self._cfg, self._ground = single._sim.kernel_args
-        self._envcfg = self._make_envcfg(single)
+        self._envcfg = _kernel.make_envcfg(single.config, self.params.st)
         self._obs_size = self.single_observation_space.shape[0]
 
         n = self.num_envs
@@ -111,6 +113,7 @@ class FiveLinkBipedVectorEnv(VectorEnv):
         self._tipforce = np.zeros((n, 4))
         self._obs = np.zeros((n, self._obs_size))
         self._res = np.zeros((n, _kernel.NRES))
+        self._work, self._iwork = _kernel.make_work(n)
         self._elapsed = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=np.bool_)
         self._ended = np.zeros(n, dtype=np.bool_)   # DISABLED mode: ended, not yet reset
@@ -120,19 +123,10 @@ class FiveLinkBipedVectorEnv(VectorEnv):
         self._parallel = self.num_envs >= PARALLEL_FROM and self.num_threads != 1
 
     # -- configuration ------------------------------------------------------------------
-    @staticmethod
-    def _make_envcfg(single: FiveLinkBipedEnv) -> np.ndarray:
-        c = np.zeros(_kernel.NENV)
-        c[_kernel.ENV_MAX_TORQUE] = single.max_torque
-        c[_kernel.ENV_FORWARD_W] = single._forward_reward_weight
-        c[_kernel.ENV_CTRL_W] = single._ctrl_cost_weight
-        c[_kernel.ENV_HEALTHY_REWARD] = single._healthy_reward
-        c[_kernel.ENV_TERMINATE] = float(single._terminate_when_unhealthy)
-        c[_kernel.ENV_Z_LOW], c[_kernel.ENV_Z_HIGH] = single._healthy_z_range
-        c[_kernel.ENV_ANGLE_LOW], c[_kernel.ENV_ANGLE_HIGH] = single._healthy_angle_range
-        c[_kernel.ENV_EXCLUDE_X0] = float(single._exclude_x0)
-        c[_kernel.ENV_ST] = single.params.st
-        return c
+    @property
+    def config(self):
+        """The env settings (:class:`biped_env.env.EnvConfig`), those of every env here."""
+        return self._single.config
 
     @property
     def st(self) -> float:
@@ -156,41 +150,47 @@ class FiveLinkBipedVectorEnv(VectorEnv):
         return {"coordinates": x[0:7].copy(), "speeds": x[7:14].copy(),
                 "gcstate": x[14:18].copy(), "t": float(self._t[i])}
 
-    def _sense(self, i: int) -> None:
-        out = np.empty(6)
-        _kernel.sensors(self._X[i], self._p, self._cfg, self._ground, out)
-        self._touch[i], self._tipforce[i] = out[0:2], out[2:6]
-
-    def _observation(self, i: int) -> np.ndarray:
-        x = self._X[i]
-        obs = np.concatenate([x[0:7], x[7:14], self._touch[i]])
-        return obs[1:] if self._single._exclude_x0 else obs
-
-    def _reset_one(self, i: int, seed: int | None, initstate: Mapping | None) -> dict[str, Any]:
-        """Reset env ``i`` as ``FiveLinkBipedEnv.reset`` does; returns its info."""
-        if seed is not None:
-            self._rngs[i], _ = seeding.np_random(seed)
+    def _reset_many(self, mask: np.ndarray, seeds: Sequence[int | None] | None,
+                    initstate: Any | None) -> dict[str, Any]:
+        """Reset the envs of ``mask`` (bool (N,)) as ``FiveLinkBipedEnv.reset`` does: each
+        draws its noise from its own generator (``seeds[i]`` reseeds it), then one compiled
+        call computes their sensors and observations. Returns their reset infos in the
+        vector layout (each key's values and its ``_key`` mask)."""
+        idx = np.flatnonzero(mask)
+        X = self._X
         if initstate is not None:
             init = initstate
-            q, qd = init.coordinates.copy(), init.speeds.copy()
+            X[idx, 0:7], X[idx, 7:14] = init.coordinates, init.speeds
         else:
             init = self.params.initstate
-            rng = self.env_np_random(i)
-            s = self._single._reset_noise_scale
-            q = init.coordinates + rng.uniform(-s, s, 7)
-            qd = init.speeds + rng.uniform(-s, s, 7)
-        self._X[i, 0:7], self._X[i, 7:14], self._X[i, 14:18] = q, qd, init.gcstate
-        self._t[i] = 0.0
-        self._y_start[i] = float(init.coordinates[1])
-        self._elapsed[i] = 0
-        self._autoreset[i] = False
-        self._ended[i] = False
-        self._sense(i)
-        self._obs[i] = self._observation(i)
-        if self._renderers[i] is not None:
-            self._renderers[i].reset(self.params)
-        return {"x_position": float(q[0]), "s_L": float(self._touch[i, 0]),
-                "s_R": float(self._touch[i, 1]), "gcstate": self._X[i, 14:18].copy()}
+            s = self.config.reset_noise_scale
+            for i in idx.tolist():
+                if seeds is not None and seeds[i] is not None:
+                    self._rngs[i], _ = seeding.np_random(seeds[i])
+                rng = self.env_np_random(i)
+                X[i, 0:7] = init.coordinates + rng.uniform(-s, s, 7)
+                X[i, 7:14] = init.speeds + rng.uniform(-s, s, 7)
+        if initstate is not None and seeds is not None:
+            for i in idx.tolist():
+                if seeds[i] is not None:
+                    self._rngs[i], _ = seeding.np_random(seeds[i])
+        X[idx, 14:18] = init.gcstate
+        self._t[idx] = 0.0
+        self._y_start[idx] = float(init.coordinates[1])
+        self._elapsed[idx] = 0
+        self._autoreset[idx] = False
+        self._ended[idx] = False
+        res = self._res
+        _kernel.reset_batch(X, mask, self._p, self._cfg, self._ground, self._envcfg, self._obs,
+                            res, self._work, self._iwork)
+        self._touch[idx] = res[idx, _kernel.RES_SL:_kernel.RES_SR + 1]
+        self._tipforce[idx] = res[idx, _kernel.RES_FLX:_kernel.RES_FRY + 1]
+        for i in idx.tolist():
+            if self._renderers[i] is not None:
+                self._renderers[i].reset(self.params)
+        info = {"x_position": X[:, 0].copy(), "s_L": res[:, _kernel.RES_SL].copy(),
+                "s_R": res[:, _kernel.RES_SR].copy(), "gcstate": X[:, 14:18].copy()}
+        return _masked(info, mask)
 
     # -- gym API ------------------------------------------------------------------------
     def reset(self, *, seed: int | Sequence[int | None] | None = None,
@@ -228,9 +228,7 @@ class FiveLinkBipedVectorEnv(VectorEnv):
         if "initstate" in options:
             from .params import make_params, to_dict
             initstate = make_params(initstate=options["initstate"], base=to_dict(self.params)).initstate
-        infos: dict[str, Any] = {}
-        for i in np.flatnonzero(mask):
-            _add_info(infos, self._reset_one(int(i), seeds[i], initstate), int(i), n)
+        infos = self._reset_many(mask, seeds, initstate)
         return self._obs.copy(), infos
 
     def _check_actions(self, actions: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -255,22 +253,23 @@ class FiveLinkBipedVectorEnv(VectorEnv):
         resetting = self._autoreset.copy() if self.autoreset_mode == AutoresetMode.NEXT_STEP \
             else np.zeros(n, dtype=np.bool_)
         active = ~resetting
-        reset_infos = {}
-        for i in np.flatnonzero(resetting):
-            reset_infos[int(i)] = self._reset_one(int(i), None, None)
+        reset_infos = self._reset_many(resetting, None, None) if resetting.any() else {}
         obs = self._obs
         res = self._res
-        args = (self._X, actions, active, self._p, self._cfg, self._ground, self._envcfg, obs, res)
+        args = (self._X, actions, active, self._p, self._cfg, self._ground, self._envcfg, obs, res,
+                self._work, self._iwork)
         if not self._parallel:
             _kernel.env_step_batch(*args)
-        elif self.num_threads is None:
-            _kernel.env_step_batch_parallel(*args)
         else:
             import numba
             before = numba.get_num_threads()
-            numba.set_num_threads(self.num_threads)
+            if self.num_threads is not None:
+                numba.set_num_threads(self.num_threads)
             try:
-                _kernel.env_step_batch_parallel(*args)
+                # envs that fall or slide cost several times a walking one: hand them out
+                # in small chunks rather than one equal share per thread
+                with numba.parallel_chunksize(PARALLEL_CHUNK):
+                    _kernel.env_step_batch_parallel(*args)
             finally:
                 numba.set_num_threads(before)
 
@@ -295,14 +294,12 @@ class FiveLinkBipedVectorEnv(VectorEnv):
             infos["final_obs"], infos["_final_obs"] = final_obs, ended.copy()
             infos["final_info"] = _masked(step_info, ended)
             infos["_final_info"] = ended.copy()
-            for i in np.flatnonzero(ended):
-                reset_infos[int(i)] = self._reset_one(int(i), None, None)
+            reset_infos = self._reset_many(ended, None, None)
             stepped = active & ~ended
         else:
             stepped = active
         infos.update(_masked(step_info, stepped))
-        for i, info in reset_infos.items():
-            _add_info(infos, info, i, n)
+        _merge_info(infos, reset_infos)
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             self._autoreset = ended
         elif self.autoreset_mode == AutoresetMode.DISABLED:
@@ -365,14 +362,15 @@ def _masked(info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarr
     return out
 
 
-def _add_info(infos: dict[str, Any], info: dict[str, Any], i: int, n: int) -> None:
-    """Add env ``i``'s single-env ``info`` to the vector ``infos`` (Gymnasium's layout)."""
-    for key, value in info.items():
+def _merge_info(infos: dict[str, Any], more: dict[str, Any]) -> None:
+    """Merge the vector-layout ``more`` into ``infos``: where its ``_key`` mask is set, its
+    values replace those of ``infos``."""
+    for key, value in more.items():
+        if key.startswith("_"):
+            continue
+        mask = more[f"_{key}"]
         if key not in infos:
-            if isinstance(value, np.ndarray):
-                infos[key] = np.zeros((n,) + value.shape, dtype=value.dtype)
-            else:
-                infos[key] = np.zeros(n, dtype=type(value))
-            infos[f"_{key}"] = np.zeros(n, dtype=np.bool_)
-        infos[key][i] = value
-        infos[f"_{key}"][i] = True
+            infos[key], infos[f"_{key}"] = value, mask
+        else:
+            infos[key][mask] = value[mask]
+            infos[f"_{key}"] = infos[f"_{key}"] | mask

@@ -238,7 +238,9 @@ def test_hip_below_ground_is_unhealthy():
 
 
 def test_divergence_ends_with_finite_observation(monkeypatch):
-    env = gym.make(ENV_ID, terminate_when_unhealthy=False).unwrapped
+    """A step whose result is not finite (the reference simulator made to return NaN) ends
+    the episode with the last finite observation."""
+    env = gym.make(ENV_ID, terminate_when_unhealthy=False, backend="reference").unwrapped
     obs0, _ = env.reset(seed=0)
     real_step = env._sim.step
 
@@ -250,6 +252,66 @@ def test_divergence_ends_with_finite_observation(monkeypatch):
     obs, r, term, trunc, info = env.step(np.zeros(4, np.float32))
     assert term and info["diverged"] and np.all(np.isfinite(obs)) and np.isfinite(r)
     np.testing.assert_array_equal(obs, obs0)
+
+
+@pytest.mark.parametrize("backend", ["compiled", "reference"])
+def test_divergence_past_the_bounds(backend):
+    """Speeds past the divergence bound: the step is called diverged on both backends, the
+    state and time stay as they were, and the observation is finite."""
+    env = gym.make(ENV_ID, terminate_when_unhealthy=False, backend=backend).unwrapped
+    env.reset(seed=0)
+    state = env.get_state()
+    env.set_state({**state, "speeds": np.full(7, 2e4), "t": 1.5})
+    before = env.get_state()
+    obs, r, term, trunc, info = env.step(np.zeros(4, np.float32))
+    assert term and info["diverged"] and np.all(np.isfinite(obs)) and np.isfinite(r)
+    assert info["x_velocity"] == 0.0 and info["reward_survive"] == 0.0
+    after = env.get_state()
+    assert after["t"] == 1.5
+    for k in ("coordinates", "speeds", "gcstate"):
+        np.testing.assert_array_equal(after[k], before[k])
+
+
+def test_compiled_step_equals_reference_step():
+    """The compiled env step (one kernel call) against the plain-Python step on the
+    reference simulator, from the same state at every step of a falling run with actions
+    partly outside the box: observation, reward terms, flags and info."""
+    rng = np.random.default_rng(4)
+    fast = FiveLinkBipedEnv(backend="compiled")
+    slow = FiveLinkBipedEnv(backend="reference")
+    fast.reset(seed=3)
+    kinds = set()
+    for k in range(120):
+        slow.set_state(fast.get_state())
+        action = rng.uniform(-1.3, 1.3, 4).astype(np.float32)
+        of, rf, tf, _, inf_ = fast.step(action)
+        os_, rs, ts, _, ins = slow.step(action)
+        np.testing.assert_allclose(of, os_, rtol=0, atol=1e-9)
+        assert abs(rf - rs) < 1e-7 and tf == ts
+        assert set(inf_) == set(ins)
+        for key in inf_:
+            if isinstance(inf_[key], (bool, np.bool_)):
+                assert inf_[key] == ins[key], key
+            else:
+                np.testing.assert_allclose(inf_[key], ins[key], rtol=1e-9, atol=1e-7, err_msg=key)
+        kinds.add((tf, bool(inf_["action_clipped"])))
+        if tf:
+            fast.reset()
+    assert {c for _, c in kinds} == {False, True} and {t for t, _ in kinds} == {False, True}
+
+
+def test_compiled_action_errors_leave_the_env_as_it_was():
+    env = gym.make(ENV_ID).unwrapped
+    env.reset(seed=0)
+    before = env.get_state()
+    for bad in ([0.0, np.nan, 0.0, 0.0], [np.inf, 0, 0, 0], [0.0, 0.0, 0.0]):
+        with pytest.raises(ValueError, match="action must"):
+            env.step(np.array(bad))
+    after = env.get_state()
+    for k in ("coordinates", "speeds", "gcstate"):
+        np.testing.assert_array_equal(after[k], before[k])
+    assert after["t"] == before["t"]
+    env.step(np.zeros(4))
 
 
 @pytest.mark.parametrize("kwargs, field", [

@@ -215,34 +215,3 @@ def test_bench_smoke(tmp_path):
     assert "vector env, N = 8" in done.stdout
 
 
-def test_shared_rules_equal_the_single_envs(rng):
-    """biped_env._shared (compiled into the vector env's kernel) against the single env's own
-    health, reward and observation code, at states of a falling run."""
-    from biped_env import _shared, dynamics
-    from biped_env.env import FiveLinkBipedEnv
-    from biped_env.simulator import SimState
-
-    env = FiveLinkBipedEnv(exclude_current_positions_from_observation=True)
-    env.reset(seed=3)
-    table = env._sim.ground_table
-    checked = set()
-    for k in range(150):
-        action = rng.uniform(-1.2, 1.2, 4)
-        obs, reward, terminated, _, info = env.step(action)
-        q, qd = env._state.coordinates, env._state.speeds
-        points = dynamics.link_points(q, env.robot)
-        healthy = _shared.is_healthy(q, points, table, *env._healthy_z_range,
-                                     *env._healthy_angle_range)
-        assert healthy == env.is_healthy
-        checked.add(healthy)
-        clipped = np.clip(action, -1, 1)
-        terms = _shared.reward_terms(info["x_velocity"], clipped, info["reward_survive"] > 0,
-                                     env._forward_reward_weight, env._ctrl_cost_weight,
-                                     env._healthy_reward)
-        assert terms == (reward, info["reward_forward"], info["reward_ctrl"], info["reward_survive"])
-        out = np.empty(15)
-        _shared.observation(q, qd, np.array([info["s_L"], info["s_R"]]), True, out)
-        np.testing.assert_array_equal(out, obs)
-        if terminated:
-            env.reset()
-    assert checked == {True, False}
