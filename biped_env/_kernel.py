@@ -4,9 +4,10 @@ The algorithm is that of :mod:`biped_env.integrator`, step for step: per substep
 ``sim_dt`` the penalty branches (knee limiter off / below / above, tip off the ground, in
 contact, normal force on, sticking or sliding) are decided at the start and frozen; the
 substep is classical RK4 where no penalty force is active and the Rosenbrock-W method ROS2
-with the penalty Jacobian otherwise; a substep across which a branch switches is redone as
-two halves, down to ``REFINE_DEPTH`` levels; the contact memory is advanced at each
-accepted substep's end. The contact and knee laws are those of :mod:`biped_env.contact` and
+with the penalty Jacobian otherwise; a substep across which a branch switches is redone in
+pieces on a grid of ``sim_dt / 2**REFINE_DEPTH`` around the cell where the switch is
+estimated to lie (``_shared.switch_fraction``); the contact memory is advanced at each
+accepted piece's end. The contact and knee laws are those of :mod:`biped_env.contact` and
 :mod:`biped_env.knees`. What differs is only how it is computed:
 
 - the generated A(q), b(q, qd, M, F) and tip kinematics are inlined into one function per
@@ -615,9 +616,10 @@ def _modes_differ(a, b):
 
 
 #: Work array sizes of one step (float64 and int64), and the deepest refinement they allow.
-MAX_DEPTH = 24
-_NWORK_STEP = 9 * 49 + 20 * 7 + 8 * 8 + 2 * MAX_DEPTH + 2
-_NIWORK_STEP = 2 * NMODES + 7 + 2 + 2 * MAX_DEPTH + 2
+MAX_DEPTH = 6
+_NSTACK = 2 * 2 ** MAX_DEPTH + 2   # pieces pending: each failed piece adds at most two
+_NWORK_STEP = 9 * 49 + 20 * 7 + 8 * 8
+_NIWORK_STEP = 2 * NMODES + 7 + 2 + _NSTACK
 #: Work of one env step (:func:`_env_step`): the step's, then the state before the step
 #: (18), the clipped action (4), the moments (4), the sensors (6, with 22 of their own
 #: scratch: tip velocities 8, forces 4, knee moments 2, tangents 4, 4 spare), the link
@@ -637,9 +639,9 @@ def make_work(n: int | None = None) -> tuple[np.ndarray, np.ndarray]:
 @njit
 def _step(x, moments, p, cfg, ground):
     """Advance the state ``x`` (18,) = [q, qd, gcstate] in place by ``st``, ``moments`` (4,)
-    (N m) held: ``cfg[CFG_SUBSTEPS]`` substeps of ``cfg[CFG_SIM_DT]``, each halved
-    recursively (depth ``cfg[CFG_DEPTH]``) where the branches at its ends differ, as
-    ``integrator.refined_substep`` (here with an explicit stack)."""
+    (N m) held: ``cfg[CFG_SUBSTEPS]`` substeps of ``cfg[CFG_SIM_DT]``, each redone in
+    pieces on a grid of ``2**cfg[CFG_DEPTH]`` cells where the branches at its ends differ,
+    as ``integrator.refined_substep`` (here with an explicit stack of pending pieces)."""
     work = np.empty(_NWORK_STEP)
     iwork = np.zeros(_NIWORK_STEP, dtype=np.int64)
     _advance(x, moments, p, cfg, ground, work, iwork)
@@ -670,12 +672,11 @@ def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
     f_end, s_end, k_end = small[6, 0:4], small[6, 4:8], small[7, 0:2]
     fk, b0 = small[7, 2:8], rows[18]
     o += 8 * 8
-    stack_h = w[o:o + 2 * MAX_DEPTH + 2]
     imodes = iw[0:2 * NMODES].reshape((2, NMODES))
     m_start, m_end = imodes[0], imodes[1]
     piv = iw[2 * NMODES:2 * NMODES + 7]
     hints = iw[2 * NMODES + 7:2 * NMODES + 9]
-    stack_d = iw[2 * NMODES + 9:2 * NMODES + 11 + 2 * MAX_DEPTH]
+    stack = iw[2 * NMODES + 9:2 * NMODES + 9 + _NSTACK]   # cell counts of pending pieces
     hints[0] = -1
     hints[1] = -1
     for i in range(7):
@@ -683,24 +684,35 @@ def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
         qd[i] = x[7 + i]
     for i in range(4):
         gc[i] = x[14 + i]
-    h = cfg[CFG_SIM_DT]
     depth = min(int(cfg[CFG_DEPTH]), MAX_DEPTH)
+    ncells = 1 << depth
+    cell = cfg[CFG_SIM_DT] / ncells
     _tips(q, qd, pt, J, tv)
+    # the branches, forces and tangents at the start are already known (from the end of the
+    # substep just accepted, when that left the contact memory as it was)
+    start_known = False
     for _ in range(int(cfg[CFG_SUBSTEPS])):
-        stack_h[0] = h
-        stack_d[0] = depth
+        stack[0] = ncells
         top = 1
         fresh = True
         retry = False
         no_penalty = True
         while top > 0:
             top -= 1
-            hh = stack_h[top]
-            d = stack_d[top]
+            cells = stack[top]
+            hh = cells * cell
             if fresh:
                 # branches at the start, with the contact memory as it now is
-                _penalties(q, qd, tv, gc, ground, cfg, True, m_start, force, knee, None, segt,
-                           hints)
+                if start_known:
+                    for i in range(NMODES):
+                        m_start[i] = m_end[i]
+                    for i in range(4):
+                        force[i] = f_end[i]
+                        segt[i] = s_end[i]
+                    knee[0], knee[1] = k_end[0], k_end[1]
+                else:
+                    _penalties(q, qd, tv, gc, ground, cfg, True, m_start, force, knee, None,
+                               segt, hints)
                 no_penalty = True
                 for i in range(NMODES):
                     if m_start[i] != 0:
@@ -719,17 +731,29 @@ def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
             _tips(yq, yv, pt, Jy, tvy)
             _penalties(yq, yv, tvy, gc, ground, cfg, True, m_end, f_end, k_end, newgc, s_end,
                        hints)
-            if d > 0 and _modes_differ(m_start, m_end):
-                stack_h[top] = hh / 2
-                stack_d[top] = d - 1
-                stack_h[top + 1] = hh / 2
-                stack_d[top + 1] = d - 1
-                top += 2
+            if cells > 1 and _modes_differ(m_start, m_end):
+                # pieces around the cell of the first switch, the first on top
+                u = _shared.switch_fraction(q, qd, tv, yq, yv, tvy, m_start, m_end, gc,
+                                            cfg[CFG_KK], cfg[CFG_BK], cfg[CFG_KMIN],
+                                            cfg[CFG_KMAX], cfg[CFG_KY], cfg[CFG_BY],
+                                            cfg[CFG_KX], cfg[CFG_BX], cfg[CFG_MUS], ground)
+                k = _shared.switch_cell(u, cells)
+                if cells - k - 1 > 0:
+                    stack[top] = cells - k - 1
+                    top += 1
+                stack[top] = 1
+                top += 1
+                if k > 0:
+                    stack[top] = k
+                    top += 1
             else:
                 for i in range(7):
                     q[i] = yq[i]
                     qd[i] = yv[i]
+                start_known = True
                 for i in range(4):
+                    if gc[i] != newgc[i]:
+                        start_known = False
                     gc[i] = newgc[i]
                 for i in range(8):
                     tv[i] = tvy[i]

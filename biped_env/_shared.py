@@ -137,6 +137,106 @@ def observation(q: np.ndarray, qd: np.ndarray, touch: np.ndarray, exclude_x0: bo
     out[j + 1] = touch[1]
 
 
+def _tip_frame(table: np.ndarray, x: float, y: float, vx: float, vy: float):
+    """A tip in the frame of the ground segment under it: arc length of its foot point,
+    distance above the segment and the rates along and away from it (m, m/s)."""
+    k = ground_segment(table, 0, x, -1)
+    tx, ty = table[3, k], table[4, k]
+    relx, rely = x - table[0, k], y - table[1, k]
+    s_tip = table[2, k] + tx * relx + ty * rely
+    yp = -ty * relx + tx * rely
+    return s_tip, yp, tx * vx + ty * vy, -ty * vx + tx * vy
+
+
+def _arc_length(table: np.ndarray, xw: float) -> float:
+    """Arc length (m) of the ground point at world x ``xw``."""
+    k = ground_segment(table, 0, xw, -1)
+    return table[2, k] + (xw - table[0, k]) / table[3, k]
+
+
+def _crossing(g0: float, g1: float, best: float) -> float:
+    """The smaller of ``best`` and the zero (as a fraction) of the line from g0 to g1."""
+    if g0 != g1:
+        u = g0 / (g0 - g1)
+        if 0.0 <= u < best:
+            return u
+    return best
+
+
+def switch_fraction(q0: np.ndarray, qd0: np.ndarray, tv0: np.ndarray, q1: np.ndarray,
+                    qd1: np.ndarray, tv1: np.ndarray, modes0: np.ndarray, modes1: np.ndarray,
+                    gcstate: np.ndarray, kk: float, bk: float, kmin: float, kmax: float,
+                    ky: float, by: float, kx: float, bx: float, mus: float,
+                    table: np.ndarray) -> float:
+    """Where in a substep its first penalty branch switches, as a fraction of the substep.
+
+    The substep runs from (q0, qd0) to (q1, qd1) (7,) with the branches ``modes0`` frozen,
+    and ``modes1`` (8,) are the branches decided at its end with the contact memory of its
+    start, ``gcstate`` (order: knees L, R, then per leg touch, normal force on, slide
+    sign); ``tv0``, ``tv1`` (8,) are the tips' positions and velocities
+    ``[xL, yL, xR, yR, vxL, vyL, vxR, vyR]`` at the two ends. Each branch that differs has
+    a switching function that changes sign where the branch does (the quantity its decision
+    tests): a knee's ``min(min - gamma, kk (min - gamma) - bk gammadot)`` below its range
+    (its mirror above); a tip's depth ``-yp`` for touching, its normal force
+    ``fn = -ky yp - by ypd`` for the normal force, ``|ft| - mus fn`` with the sticking force
+    ``ft = -kx d - bx xpd`` for sticking or sliding, and ``xpd`` for the direction of a
+    slide. The fraction is the earliest zero of their linear interpolations between the two
+    ends; 0.5 where none brackets the change.
+    """
+    best = 2.0
+    for i in range(2):
+        if modes0[i] == modes1[i]:
+            continue
+        side = modes0[i] if modes0[i] != 0 else modes1[i]
+        if side < 0:
+            g0 = min(kmin - q0[5 + i], kk * (kmin - q0[5 + i]) - bk * qd0[5 + i])
+            g1 = min(kmin - q1[5 + i], kk * (kmin - q1[5 + i]) - bk * qd1[5 + i])
+        else:
+            g0 = min(q0[5 + i] - kmax, bk * qd0[5 + i] - kk * (kmax - q0[5 + i]))
+            g1 = min(q1[5 + i] - kmax, bk * qd1[5 + i] - kk * (kmax - q1[5 + i]))
+        best = _crossing(g0, g1, best)
+    for leg in range(2):
+        j = 2 + 3 * leg
+        if modes0[j] == modes1[j] and modes0[j + 1] == modes1[j + 1] \
+                and modes0[j + 2] == modes1[j + 2]:
+            continue
+        s0, yp0, xpd0, ypd0 = _tip_frame(table, tv0[2 * leg], tv0[2 * leg + 1],
+                                         tv0[4 + 2 * leg], tv0[5 + 2 * leg])
+        s1, yp1, xpd1, ypd1 = _tip_frame(table, tv1[2 * leg], tv1[2 * leg + 1],
+                                         tv1[4 + 2 * leg], tv1[5 + 2 * leg])
+        if modes0[j] != modes1[j]:
+            best = _crossing(-yp0, -yp1, best)
+            continue
+        if modes0[j] == 0:
+            continue
+        fn0, fn1 = -ky * yp0 - by * ypd0, -ky * yp1 - by * ypd1
+        if modes0[j + 1] != modes1[j + 1]:
+            best = _crossing(fn0, fn1, best)
+        if modes0[j + 2] != modes1[j + 2]:
+            if modes0[j + 2] != 0 and modes1[j + 2] != 0:
+                best = _crossing(xpd0, xpd1, best)   # the slide turns
+            else:
+                fn0, fn1 = max(fn0, 0.0), max(fn1, 0.0)
+                d0 = d1 = 0.0
+                if gcstate[2 * leg + 1] == 0.0:
+                    anchor = _arc_length(table, gcstate[2 * leg])
+                    d0, d1 = s0 - anchor, s1 - anchor
+                g0 = abs(-kx * d0 - bx * xpd0) - mus * fn0
+                g1 = abs(-kx * d1 - bx * xpd1) - mus * fn1
+                best = _crossing(g0, g1, best)
+    if best > 1.0:
+        return 0.5
+    return best
+
+
+def switch_cell(u: float, cells: int) -> int:
+    """The cell (0 .. cells-1) of a piece of ``cells`` equal cells in which the fraction
+    ``u`` of the piece lies."""
+    k = int(math.floor(u * cells))
+    return min(max(k, 0), cells - 1)
+
+
 #: The functions compiled code may call (registered by :mod:`biped_env._kernel`).
 JITABLE = (ground_segment, ground_height, joint_below_ground, is_healthy, is_diverged,
-           reward_terms, observation)
+           reward_terms, observation, _tip_frame, _arc_length, _crossing, switch_fraction,
+           switch_cell)

@@ -139,7 +139,7 @@ class FiveLinkBipedEnv(gym.Env):
     | ``groundp`` | bipedparams | dict(ground, ky, by, kx, bx, mus, muk): ground |
     | ``g`` | 9.81 | gravity (m/s^2) |
     | ``st`` | 0.01 | sample time (s): the hold of the moments, and the env step |
-    | ``sim_dt`` | 0.001 | integrator substep (s); ``st`` a whole multiple of it |
+    | ``sim_dt`` | 0.002 | integrator substep (s); ``st`` a whole multiple of it |
     | ``params_file`` | None | a TOML parameter file laid out as bipedparams.toml, applied first |
     | ``max_torque`` | 50.0 | moment of a full action (N m) |
     | ``forward_reward_weight`` | 1.0 | weight of the forward speed |

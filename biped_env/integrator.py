@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _generated as gen
+from . import _shared
 from .contact import GroundGeometry, leg_contact
 from .knees import knee_moments
 from .params import BipedParams
@@ -60,6 +61,8 @@ class Model:
         self.params = params
         self.p = params.constants()
         self.geom = GroundGeometry.from_ground(params.groundp.ground)
+        g = self.geom
+        self.ground_table = _shared.ground_table(g.x, g.y, g.s, g.tx, g.ty)
 
 
 def penalty_forces(model: Model, q: np.ndarray, qd: np.ndarray, gcstate: np.ndarray,
@@ -166,20 +169,59 @@ def substep(model: Model, q, qd, gcstate, moments, h: float, tableau: Tableau = 
     return yq, yv, new_gc
 
 
-#: A substep across which a penalty branch switches is redone as two halves, down to
-#: ``sim_dt / 2**REFINE_DEPTH``: switching instants are resolved finely at little cost.
+#: A substep across which a penalty branch switches is redone in pieces on a grid of
+#: ``sim_dt / 2**REFINE_DEPTH``: switching instants are resolved to that cell.
 REFINE_DEPTH = 4
+
+
+def _flat_modes(modes: tuple) -> np.ndarray:
+    """The branches as 8 numbers: knees L, R, then per leg (touch, normal on, slide sign)."""
+    return np.array([modes[0][0], modes[0][1], *modes[1], *modes[2]], dtype=np.float64)
+
+
+def _tip_states(model: Model, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """[xL, yL, xR, yR, vxL, vyL, vxR, vyR] of the tips at (q, qd)."""
+    out = np.empty(8)
+    gen.tip_positions(q, model.p, out)
+    J = np.empty((4, 7))
+    gen.tip_jacobian(q, model.p, J)
+    out[4:] = J @ qd
+    return out
+
+
+def _piece(model: Model, q, qd, gcstate, moments, cells: int, cell: float,
+           tableau: Tableau):
+    """Advance by ``cells`` cells of length ``cell``: one substep if no branch switches
+    across it (or it is one cell), else three pieces around the cell where the first
+    switch is estimated to lie (:func:`biped_env._shared.switch_fraction`): the cells before
+    it (refined again if need be), that cell as one substep, the cells after it."""
+    start = penalty_forces(model, q, qd, gcstate)[6]
+    yq, yv, gc = substep(model, q, qd, gcstate, moments, cells * cell, tableau)
+    if cells == 1:
+        return yq, yv, gc
+    end = penalty_forces(model, yq, yv, gcstate)[6]
+    if end == start:
+        return yq, yv, gc
+    kn, gp = model.params.knees, model.params.groundp
+    u = _shared.switch_fraction(q, qd, _tip_states(model, q, qd), yq, yv,
+                                _tip_states(model, yq, yv), _flat_modes(start),
+                                _flat_modes(end), gcstate, kn.kk, kn.bk, kn.min, kn.max,
+                                gp.ky, gp.by, gp.kx, gp.bx, gp.mus, model.ground_table)
+    k = _shared.switch_cell(u, cells)
+    if k > 0:
+        q, qd, gcstate = _piece(model, q, qd, gcstate, moments, k, cell, tableau)
+    q, qd, gcstate = substep(model, q, qd, gcstate, moments, cell, tableau)
+    if cells - k - 1 > 0:
+        q, qd, gcstate = _piece(model, q, qd, gcstate, moments, cells - k - 1, cell, tableau)
+    return q, qd, gcstate
 
 
 def refined_substep(model: Model, q, qd, gcstate, moments, h: float, tableau: Tableau = ROS2,
                     depth: int = REFINE_DEPTH):
-    """A substep, halved recursively where the penalty branches differ at its two ends."""
-    start = penalty_forces(model, q, qd, gcstate)[6]
-    yq, yv, gc = substep(model, q, qd, gcstate, moments, h, tableau)
-    if depth > 0 and penalty_forces(model, yq, yv, gcstate)[6] != start:
-        q, qd, gcstate = refined_substep(model, q, qd, gcstate, moments, h / 2, tableau, depth - 1)
-        return refined_substep(model, q, qd, gcstate, moments, h / 2, tableau, depth - 1)
-    return yq, yv, gc
+    """A substep of ``h``, redone in pieces on a grid of ``h / 2**depth`` where a penalty
+    branch switches across it (:func:`_piece`)."""
+    cells = 2 ** depth
+    return _piece(model, q, qd, gcstate, moments, cells, h / cells, tableau)
 
 
 def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,

@@ -100,11 +100,7 @@ class Simulator:
     def ground_table(self) -> np.ndarray:
         """The ground as the (5, N) table of :func:`biped_env._shared.ground_table` (rows x, y,
         arc length, tangent x, tangent y), which the shared health check reads."""
-        table = getattr(self, "_ground", None)
-        if table is None:
-            g = self._model.geom
-            table = self._ground = _shared.ground_table(g.x, g.y, g.s, g.tx, g.ty)
-        return table
+        return self._model.ground_table
 
     @property
     def kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -95,8 +95,10 @@ def _drop(knee_angle=0.1, speed_x=0.0, **groundp):
 
 
 def _standing():
-    """Dropped from 3 cm with bent knees: touchdown and settling in double support."""
-    return _drop()
+    """Dropped from 3 cm with bent knees onto a high-friction ground: touchdown and settling
+    in double support (with the default friction the splayed tips slide for most of the
+    second, by an amount that depends on the step size, as slips do)."""
+    return _drop(mus=3.0, muk=2.5)
 
 
 def _flight():

@@ -49,7 +49,7 @@ def test_default_ground_is_minus5_to_1000_step_01():
 
 def test_default_substep():
     p = make_params()
-    assert p.sim_dt == 0.001 and p.substeps == 10
+    assert p.sim_dt == 0.002 and p.substeps == 5
 
 
 def test_partial_dicts_override_only_their_fields():
