@@ -888,6 +888,20 @@ def _env_reset(x, p, cfg, ground, envcfg, obs, res, work_in, iwork_in):
     _shared.observation(x[0:7], x[7:14], sens[0:2], envcfg[ENV_EXCLUDE_X0] != 0.0, obs)
 
 
+@njit(inline="always")
+def _batch_row(i, X, actions, active, p, cfg, ground, envcfg, obs, res, work, iwork, T,
+               elapsed):
+    """Row ``i`` of the batch entry points."""
+    if active[i]:
+        _env_step(X[i], actions[i], p, cfg, ground, envcfg, obs[i], res[i], work[i], iwork[i])
+        elapsed[i] += 1
+        if res[i, RES_DIVERGED] == 0.0:
+            T[i] += envcfg[ENV_ST]
+    else:
+        res[i, RES_REWARD] = 0.0
+        res[i, RES_TERMINATED] = 0.0
+
+
 # -- cached entry points --------------------------------------------------------------------
 #: The sources compiled into the entry points. Every module whose functions the kernel
 #: compiles must be listed here, or edits to it could run stale.
@@ -930,24 +944,25 @@ def _entry_points(key: str):
         _env_step(x, action, p, cfg, ground, envcfg, obs, res, work, iwork)
 
     @njit(cache=True)
-    def env_step_batch(X, actions, active, p, cfg, ground, envcfg, obs, res, work, iwork):
+    def env_step_batch(X, actions, active, p, cfg, ground, envcfg, obs, res, work, iwork, T,
+                       elapsed):
         """:func:`env_step` for each row i of ``X`` (N, 18) with ``active[i]``, in one thread
-        (``work``, ``iwork``: one row per env)."""
+        (``work``, ``iwork``: one row per env); then its time ``T[i]`` advances by st unless
+        the step diverged, and its step count ``elapsed[i]`` by one. Rows not active get
+        reward 0 and are not terminated."""
         _key = key  # noqa: F841
         for i in range(X.shape[0]):
-            if active[i]:
-                _env_step(X[i], actions[i], p, cfg, ground, envcfg, obs[i], res[i], work[i],
-                          iwork[i])
+            _batch_row(i, X, actions, active, p, cfg, ground, envcfg, obs, res, work, iwork,
+                       T, elapsed)
 
     @njit(cache=True, parallel=True)
     def env_step_batch_parallel(X, actions, active, p, cfg, ground, envcfg, obs, res, work,
-                                iwork):
+                                iwork, T, elapsed):
         """:func:`env_step_batch` across numba's threads."""
         _key = key  # noqa: F841
         for i in prange(X.shape[0]):
-            if active[i]:
-                _env_step(X[i], actions[i], p, cfg, ground, envcfg, obs[i], res[i], work[i],
-                          iwork[i])
+            _batch_row(i, X, actions, active, p, cfg, ground, envcfg, obs, res, work, iwork,
+                       T, elapsed)
 
     @njit(cache=True)
     def reset_batch(X, mask, p, cfg, ground, envcfg, obs, res, work, iwork):

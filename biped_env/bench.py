@@ -1,13 +1,14 @@
 """Benchmark: speed of the env beside MuJoCo's Walker2d-v5, accuracy, start-up time.
 
 ``python -m biped_env.bench`` prints a table and writes the figures as JSON (``--json``).
-Rates are medians over ``--repeats`` runs, in env steps per second (one step = ``st``);
-random actions uniform in the action box, episodes reset when they end.
+Rates are medians over ``--repeats`` rounds, in env steps per second (one step = ``st``);
+every run is measured once per round, in turns (:func:`round_robin`), and each ratio to
+Walker2d-v5 is the median of the ratios within a round. Random actions uniform in the
+action box, episodes reset when they end.
 
 - single env through ``gym.make`` (the default, compiled backend), and the layers below it:
   the bare env (``.unwrapped``), ``Simulator.step`` and the raw kernel call (also in three
-  regimes, :func:`kernel_regimes`); and a prototype of the env's step as one compiled call
-  (``one_call_env_gym_make``, :func:`_one_call_env_class`), what env.py would reach;
+  regimes, :func:`kernel_regimes`);
 - the native vector env through ``gym.make_vec`` for each ``--sizes`` N (env steps/s, N per
   vector step);
 - Walker2d-v5 through ``gym.make`` when mujoco is installed (the ``bench`` extra), and the
@@ -42,20 +43,31 @@ ENV_ID = "biped_env/FiveLinkBiped-v0"
 WALKER_ID = "Walker2d-v5"
 
 
-def _median_rate(run: Callable[[], int], repeats: int) -> dict[str, float]:
-    """Medians over ``repeats`` of (steps done by ``run()``) per second of wall time
-    (``"wall"``) and per second of this process's CPU time (``"cpu"``, all its threads).
+def _rate_once(run: Callable[[], int]) -> tuple[float, float]:
+    """(steps done by ``run()``) per second of wall time and per second of this process's
+    CPU time (all its threads)."""
+    t, c = time.perf_counter(), time.process_time()
+    n = run()
+    return n / (time.perf_counter() - t), n / max(time.process_time() - c, 1e-9)
 
-    On a machine that other jobs keep busy the wall rate drops with the share of a core this
-    process gets; the CPU rate of a one-thread loop hardly does, which makes it the fairer
-    comparison between two such loops measured at different moments."""
-    wall, cpu = [], []
+
+def round_robin(runs: dict[str, Callable[[], int]], repeats: int) -> dict[str, list]:
+    """Each of ``runs`` once per round, ``repeats`` rounds: name -> [(wall, cpu) per round].
+
+    On a machine whose load drifts (other jobs, other tenants of the host) measurements made
+    minutes apart differ by tens of percent; taken in turns, every run sees the same spread
+    of conditions, and a ratio taken within a round compares like with like. The CPU rate
+    of a one-thread loop hardly depends on the share of a core it gets."""
+    out: dict[str, list] = {name: [] for name in runs}
     for _ in range(repeats):
-        t, c = time.perf_counter(), time.process_time()
-        n = run()
-        wall.append(n / (time.perf_counter() - t))
-        cpu.append(n / max(time.process_time() - c, 1e-9))
-    return {"wall": float(statistics.median(wall)), "cpu": float(statistics.median(cpu))}
+        for name, run in runs.items():
+            out[name].append(_rate_once(run))
+    return out
+
+
+def _medians(rounds: list) -> dict[str, float]:
+    return {"wall": float(statistics.median(r[0] for r in rounds)),
+            "cpu": float(statistics.median(r[1] for r in rounds))}
 
 
 def _env_loop(env, steps: int, seed: int) -> Callable[[], int]:
@@ -73,8 +85,9 @@ def _env_loop(env, steps: int, seed: int) -> Callable[[], int]:
     return run
 
 
-def single_env_rate(steps: int, repeats: int, sim_dt: float | None, seed: int = 0) -> dict:
-    """Steps/s of one env through gym.make, bare, of Simulator.step and of the kernel."""
+def single_env_runs(steps: int, sim_dt: float | None, seed: int = 0) -> tuple[dict, list]:
+    """Runs (see :func:`round_robin`) of one env through gym.make, bare, of Simulator.step
+    and of the kernel (also in the regimes of :func:`kernel_regimes`); and the envs to close."""
     import gymnasium as gym
 
     from . import _kernel
@@ -82,9 +95,8 @@ def single_env_rate(steps: int, repeats: int, sim_dt: float | None, seed: int = 
 
     kwargs = {} if sim_dt is None else {"sim_dt": sim_dt}
     env = gym.make(ENV_ID, **kwargs)
-    out = {"gym_make": _median_rate(_env_loop(env, steps, seed), repeats)}
-    bare = env.unwrapped
-    out["unwrapped"] = _median_rate(_env_loop(bare, steps, seed), repeats)
+    bare = gym.make(ENV_ID, **kwargs).unwrapped
+    runs = {"gym_make": _env_loop(env, steps, seed), "unwrapped": _env_loop(bare, steps, seed)}
 
     sim, params = bare._sim, bare.params
     init = params.initstate
@@ -99,7 +111,7 @@ def single_env_rate(steps: int, repeats: int, sim_dt: float | None, seed: int = 
                 s = start
             s = sim.step(s, m)
         return steps
-    out["simulator_step"] = _median_rate(run_sim, repeats)
+    runs["simulator_step"] = run_sim
 
     p, cfg, ground = sim.kernel_args
     x0 = np.concatenate([init.coordinates, init.speeds, init.gcstate])
@@ -111,7 +123,7 @@ def single_env_rate(steps: int, repeats: int, sim_dt: float | None, seed: int = 
                 x[:] = x0
             _kernel.step(x, moments[k], p, cfg, ground)
         return steps
-    out["kernel_step"] = _median_rate(run_kernel, repeats)
+    runs["kernel_step"] = run_kernel
 
     # the kernel in three regimes, the same work in every repeat
     for name, (xs, ms, args) in kernel_regimes(sim_dt, seed).items():
@@ -119,9 +131,8 @@ def single_env_rate(steps: int, repeats: int, sim_dt: float | None, seed: int = 
             for x, m in zip(xs, ms):
                 _kernel.step(x.copy(), m, *args)
             return len(xs)
-        out[f"kernel_{name}"] = _median_rate(run_regime, repeats)
-    env.close()
-    return out
+        runs[f"kernel_{name}"] = run_regime
+    return runs, [env, bare]
 
 
 def kernel_regimes(sim_dt: float | None, seed: int = 0, n: int = 1000) -> dict:
@@ -176,13 +187,14 @@ def kernel_regimes(sim_dt: float | None, seed: int = 0, n: int = 1000) -> dict:
     return out
 
 
-def vector_env_rates(sizes: list[int], env_steps: int, repeats: int, sim_dt: float | None,
-                     seed: int = 0, num_threads: int | None = None) -> dict:
-    """Env steps/s of the native vector env for each N (``num_threads``: see the env)."""
+def vector_env_runs(sizes: list[int], env_steps: int, sim_dt: float | None, seed: int = 0,
+                    num_threads: int | None = None) -> tuple[dict, list]:
+    """Runs (env steps) of the native vector env for each N (``num_threads``: see the env),
+    keyed by N; and the envs to close."""
     import gymnasium as gym
 
     kwargs = {} if sim_dt is None else {"sim_dt": sim_dt}
-    out = {}
+    runs, envs = {}, []
     for n in sizes:
         env = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
                            num_threads=num_threads, **kwargs)
@@ -196,21 +208,19 @@ def vector_env_rates(sizes: list[int], env_steps: int, repeats: int, sim_dt: flo
             for a in actions:
                 env.step(a)
             return len(actions) * n
-        out[str(n)] = _median_rate(run, repeats)
-        env.close()
-    return out
+        runs[str(n)] = run
+        envs.append(env)
+    return runs, envs
 
 
-def walker_rate(steps: int, repeats: int, seed: int = 0) -> dict[str, float] | None:
-    """Walker2d-v5's steps/s through gym.make, or None without mujoco."""
+def walker_run(steps: int, seed: int = 0):
+    """A run of Walker2d-v5 through gym.make and the env, or (None, None) without mujoco."""
     try:
         import gymnasium as gym
         env = gym.make(WALKER_ID)
     except Exception:   # mujoco missing or broken: the comparison is optional
-        return None
-    rate = _median_rate(_env_loop(env, steps, seed), repeats)
-    env.close()
-    return rate
+        return None, None
+    return _env_loop(env, steps, seed), env
 
 
 def accuracy(sim_dt: float | None) -> dict:
@@ -327,28 +337,36 @@ def run(args: argparse.Namespace) -> dict:
     sizes = [int(s) for s in args.sizes.split(",") if s]
     res: dict[str, Any] = {"machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0],
                                        "load_average_before": list(os.getloadavg())}}
-    # Walker2d-v5 before and after the rest, the rates of both runs pooled: the machine's
-    # load drifts during a run
-    walker = [] if args.no_walker else [walker_rate(args.steps, args.repeats)]
-    res["single_env_steps_per_s"] = single_env_rate(args.steps, args.repeats, args.sim_dt)
-    res["vector_env_steps_per_s"] = vector_env_rates(sizes, args.vector_env_steps, args.repeats,
-                                                     args.sim_dt)
-    res["vector_env_one_thread_steps_per_s"] = vector_env_rates(
-        sizes, args.vector_env_steps, args.repeats, args.sim_dt, num_threads=1)
-    if walker and walker[0] is not None:
-        walker.append(walker_rate(args.steps, args.repeats))
-        res["walker2d_v5_steps_per_s"] = {
-            k: float(statistics.mean(w[k] for w in walker)) for k in ("wall", "cpu")}
-        res["walker2d_v5_runs"] = walker
-        ratios = {}
-        for kind in ("wall", "cpu"):
-            w = res["walker2d_v5_steps_per_s"][kind]
-            ratios[kind] = {
-                "single_env_gym_make": res["single_env_steps_per_s"]["gym_make"][kind] / w,
-                **{f"vector_{n}": r[kind] / w for n, r in res["vector_env_steps_per_s"].items()},
-                **{f"vector_{n}_one_thread": r[kind] / w
-                   for n, r in res["vector_env_one_thread_steps_per_s"].items()}}
-        res["ratio_to_walker2d"] = ratios
+    # every speed run once per round (round_robin), ratios to Walker2d-v5 within each round
+    single, envs = single_env_runs(args.steps, args.sim_dt)
+    vector, more = vector_env_runs(sizes, args.vector_env_steps, args.sim_dt)
+    envs += more
+    one, more = vector_env_runs(sizes, args.vector_env_steps, args.sim_dt, num_threads=1)
+    envs += more
+    runs = {**{f"single/{k}": v for k, v in single.items()},
+            **{f"vector/{k}": v for k, v in vector.items()},
+            **{f"one_thread/{k}": v for k, v in one.items()}}
+    walker, wenv = (None, None) if args.no_walker else walker_run(args.steps)
+    if walker is not None:
+        runs["walker"] = walker
+        envs.append(wenv)
+    rounds = round_robin(runs, args.repeats)
+    for env in envs:
+        env.close()
+    res["single_env_steps_per_s"] = {k: _medians(rounds[f"single/{k}"]) for k in single}
+    res["vector_env_steps_per_s"] = {k: _medians(rounds[f"vector/{k}"]) for k in vector}
+    res["vector_env_one_thread_steps_per_s"] = {k: _medians(rounds[f"one_thread/{k}"]) for k in one}
+    if walker is not None:
+        res["walker2d_v5_steps_per_s"] = _medians(rounds["walker"])
+        compared = {"single_env_gym_make": "single/gym_make",
+                    **{f"vector_{n}": f"vector/{n}" for n in vector},
+                    **{f"vector_{n}_one_thread": f"one_thread/{n}" for n in one}}
+        res["ratio_to_walker2d"] = {
+            kind: {name: float(statistics.median(
+                r[j] / w[j] for r, w in zip(rounds[key], rounds["walker"])))
+                for name, key in compared.items()}
+            for j, kind in enumerate(("wall", "cpu"))}
+        res["rounds"] = {k: [list(r) for r in v] for k, v in rounds.items()}
     else:
         res["walker2d_v5_steps_per_s"] = None
     if not args.no_accuracy:
@@ -400,7 +418,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--vector-env-steps", type=int, default=100000,
                     help="env steps per repeat of each vector env (N per vector step)")
     ap.add_argument("--sizes", default="1,16,256,1024", help="vector env sizes, comma-separated")
-    ap.add_argument("--repeats", type=int, default=5, help="repeats; the median is reported")
+    ap.add_argument("--repeats", type=int, default=5, help="rounds; the median is reported")
     ap.add_argument("--sim-dt", type=float, default=None, help="substep (s); default the parameter file's")
     ap.add_argument("--stability-steps", type=int, default=100000,
                     help="env steps of random and of bang-bang actions checked for divergence (0: skip)")

@@ -109,8 +109,6 @@ class FiveLinkBipedVectorEnv(VectorEnv):
         self._X = np.tile(np.concatenate([init.coordinates, init.speeds, init.gcstate]), (n, 1))
         self._t = np.zeros(n)
         self._y_start = np.full(n, float(init.coordinates[1]))  # per episode (z_distance)
-        self._touch = np.zeros((n, 2))
-        self._tipforce = np.zeros((n, 4))
         self._obs = np.zeros((n, self._obs_size))
         self._res = np.zeros((n, _kernel.NRES))
         self._work, self._iwork = _kernel.make_work(n)
@@ -164,12 +162,12 @@ class FiveLinkBipedVectorEnv(VectorEnv):
         else:
             init = self.params.initstate
             s = self.config.reset_noise_scale
+            start = np.concatenate([init.coordinates, init.speeds])
             for i in idx.tolist():
                 if seeds is not None and seeds[i] is not None:
                     self._rngs[i], _ = seeding.np_random(seeds[i])
-                rng = self.env_np_random(i)
-                X[i, 0:7] = init.coordinates + rng.uniform(-s, s, 7)
-                X[i, 7:14] = init.speeds + rng.uniform(-s, s, 7)
+                # the single env draws 7 coordinates, then 7 speeds: the same 14 numbers
+                X[i, 0:14] = start + self.env_np_random(i).uniform(-s, s, 14)
         if initstate is not None and seeds is not None:
             for i in idx.tolist():
                 if seeds[i] is not None:
@@ -183,8 +181,6 @@ class FiveLinkBipedVectorEnv(VectorEnv):
         res = self._res
         _kernel.reset_batch(X, mask, self._p, self._cfg, self._ground, self._envcfg, self._obs,
                             res, self._work, self._iwork)
-        self._touch[idx] = res[idx, _kernel.RES_SL:_kernel.RES_SR + 1]
-        self._tipforce[idx] = res[idx, _kernel.RES_FLX:_kernel.RES_FRY + 1]
         for i in idx.tolist():
             if self._renderers[i] is not None:
                 self._renderers[i].reset(self.params)
@@ -231,21 +227,21 @@ class FiveLinkBipedVectorEnv(VectorEnv):
         infos = self._reset_many(mask, seeds, initstate)
         return self._obs.copy(), infos
 
-    def _check_actions(self, actions: Any) -> tuple[np.ndarray, np.ndarray]:
+    def _check_actions(self, actions: Any) -> np.ndarray:
+        """The actions as float64 (N, 4); the kernel clips them (and says where it did)."""
         try:
             a = np.asarray(actions, dtype=np.float64)
         except (TypeError, ValueError):
             raise ValueError(f"actions must be a ({self.num_envs}, 4) array of numbers") from None
         if a.shape != (self.num_envs, 4):
             raise ValueError(f"actions must have shape ({self.num_envs}, 4), got shape {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1))
             raise ValueError(f"actions must be finite; env(s) {bad.tolist()} are not")
-        clipped = np.clip(a, -1.0, 1.0)
-        return clipped, np.any(clipped != a, axis=1)
+        return a
 
     def step(self, actions: Any):
-        actions, clipped = self._check_actions(actions)
+        actions = self._check_actions(actions)
         n = self.num_envs
         if self.autoreset_mode == AutoresetMode.DISABLED and self._ended.any():
             raise ValueError(f"env(s) {np.flatnonzero(self._ended).tolist()} ended: reset them with "
@@ -257,13 +253,13 @@ class FiveLinkBipedVectorEnv(VectorEnv):
         obs = self._obs
         res = self._res
         args = (self._X, actions, active, self._p, self._cfg, self._ground, self._envcfg, obs, res,
-                self._work, self._iwork)
+                self._work, self._iwork, self._t, self._elapsed)
         if not self._parallel:
             _kernel.env_step_batch(*args)
         else:
             import numba
-            before = numba.get_num_threads()
-            if self.num_threads is not None:
+            before = numba.get_num_threads() if self.num_threads is not None else None
+            if before is not None:
                 numba.set_num_threads(self.num_threads)
             try:
                 # envs that fall or slide cost several times a walking one: hand them out
@@ -271,20 +267,18 @@ class FiveLinkBipedVectorEnv(VectorEnv):
                 with numba.parallel_chunksize(PARALLEL_CHUNK):
                     _kernel.env_step_batch_parallel(*args)
             finally:
-                numba.set_num_threads(before)
+                if before is not None:
+                    numba.set_num_threads(before)
 
-        rewards = np.where(active, res[:, _kernel.RES_REWARD], 0.0)
-        terminated = active & (res[:, _kernel.RES_TERMINATED] != 0.0)
-        self._elapsed[active] += 1
-        # a diverged step keeps the last finite state, and its time
-        self._t[active & (res[:, _kernel.RES_DIVERGED] == 0.0)] += self.params.st
+        # the kernel advanced the step counts and times (a diverged step keeps its time) and
+        # gave the envs that were reset reward 0, not terminated
+        rewards = res[:, _kernel.RES_REWARD].copy()
+        terminated = res[:, _kernel.RES_TERMINATED] != 0.0
         truncated = np.zeros(n, dtype=np.bool_)
         if self.max_episode_steps is not None:
             truncated = active & (self._elapsed >= self.max_episode_steps)
-        self._touch[active] = res[active, _kernel.RES_SL:_kernel.RES_SR + 1]
-        self._tipforce[active] = res[active, _kernel.RES_FLX:_kernel.RES_FRY + 1]
 
-        step_info = self._step_info(active, clipped)
+        step_info = self._step_info()
         ended = terminated | truncated
         infos: dict[str, Any] = {}
         if self.autoreset_mode == AutoresetMode.SAME_STEP and ended.any():
@@ -292,13 +286,13 @@ class FiveLinkBipedVectorEnv(VectorEnv):
             for i in np.flatnonzero(ended):
                 final_obs[i] = obs[i].copy()
             infos["final_obs"], infos["_final_obs"] = final_obs, ended.copy()
-            infos["final_info"] = _masked(step_info, ended)
+            infos["final_info"] = _masked_block(*step_info, ended)
             infos["_final_info"] = ended.copy()
             reset_infos = self._reset_many(ended, None, None)
             stepped = active & ~ended
         else:
             stepped = active
-        infos.update(_masked(step_info, stepped))
+        infos.update(_masked_block(*step_info, stepped))
         _merge_info(infos, reset_infos)
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             self._autoreset = ended
@@ -306,23 +300,21 @@ class FiveLinkBipedVectorEnv(VectorEnv):
             self._ended = ended
         return obs.copy(), rewards, terminated, truncated, infos
 
-    def _step_info(self, active: np.ndarray, clipped: np.ndarray) -> dict[str, np.ndarray]:
-        """The single env's step info, one array per key (values of inactive envs unused)."""
-        X, res = self._X, self._res
-        K = _kernel
-        return {
-            "x_position": X[:, 0].copy(),
-            "z_distance_from_origin": X[:, 1] - self._y_start,
-            "x_velocity": res[:, K.RES_X_VELOCITY].copy(),
-            "reward_forward": res[:, K.RES_FORWARD].copy(),
-            "reward_ctrl": res[:, K.RES_CTRL].copy(),
-            "reward_survive": res[:, K.RES_SURVIVE].copy(),
-            "tip_forces": res[:, K.RES_FLX:K.RES_FRY + 1].copy(),
-            "s_L": res[:, K.RES_SL].copy(), "s_R": res[:, K.RES_SR].copy(),
-            "gcstate": X[:, 14:18].copy(),
-            "action_clipped": clipped.copy(),
-            "diverged": res[:, K.RES_DIVERGED] != 0.0,
-        }
+    def _step_info(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """The single env's step info as a float block (columns as :data:`_STEP_INFO`) and
+        its bool flags, values of inactive envs unused (see :func:`_masked_block`)."""
+        X, res, K = self._X, self._res, _kernel
+        B = np.empty((self.num_envs, _INFO_COLUMNS))
+        B[:, 0] = X[:, 0]
+        B[:, 1] = X[:, 1] - self._y_start
+        B[:, 2] = res[:, K.RES_X_VELOCITY]
+        B[:, 3:6] = res[:, K.RES_FORWARD:K.RES_SURVIVE + 1]
+        B[:, 6:10] = res[:, K.RES_FLX:K.RES_FRY + 1]
+        B[:, 10:12] = res[:, K.RES_SL:K.RES_SR + 1]
+        B[:, 12:16] = X[:, 14:18]
+        flags = {"action_clipped": res[:, K.RES_CLIPPED] != 0.0,
+                 "diverged": res[:, K.RES_DIVERGED] != 0.0}
+        return B, flags
 
     def render(self):
         """One rgb frame (uint8 H x W x 3) per env, in ``"rgb_array"`` mode; else None."""
@@ -336,7 +328,8 @@ class FiveLinkBipedVectorEnv(VectorEnv):
                 self._renderers[i] = rendering.Renderer(
                     self.params, self._single.width, self._single.height, self.render_mode,
                     fps=self.metadata["render_fps"])
-            frames.append(self._renderers[i].render(self._X[i, 0:7], self._touch[i], t=self._t[i]))
+            frames.append(self._renderers[i].render(
+                self._X[i, 0:7], self._res[i, _kernel.RES_SL:_kernel.RES_SR + 1].copy(), t=self._t[i]))
         return tuple(frames)
 
     def close_extras(self, **kwargs: Any) -> None:
@@ -345,6 +338,15 @@ class FiveLinkBipedVectorEnv(VectorEnv):
                 r.close()
         self._renderers = [None] * self.num_envs
         self._single.close()
+
+
+#: The float keys of the step info: name, first column and end column (None: one column)
+#: in the block of :meth:`FiveLinkBipedVectorEnv._step_info`.
+_STEP_INFO = (("x_position", 0, None), ("z_distance_from_origin", 1, None),
+              ("x_velocity", 2, None), ("reward_forward", 3, None), ("reward_ctrl", 4, None),
+              ("reward_survive", 5, None), ("tip_forces", 6, 10), ("s_L", 10, None),
+              ("s_R", 11, None), ("gcstate", 12, 16))
+_INFO_COLUMNS = 16
 
 
 def _masked(info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:
@@ -358,6 +360,25 @@ def _masked(info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarr
         if not full:
             value = value.copy()
             value[~mask] = 0
+        out[key], out[f"_{key}"] = value, mask.copy()
+    return out
+
+
+def _masked_block(B: np.ndarray, flags: dict[str, np.ndarray],
+                  mask: np.ndarray) -> dict[str, np.ndarray]:
+    """:func:`_masked` of the step info given as its float block ``B`` (columns as
+    :data:`_STEP_INFO`) and its bool ``flags``: the block is copied (and zeroed where
+    ``mask`` is False) once, and each float key is a view of its columns."""
+    out: dict[str, np.ndarray] = {}
+    if not mask.any():
+        return out
+    if not mask.all():
+        B = B.copy()
+        B[~mask] = 0
+        flags = {key: value & mask for key, value in flags.items()}
+    for key, a, b in _STEP_INFO:
+        out[key], out[f"_{key}"] = (B[:, a] if b is None else B[:, a:b]), mask.copy()
+    for key, value in flags.items():
         out[key], out[f"_{key}"] = value, mask.copy()
     return out
 
