@@ -5,7 +5,7 @@ Any object with SB3's ``predict(observation, state, episode_start, deterministic
 :mod:`baselines.metrics`. Policies are named by:
 
 - a registry name (:data:`POLICIES`): ``pd`` (:class:`baselines.pd.PDController`),
-  ``pd-terrain`` (the same with the ``terrain`` preset of pdparams.toml), ``cr``
+  ``pd-NAME`` (the same with the preset NAME of pdparams.toml, e.g. ``pd-teach``), ``cr``
   (``baselines.cr.ClusteredRegressionController``, where that module exists);
 - ``module:Class``, a class built with ``from_env(env)`` if it has one, else without
   arguments;
@@ -42,7 +42,6 @@ from . import metrics
 #: Registry of named policies: name -> ("module:attribute", keyword arguments).
 POLICIES: dict[str, tuple[str, dict[str, Any]]] = {
     "pd": ("baselines.pd:PDController", {}),
-    "pd-terrain": ("baselines.pd:PDController", {"preset": "terrain"}),
     "cr": ("baselines.cr:ClusteredRegressionController", {}),
 }
 #: SB3 algorithms tried, in order, for a model zip.
@@ -124,6 +123,12 @@ def load_policy(spec: str, env: gym.Env) -> Any:
     if spec.endswith(".zip") or Path(spec).suffix == ".zip":
         return load_sb3(spec)
     target, kwargs = POLICIES.get(spec, (spec, {}))
+    if spec.startswith("pd-") and spec not in POLICIES:
+        from .pd import presets
+        if spec[3:] not in presets():
+            raise ValueError(f"unknown policy {spec!r}: pdparams.toml has the PD presets "
+                             f"{presets()}")
+        target, kwargs = "baselines.pd:PDController", {"preset": spec[3:]}
     if ":" not in target:
         raise ValueError(f"unknown policy {spec!r}: use one of {sorted(POLICIES)}, "
                          f"module:Class, or a path to an SB3 .zip")

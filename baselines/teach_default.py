@@ -139,6 +139,8 @@ class TeachConfig:
     validate_starts: int = _opt(3, "validation walks per round: the initial state, then noisy starts")
     sigma2: float = _opt(DEFAULT_SIGMA2, "averaging width of the controller in DAgger and checks")
     backend: str | None = _opt(None, "simulator backend (default: the fastest available)")
+    pd_preset: str | None = _opt("teach", "the PD controller taught: a preset of "
+                                 "baselines/pdparams.toml (the default constants if empty)")
 
     def check(self) -> None:
         """Raise ``ValueError`` for values that cannot work."""
@@ -163,14 +165,14 @@ def best_backend() -> str:
 
 
 def pd_run(seconds: float, seed: int | None = None, backend: str | None = None,
-           noise: float = 5e-3) -> Any:
-    """Simulate the PD controller for ``seconds`` (s): from the report's initial state
-    (``seed`` None) or with the env's reset noise of half-width ``noise`` drawn with
-    ``seed``. Returns :class:`biped_env.SimulationData`."""
+           noise: float = 5e-3, preset: str | None = None) -> Any:
+    """Simulate the PD controller (its ``preset``) for ``seconds`` (s): from the report's
+    initial state (``seed`` None) or with the env's reset noise of half-width ``noise``
+    drawn with ``seed``. Returns :class:`biped_env.SimulationData`."""
     import biped_env
     from .pd import PDController
-    return biped_env.simulate(PDController(), seconds, seed=seed, reset_noise_scale=noise,
-                              backend=backend or best_backend())
+    return biped_env.simulate(PDController(preset=preset), seconds, seed=seed,
+                              reset_noise_scale=noise, backend=backend or best_backend())
 
 
 @dataclass
@@ -231,14 +233,14 @@ def _trimmed_rows(data: Any, trim: float) -> int:
 
 
 def relabelled_run(learner: ClusteredRegressionController, seconds: float, seed: int | None,
-                   backend: str | None, noise: float, beta: float, trim: float
-                   ) -> tuple[dict[str, Any] | None, float]:
+                   backend: str | None, noise: float, beta: float, trim: float,
+                   preset: str | None = None) -> tuple[dict[str, Any] | None, float]:
     """One DAgger episode: ``(run, walked)``, the run the states the learner visits with PD's
     moments at them (a data dict: state, controls, robot; the last ``trim`` s before a fall
     left out; None if nothing is left) and the time walked (s)."""
     import biped_env
     from .pd import PDController
-    policy = Relabel(learner, PDController(), beta, learner.max_torque)
+    policy = Relabel(learner, PDController(preset=preset), beta, learner.max_torque)
     data = biped_env.simulate(policy, seconds, seed=seed, reset_noise_scale=noise,
                               backend=backend or best_backend())
     T = _trimmed_rows(data, trim)
@@ -265,7 +267,7 @@ def build(cfg: TeachConfig, data: Any = None, log: Callable[[str], Any] = print
     t0 = time.perf_counter()
     if data is None:
         log(f"simulating {cfg.seconds:g} s of PD gait from the report's initial state ({cfg.backend})")
-        data = pd_run(cfg.seconds, None, cfg.backend)
+        data = pd_run(cfg.seconds, None, cfg.backend, preset=cfg.pd_preset)
     if data.meta.get("terminated"):
         log(f"warning: the PD run fell after {data.duration:.2f} s")
     if cfg.variant == "report":
@@ -277,7 +279,7 @@ def build(cfg: TeachConfig, data: Any = None, log: Callable[[str], Any] = print
     starts: list[int] = [cfg.starti]
     stops: list[int | None] = [cfg.stopi]
     for k in range(1, cfg.runs):
-        d = pd_run(cfg.runs_seconds, k, cfg.backend, cfg.noise)
+        d = pd_run(cfg.runs_seconds, k, cfg.backend, cfg.noise, cfg.pd_preset)
         log(f"PD run {k + 1}/{cfg.runs} (reset noise {cfg.noise:g}, seed {k}): "
             f"{'fell after' if d.meta.get('terminated') else 'walked'} {d.duration:.2f} s")
         T = _trimmed_rows(d, cfg.trim)
@@ -295,7 +297,7 @@ def build(cfg: TeachConfig, data: Any = None, log: Callable[[str], Any] = print
         return model, dataprop, info, data
 
     from .pd import PDController
-    v_pd = walk(PDController(), cfg.validate_seconds, None, cfg.backend).speed
+    v_pd = walk(PDController(preset=cfg.pd_preset), cfg.validate_seconds, None, cfg.backend).speed
     info["pd_speed"] = v_pd
 
     def score(walks: list[Walk]) -> tuple[float, float, float]:
@@ -315,7 +317,7 @@ def build(cfg: TeachConfig, data: Any = None, log: Callable[[str], Any] = print
         for e in range(cfg.dagger_episodes):
             ep_seed = None if e == 0 else 1000 * it + e
             run, t = relabelled_run(learner, cfg.dagger_seconds, ep_seed, cfg.backend, cfg.noise,
-                                    beta, cfg.trim)
+                                    beta, cfg.trim, cfg.pd_preset)
             walked.append(round(t, 2))
             if run is not None:
                 run_list.append(run)
@@ -358,7 +360,7 @@ def table(cfg: TeachConfig, data: Any = None, noisy_starts: int = 5, seconds: fl
     """
     backend = cfg.backend or best_backend()
     if data is None:
-        data = pd_run(cfg.seconds, None, backend)
+        data = pd_run(cfg.seconds, None, backend, preset=cfg.pd_preset)
     rows = []
     for variant, starti, Nop, n, sigmas in grid:
         built = None
@@ -441,7 +443,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ctrl = ClusteredRegressionController(model, dataprop, cfg.sigma2)
         backend = cfg.backend or best_backend()
         w_cr = walk(ctrl, args.check, backend=backend)
-        w_pd = walk(PDController(), args.check, backend=backend)
+        w_pd = walk(PDController(preset=cfg.pd_preset), args.check, backend=backend)
         print(json.dumps({"cr": dataclasses.asdict(w_cr), "pd": dataclasses.asdict(w_pd)}))
     return 0
 

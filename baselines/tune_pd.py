@@ -38,29 +38,16 @@ backend gives the same record.
 
 Where the shipped constants come from.
 
-- The defaults of pdparams.toml come from two runs of an earlier version of this script:
-  random search (2000 points, flat ground, 10 s; 56 s wall, best cost 1.92), then the
-  strategy from its best point (1200 evaluations over seven 20 s scenarios, 2552 s wall,
-  best summed cost 24.46; compiled backend, 2 shared cores). That version's box had 15
-  dimensions (dbeta_min_correction fixed at 0.15, dsp_ddbeta in [-0.02, 0.01]), its
-  scenarios were flat, noise (seeds 1 and 2), uphill, downhill, rough and steps, and its
-  slopes still ran under the env's absolute torso-height range (see
-  :data:`SLOPE_Z_RANGE`), so the current script does not replay those runs. They walk
-  100 s on flat ground at 0.497 m/s (steps 0.420 m) and with the env's reset noise, and on
-  slopes of +-1 degree, but fall within seconds on ground rough by +-5 mm, on steps of
-  +-1 cm and up a 2 degree slope. They stay the defaults because the clustered-regression
-  controller (``baselines.cr``, ``python -m baselines.teach_default``) is taught from their
-  gait; re-taught from the preset's gait below, it fell within 3 s.
-
-- The ``terrain`` preset of pdparams.toml is the current script's one-command form,
+- The defaults of pdparams.toml are this script's one-command form,
 
       nice -n 10 python -m baselines.tune_pd --evals 2000 --refine 960 --workers 2 \\
-          --record search.json --write --preset terrain
+          --record search.json --write
 
-  (``--write`` without ``--preset`` writes the defaults instead). Record: 2960 evaluations
-  (2000 random + 960 strategy) in 1455 s wall on 2 shared cores, compiled backend; best
-  random point cost 0.94 (flat, 10 s: 0.48 m/s); the strategy's best a summed cost of 18.85
-  over the seven 40 s scenarios, every one walked to the end:
+  (``--preset NAME`` writes a preset instead). Record: 2960 evaluations (2000 random + 960
+  strategy) in 1455 s wall on 2 shared cores, compiled backend, sim_dt 1 ms and the halving
+  refinement of that time; best random point cost 0.94 (flat, 10 s: 0.48 m/s); the
+  strategy's best a summed cost of 18.85 over the seven 40 s scenarios, every one walked to
+  the end:
 
       scenario    speed (m/s)  step (m)  period (s)  L/R length asym.  cost
       flat        0.492        0.394     0.788       0.007             0.58
@@ -71,7 +58,25 @@ Where the shipped constants come from.
       steps       0.466        0.374     0.804       0.007             1.93
       stepsdown   0.546        0.425     0.771       0.003             3.17
 
-  (uphill and downhill cost most: the speed follows the slope.)
+  (uphill and downhill cost most: the speed follows the slope.) At the current simulator
+  (sim_dt 2 ms, switches placed by their switching functions) they still walk 100 s in all
+  seven scenarios, and down 2 degrees; up 2 degrees they fall at 56 s, on ground rough by
+  +-1 cm at 70 s, on 2 cm steps at 5 s.
+
+- The ``teach`` preset comes from two runs of an earlier version of this script: random
+  search (2000 points, flat ground, 10 s; 56 s wall, best cost 1.92), then the strategy from
+  its best point (1200 evaluations over seven 20 s scenarios, 2552 s wall, best summed cost
+  24.46; compiled backend, 2 shared cores). That version's box had 15 dimensions
+  (dbeta_min_correction fixed at 0.15, dsp_ddbeta in [-0.02, 0.01]), its scenarios were
+  flat, noise (seeds 1 and 2), uphill, downhill, rough and steps, and its slopes ran with a
+  widened absolute torso-height range (the env then tested y0 itself, not the height above
+  the ground), so the current script does not replay those runs. They walk 100 s on flat
+  ground at 0.50 m/s (steps 0.420 m), with the env's reset noise and on slopes of
+  +-1.5 degrees, but fall within seconds on ground rough by +-5 mm, on steps of +-1 cm and
+  up 2 degrees. The clustered-regression controller (``baselines.cr``,
+  ``python -m baselines.teach_default``) is taught from this gait: taught the same way from
+  the defaults' gait it walked 60 s, but at 0.35 m/s beside PD's 0.49, after DAgger rounds
+  whose walks mostly fell within seconds.
 
 The search is deterministic for a given code and backend, but a walk is sensitive to
 rounding over tens of seconds, so a rerun after changes to the simulator may end elsewhere;
@@ -127,27 +132,21 @@ class Scenario:
     seed: int = 0
 
 
-#: The env's healthy torso heights are absolute (y0 in (0.9, 2.0) m, whatever the ground):
-#: on a slope the robot would be called fallen once the ground has dropped or risen far
-#: enough. Sloped scenarios therefore widen the range; a fall still ends the rollout through
-#: the env's other rules (hip or knee on the ground, torso angle).
-SLOPE_Z_RANGE = (-100.0, 100.0)
-
 #: Scenarios the objective can use (``--scenarios``): the report's initial state on flat
 #: ground, the env's reset noise, and gentle terrain (from the report's initial state).
 SCENARIOS: tuple[Scenario, ...] = (
     Scenario("flat", {"reset_noise_scale": 0.0}),
     Scenario("noise", {}, seed=1),
     Scenario("noise2", {}, seed=2),
-    Scenario("uphill", {"reset_noise_scale": 0.0, "healthy_z_range": SLOPE_Z_RANGE,
+    Scenario("uphill", {"reset_noise_scale": 0.0,
                         "groundp": {"ground": {"builder": "slope", "degrees": 1.5}}}),
-    Scenario("downhill", {"reset_noise_scale": 0.0, "healthy_z_range": SLOPE_Z_RANGE,
+    Scenario("downhill", {"reset_noise_scale": 0.0,
                           "groundp": {"ground": {"builder": "slope", "degrees": -1.5}}}),
     Scenario("rough", {"reset_noise_scale": 0.0,
                        "groundp": {"ground": {"builder": "rough", "amplitude": 0.005, "seed": 3}}}),
-    Scenario("steps", {"reset_noise_scale": 0.0, "healthy_z_range": SLOPE_Z_RANGE,
+    Scenario("steps", {"reset_noise_scale": 0.0,
                        "groundp": {"ground": {"builder": "steps", "height": 0.01, "length": 1.0}}}),
-    Scenario("stepsdown", {"reset_noise_scale": 0.0, "healthy_z_range": SLOPE_Z_RANGE,
+    Scenario("stepsdown", {"reset_noise_scale": 0.0,
                            "groundp": {"ground": {"builder": "steps", "height": -0.01, "length": 1.0}}}),
 )
 #: The scenarios of the random stage and of the strategy's stage.
@@ -182,74 +181,37 @@ def _env(kwargs: Mapping[str, Any], seconds: float, backend: str | None):
     return _ENVS[key]
 
 
-def _env_health_ranges(kwargs: Mapping[str, Any]) -> tuple[tuple[float, float], tuple[float, float]]:
-    """The healthy ranges of y0 (m) and alpha (rad) an env made with ``kwargs`` uses: those
-    given, else the env's defaults (read from its signature)."""
-    import inspect
-    from biped_env.env import FiveLinkBipedEnv
-    sig = inspect.signature(FiveLinkBipedEnv.__init__).parameters
-    z = kwargs.get("healthy_z_range", sig["healthy_z_range"].default)
-    a = kwargs.get("healthy_angle_range", sig["healthy_angle_range"].default)
-    return tuple(map(float, z)), tuple(map(float, a))
-
-
 def run(overrides: Mapping[str, Any], scenario: Scenario, seconds: float,
         backend: str | None = None) -> dict[str, float]:
-    """Roll the PD controller with ``overrides`` out in ``scenario``; gait metrics plus
-    ``steady_speed`` (m/s, over the second half) and ``fell``.
-
-    The env of the scenario makes the start (its reset, noise included) and the parameters;
-    the rollout then steps its :class:`biped_env.simulator.Simulator` directly with the env's
-    rules (the action clipped and scaled by max_torque, a diverged step or an unhealthy state
-    ends it, see the env's Episode End), which is several times faster than ``env.step`` and
-    gives the same trajectory (``tests/test_pd.py`` compares them).
-    """
-    from biped_env import dynamics
-    from biped_env.simulator import SimState, Simulator, is_diverged
+    """Roll the PD controller with ``overrides`` out in ``scenario`` through the env (its
+    reset, rules and end); gait metrics plus ``steady_speed`` (m/s, over the second half)
+    and ``fell``."""
+    from .evaluate import rollout_metrics
     env = _env(scenario.env_kwargs, seconds, backend)
     base = env.unwrapped
-    params = base.params
     ctrl = PDController.from_env(env, overrides)
     obs, _ = env.reset(seed=scenario.seed)
-    start = base.get_state()
-    sim = Simulator(params, backend or "reference")
-    state = SimState(np.array(start["coordinates"]), np.array(start["speeds"]),
-                     np.array(start["gcstate"]), 0.0)
-    (zlo, zhi), (alo, ahi) = _env_health_ranges(scenario.env_kwargs)
-    robot, mt, st = params.robot, ctrl.max_torque, params.st
-    steps = int(round(seconds / st))
-    q, qd, s = state.coordinates, state.speeds, obs[14:16]
-    xs, touch, tips, Ms, rates = [q[0]], [], [], [], []
-    fell = False
-    for _ in range(steps):
-        o = np.concatenate([q, qd, s])
-        M = mt * np.clip(ctrl.moments(o) / mt, -1.0, 1.0)  # what the env applies
-        touch.append(s)
-        tp = dynamics.tip_positions(q, robot)
-        tips.append((tp[0], tp[2]))
-        new = sim.step(state, M)
-        if is_diverged(new.coordinates, new.speeds):
-            fell = True  # the env ends the episode and keeps the last finite state
-            Ms.append(M)
-            xs.append(q[0])
-            rates.append(np.zeros(4))
+    mt = ctrl.max_torque
+    qs, touch, moments = [obs[:7]], [obs[14:16]], []
+    terminated = False
+    while True:
+        a = np.clip(ctrl.moments(obs) / mt, -1.0, 1.0)   # what the env applies
+        obs, _, terminated, truncated, _ = env.step(a)
+        qs.append(obs[:7])
+        touch.append(obs[14:16])
+        moments.append(mt * a)
+        if terminated or truncated:
             break
-        rates.append((new.coordinates[3:7] - q[3:7]) / st)
-        state, q, qd = new, new.coordinates, new.speeds
-        s = sim.sensors(state)[0]
-        Ms.append(M)
-        xs.append(q[0])
-        pts = dynamics.link_points(q, robot)
-        if not (zlo < q[1] < zhi and alo < q[2] < ahi
-                and all(pts[i, 1] > sim.ground_height(pts[i, 0]) for i in (2, 3, 5))):
-            fell = True
-            break
-    T = len(Ms)
-    out = metrics.gait_metrics(np.array(xs), np.array(touch), np.array(tips), np.array(Ms),
-                               np.array(rates), st, robot.total_mass, params.g, mt)
+    from .evaluate import Rollout
+    T = len(moments)
+    ro = Rollout(np.array(qs), np.zeros((T + 1, 7)), np.array(touch), np.array(moments),
+                 np.zeros(T), bool(terminated), float(base.params.st))
+    out = rollout_metrics(ro, base.params, mt)
+    xs = ro.q[:, 0]
     half = T // 2
+    st = base.params.st
     out["steady_speed"] = float((xs[-1] - xs[half]) / ((T - half) * st)) if T > 1 else 0.0
-    out["fell"] = fell
+    out["fell"] = bool(terminated)
     return out
 
 

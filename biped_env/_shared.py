@@ -89,9 +89,12 @@ def joint_below_ground(points: np.ndarray, table: np.ndarray) -> bool:
 
 def is_healthy(q: np.ndarray, points: np.ndarray, table: np.ndarray, z_low: float,
                z_high: float, angle_low: float, angle_high: float) -> bool:
-    """The env's health rule: torso height y0 = q[1] in (z_low, z_high) (m), torso angle
-    alpha = q[2] in (angle_low, angle_high) (rad), hip and knees above the ground."""
-    return (z_low < q[1] < z_high and angle_low < q[2] < angle_high
+    """The env's health rule: the torso's height above the ground under it,
+    y0 - ground(x0) with (x0, y0) = q[0:2], in (z_low, z_high) (m); the torso angle
+    alpha = q[2] in (angle_low, angle_high) (rad); hip and knees above the ground. (On the
+    default flat ground at height 0 the height is y0 itself, as Walker2d-v5's.)"""
+    z = q[1] - ground_height(table, q[0])
+    return (z_low < z < z_high and angle_low < q[2] < angle_high
             and not joint_below_ground(points, table))
 
 

@@ -123,8 +123,9 @@ class FiveLinkBipedEnv(gym.Env):
     from a given state (without noise) and/or on a given ground, for that episode.
 
     ## Episode End
-    Termination (when ``terminate_when_unhealthy``) once the robot is unhealthy: the torso
-    height y0 is outside ``healthy_z_range``, the torso angle alpha outside
+    Termination (when ``terminate_when_unhealthy``) once the robot is unhealthy: the torso's
+    height above the ground under it (``y0 - ground(x0)``; y0 itself on the default flat
+    ground) is outside ``healthy_z_range``, the torso angle alpha outside
     ``healthy_angle_range``, the hip or a knee is at or below the ground, or the state is
     non-finite or diverging. A diverged step always terminates, sets ``info["diverged"]``
     and returns the last finite observation. Truncation: ``max_episode_steps`` of the
@@ -146,7 +147,7 @@ class FiveLinkBipedEnv(gym.Env):
     | ``ctrl_cost_weight`` | 1e-3 | weight of the control cost |
     | ``healthy_reward`` | 1.0 | reward per healthy step |
     | ``terminate_when_unhealthy`` | True | end the episode once unhealthy |
-    | ``healthy_z_range`` | (0.9, 2.0) | healthy torso heights y0 (m) |
+    | ``healthy_z_range`` | (0.9, 2.0) | healthy torso heights above the ground under it, y0 - ground(x0) (m) |
     | ``healthy_angle_range`` | (-1.0, 1.0) | healthy torso angles alpha (rad) |
     | ``reset_noise_scale`` | 5e-3 | half-width of the uniform reset noise |
     | ``exclude_current_positions_from_observation`` | False | leave x0 out of the observation |

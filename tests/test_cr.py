@@ -459,10 +459,14 @@ def _backend() -> str:
     return best_backend()
 
 
+#: The PD preset whose gait the shipped model is taught from (teach_default's default).
+TEACH = "teach"
+
+
 @pytest.fixture(scope="module")
 def pd_data():
     from baselines.teach_default import pd_run
-    return pd_run(40.0, backend=_backend())
+    return pd_run(40.0, backend=_backend(), preset=TEACH)
 
 
 @pytest.mark.slow
@@ -475,7 +479,7 @@ def test_pd_moments_reproduced_on_held_out_data(pd_data):
     assert np.all(r2 >= 0.9), r2
     # the controller's switch detection agrees with the PD controller's, sample by sample
     from baselines.pd import M_LEFT_SWINGS, PDController
-    pd = PDController()
+    pd = PDController(preset=TEACH)
     sw_pd = []
     for o in pd_data.state:
         pd.moments(o)
@@ -488,7 +492,7 @@ def test_shipped_controller_walks_beside_pd():
     from baselines.pd import PDController
     from baselines.teach_default import walk
     w_cr = walk(ClusteredRegressionController(), 60.0, backend=_backend())
-    w_pd = walk(PDController(), 60.0, backend=_backend())
+    w_pd = walk(PDController(preset=TEACH), 60.0, backend=_backend())
     assert not w_cr.fell and w_cr.time >= 60.0 - 1e-9
     assert abs(w_cr.speed - w_pd.speed) <= 0.15 * w_pd.speed, (w_cr.speed, w_pd.speed)
 

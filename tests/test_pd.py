@@ -452,23 +452,25 @@ def test_loops_do_not_ring_under_the_hold(walk):
 
 
 def test_presets():
-    assert "terrain" in pdmod.presets()
-    p, d = pdmod.load_pdparams(preset="terrain"), pdmod.load_pdparams()
+    assert "teach" in pdmod.presets()
+    p, d = pdmod.load_pdparams(preset="teach"), pdmod.load_pdparams()
     assert p.cycle != d.cycle
     np.testing.assert_array_equal(p.P, d.P)
     np.testing.assert_array_equal(p.ref[1:], d.ref[1:])
-    c = PDController({"cycle": {"dsp_lean": 0.01}}, preset="terrain")
+    c = PDController({"cycle": {"dsp_lean": 0.01}}, preset="teach")
     assert c.params.cycle.dsp_lean == 0.01
     assert c.params.cycle.dbeta_min == p.cycle.dbeta_min
     with pytest.raises(ValueError, match="unknown PD preset"):
         PDController(preset="ice")
     from baselines import evaluate
     env = evaluate.make_env(0.1)
-    assert evaluate.load_policy("pd-terrain", env).params.cycle == p.cycle
+    assert evaluate.load_policy("pd-teach", env).params.cycle == p.cycle
+    with pytest.raises(ValueError, match="PD presets"):
+        evaluate.load_policy("pd-ice", env)
 
 
-@pytest.mark.parametrize("preset", [None, "terrain"])
-def test_terrain_preset_short_walk(preset):
+@pytest.mark.parametrize("preset", [None, "teach"])
+def test_preset_short_walk(preset):
     env = gym.make("biped_env/FiveLinkBiped-v0", reset_noise_scale=0.0, max_episode_steps=300)
     c = PDController.from_env(env, preset=preset)
     obs, _ = env.reset(seed=0)
