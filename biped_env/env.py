@@ -71,7 +71,29 @@ class EnvConfig:
 _D = EnvConfig  # the defaults of the env's keyword arguments are EnvConfig's
 
 
-class FiveLinkBipedEnv(gym.Env):
+class ParamsView:
+    """Read-only views of ``self.params`` (:class:`biped_env.params.BipedParams`) that the
+    single and the vector env share."""
+
+    params: BipedParams
+
+    @property
+    def robot(self):
+        """The robot dimensions (:class:`biped_env.params.Robot`)."""
+        return self.params.robot
+
+    @property
+    def st(self) -> float:
+        """Sample time (s)."""
+        return self.params.st
+
+    @property
+    def dt(self) -> float:
+        """Time between two observations (s): ``st``."""
+        return self.params.st
+
+
+class FiveLinkBipedEnv(ParamsView, gym.Env):
     r"""
     ## Description
     A planar five-link walking robot (torso, two thighs, two shanks, knees, point feet) with
@@ -228,20 +250,6 @@ class FiveLinkBipedEnv(gym.Env):
     def max_torque(self) -> float:
         """Moment (N m) of a normalized action of 1."""
         return self.config.max_torque
-
-    @property
-    def robot(self):
-        """The robot dimensions (:class:`biped_env.params.Robot`)."""
-        return self.params.robot
-
-    @property
-    def st(self) -> float:
-        """Sample time (s)."""
-        return self.params.st
-
-    @property
-    def dt(self) -> float:
-        return self.params.st
 
     # -- state --------------------------------------------------------------------------
     def _set_x(self, q, qd, gcstate, t: float) -> None:

@@ -11,7 +11,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import _kernel
-from .env import FiveLinkBipedEnv
+from .env import FiveLinkBipedEnv, ParamsView
 
 #: Below this many envs one thread steps them all (starting threads costs more).
 PARALLEL_FROM = 8
@@ -19,7 +19,7 @@ PARALLEL_FROM = 8
 PARALLEL_CHUNK = 4
 
 
-class FiveLinkBipedVectorEnv(VectorEnv):
+class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
     r"""
     ``num_envs`` copies of :class:`biped_env.env.FiveLinkBipedEnv` stepped together by the
     compiled kernel (:mod:`biped_env._kernel`), in parallel across cores for
@@ -125,15 +125,6 @@ class FiveLinkBipedVectorEnv(VectorEnv):
     def config(self):
         """The env settings (:class:`biped_env.env.EnvConfig`), those of every env here."""
         return self._single.config
-
-    @property
-    def st(self) -> float:
-        """Sample time (s)."""
-        return self.params.st
-
-    @property
-    def dt(self) -> float:
-        return self.params.st
 
     def env_np_random(self, i: int) -> np.random.Generator:
         """The reset-noise generator of env ``i`` (made from OS entropy if never seeded)."""
