@@ -175,7 +175,7 @@ def _x_at_arc_length(ground, s, hint):
     return ground[0, k] + (s - ground[2, k]) * ground[3, k]
 
 
-@njit(inline="always")
+@njit
 def _leg_contact(ground, cfg, px, py, vx, vy, anchor, sliding, decide, m_touch, m_normal,
                  m_sign, memory, hint):
     """One tip's force, as :func:`biped_env.contact.leg_contact`.

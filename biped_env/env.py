@@ -69,6 +69,7 @@ class EnvConfig:
 
 
 _D = EnvConfig  # the defaults of the env's keyword arguments are EnvConfig's
+_ONE = np.ones(1, dtype=np.bool_)
 
 
 class ParamsView:
@@ -256,8 +257,16 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
         x = self._x
         x[0:7], x[7:14], x[14:18] = q, qd, gcstate
         self._t = float(t)
-        touch, force = self._sim.sensors(self._state)
-        self._sens[0:2], self._sens[2:6] = touch, force
+        if self._backend == "compiled":
+            # the vector env's reset call on one row: the env compiles no entry point more
+            from . import _kernel as K
+            res = self._res[None, :]
+            K.reset_batch(x[None, :], _ONE, *self._kargs, np.empty((1, self.config.obs_size)),
+                          res, self._work[None, :], self._iwork[None, :])
+            self._sens[:] = self._res[K.RES_SL:K.RES_FRY + 1]
+        else:
+            touch, force = self._sim.sensors(self._state)
+            self._sens[0:2], self._sens[2:6] = touch, force
 
     @property
     def _state(self) -> SimState:
