@@ -24,7 +24,10 @@ accepted piece's end. The contact and knee laws are those of :mod:`biped_env.con
   the env step allocates nothing, which also keeps the parallel batch free of contention on
   numba's allocator), passed as unmanaged views (no reference counting), and the stage
   functions are inlined into the step (numba ``inline="always"``): a call passing a dozen
-  arrays cost as much as a Cholesky.
+  arrays cost as much as a Cholesky. The exception is a tip's contact law
+  (:func:`_leg_contact`, scalars in and out), called where it is used: inlined at its call
+  sites it made the first compile a third longer (23 s against 17 s here) for no
+  measurable speed.
 
 Stale caches: numba's on-disk cache checks only the file of the cached function, not those
 of the functions it calls. The cached entry points here are therefore built as closures over
