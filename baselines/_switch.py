@@ -15,7 +15,8 @@ Layouts (the env's observation and action, report (2.2) and (3.1)):
   ML2/MR2.
 
 Both functions accept a leading batch axis (shape ``(..., 16)`` or ``(..., 4)``), return a
-new array and are their own inverse.
+new array and are their own inverse. :func:`new_step` is the rule that says when the legs
+switch (a new step begins), also shared by both controllers.
 """
 
 from __future__ import annotations
@@ -48,3 +49,21 @@ def switch_legs_moments(m4: np.ndarray) -> np.ndarray:
         raise ValueError(f"switch_legs_moments needs moment vectors of 4 values "
                          f"[ML1, MR1, ML2, MR2], got shape {a.shape}")
     return a[..., MOMENTS_SWITCH]
+
+
+def new_step(lifted, count, s_sw, s_st, ahead):
+    """The leg-switch rule, one sample: ``(lifted, count, switch)`` after this sample.
+
+    ``lifted`` (1 once the swing tip has left the ground since the last switch) and
+    ``count`` (samples the swing tip has been down) are the rule's memory; ``s_sw``,
+    ``s_st`` the swing and stance tips' touch sensors, ``ahead`` whether the swing tip lies
+    ahead of the stance tip. A new step begins (``switch`` 1) when the swing tip, having
+    lifted, has been down for two samples while the stance tip is down and behind it; the
+    caller then swaps the legs and clears the memory. Plain 0/1 arithmetic, so that it works
+    on floats (the PD controller's fast path) and on arrays of envs (numpy) alike.
+    """
+    s_sw, s_st, ahead = 1.0 * s_sw, 1.0 * s_st, 1.0 * ahead
+    count = (count + 1.0) * s_sw
+    lifted = lifted + (1.0 - lifted) * (1.0 - s_sw)
+    switch = lifted * (count >= 2) * s_st * ahead
+    return lifted, count, switch

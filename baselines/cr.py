@@ -54,7 +54,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from biped_env.env import DEFAULT_MAX_TORQUE  # moment of a full action (N m), the env's default
 
-from ._switch import switch_legs_moments, switch_legs_state
+from ._switch import new_step, switch_legs_moments, switch_legs_state
 
 #: Number of state values (the report's output (3.1)), inputs u and outputs y.
 STATE_SIZE = 16
@@ -250,9 +250,8 @@ class SwitchDetector:
         s_st = np.where(left, sensors[:, 1], sensors[:, 0])
         x_l, x_r = self._tip_x(obs, 0), self._tip_x(obs, 1)
         ahead = np.where(left, x_l > x_r, x_r > x_l)
-        m[:, 2] = np.where(s_sw, m[:, 2] + 1.0, 0.0)
-        m[:, 1] = np.where(s_sw, m[:, 1], 1.0)
-        toggle = (m[:, 1] > 0.5) & (m[:, 2] >= 2) & s_st & ahead
+        m[:, 1], m[:, 2], switch = new_step(m[:, 1], m[:, 2], s_sw, s_st, ahead)
+        toggle = switch > 0.5
         m[:, 0] = np.where(toggle, 1.0 - m[:, 0], m[:, 0])
         m[:, 1:3] = np.where(toggle[:, None], 0.0, m[:, 1:3])
         return m[:, 0].copy()

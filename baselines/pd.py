@@ -76,7 +76,7 @@ import numpy as np
 
 from biped_env.params import load_toml
 
-from ._switch import STATE_SWITCH
+from ._switch import STATE_SWITCH, new_step
 
 DEFAULTS_FILE = Path(__file__).with_name("pdparams.toml")
 
@@ -344,13 +344,10 @@ class PDController:
         x_sw, x_st = _tips_rel(f, self._l1, self._l2, self._r0)
 
         # Phase: the swing leg's touchdown, confirmed for two samples, starts a new step.
-        if s_sw:
-            m[M_TOUCH_COUNT] += 1.0
-        else:
-            m[M_TOUCH_COUNT] = 0.0
-            m[M_LIFTED] = 1.0
+        m[M_LIFTED], m[M_TOUCH_COUNT], switch = new_step(m[M_LIFTED], m[M_TOUCH_COUNT], s_sw,
+                                                         s_st, x_sw > x_st)
         a, db, gl, gr = m[0:4]
-        if m[M_LIFTED] > 0.5 and m[M_TOUCH_COUNT] >= 2 and s_st and x_sw > x_st:
+        if switch:
             left_swings = not left_swings
             m[M_LEFT_SWINGS] = 1.0 if left_swings else 0.0
             db, gl, gr = -db, gr, gl  # the stored references follow the switch
