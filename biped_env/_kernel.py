@@ -894,9 +894,13 @@ def _env_reset(x, p, cfg, ground, envcfg, obs, res, work_in, iwork_in):
 @njit(inline="always")
 def _batch_row(i, X, actions, active, p, cfg, ground, envcfg, obs, res, work, iwork, T,
                elapsed):
-    """Row ``i`` of the batch entry points."""
+    """Row ``i`` of the batch entry points. The rows are taken from unmanaged views: with
+    reference counts, the threads of the parallel loop would update the same counters of
+    the shared arrays atomically at every row."""
     if active[i]:
-        _env_step(X[i], actions[i], p, cfg, ground, envcfg, obs[i], res[i], work[i], iwork[i])
+        _env_step(_unmanaged(X)[i], _unmanaged(actions)[i], _unmanaged(p), _unmanaged(cfg),
+                  _unmanaged(ground), _unmanaged(envcfg), _unmanaged(obs)[i],
+                  _unmanaged(res)[i], _unmanaged(work)[i], _unmanaged(iwork)[i])
         elapsed[i] += 1
         if res[i, RES_DIVERGED] == 0.0:
             T[i] += envcfg[ENV_ST]
