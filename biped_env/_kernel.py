@@ -52,7 +52,7 @@ import math
 from pathlib import Path
 
 import numpy as np
-from numba import njit as _numba_njit, prange
+from numba import get_thread_id, njit as _numba_njit, prange
 from numba.extending import intrinsic, register_jitable
 from numba.np.arrayobj import make_array, populate_array
 
@@ -631,12 +631,15 @@ NWORK = _NWORK_STEP + 18 + 4 + 4 + 6 + 22 + 14 + 28
 NIWORK = _NIWORK_STEP + NMODES + 2
 
 
-def make_work(n: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Work arrays of :func:`env_step` (``(NWORK,)``, ``(NIWORK,)`` int64), or of
-    ``n`` envs (``(n, NWORK)``, ``(n, NIWORK)``) for the batch entry points."""
-    if n is None:
+def make_work(rows: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Work arrays of :func:`env_step` (``(NWORK,)``, ``(NIWORK,)`` int64), or ``rows``
+    of them (``(rows, NWORK)``, ``(rows, NIWORK)``) for the batch entry points, which use
+    row k in numba's thread k (so ``rows`` = ``numba.config.NUMBA_NUM_THREADS``; the
+    one-thread batch and :func:`reset_batch` use row 0). Nothing in them lives from one
+    call to the next."""
+    if rows is None:
         return np.zeros(NWORK), np.zeros(NIWORK, dtype=np.int64)
-    return np.zeros((n, NWORK)), np.zeros((n, NIWORK), dtype=np.int64)
+    return np.zeros((rows, NWORK)), np.zeros((rows, NIWORK), dtype=np.int64)
 
 
 @njit
@@ -892,15 +895,15 @@ def _env_reset(x, p, cfg, ground, envcfg, obs, res, work_in, iwork_in):
 
 
 @njit(inline="always")
-def _batch_row(i, X, actions, active, p, cfg, ground, envcfg, obs, res, work, iwork, T,
+def _batch_row(i, k, X, actions, active, p, cfg, ground, envcfg, obs, res, work, iwork, T,
                elapsed):
-    """Row ``i`` of the batch entry points. The rows are taken from unmanaged views: with
-    reference counts, the threads of the parallel loop would update the same counters of
-    the shared arrays atomically at every row."""
+    """Row ``i`` of the batch entry points, on the work row ``k`` (the thread's). The rows
+    are taken from unmanaged views: with reference counts, the threads of the parallel loop
+    would update the same counters of the shared arrays atomically at every row."""
     if active[i]:
         _env_step(_unmanaged(X)[i], _unmanaged(actions)[i], _unmanaged(p), _unmanaged(cfg),
                   _unmanaged(ground), _unmanaged(envcfg), _unmanaged(obs)[i],
-                  _unmanaged(res)[i], _unmanaged(work)[i], _unmanaged(iwork)[i])
+                  _unmanaged(res)[i], _unmanaged(work)[k], _unmanaged(iwork)[k])
         elapsed[i] += 1
         if res[i, RES_DIVERGED] == 0.0:
             T[i] += envcfg[ENV_ST]
@@ -954,12 +957,12 @@ def _entry_points(key: str):
     def env_step_batch(X, actions, active, p, cfg, ground, envcfg, obs, res, work, iwork, T,
                        elapsed):
         """:func:`env_step` for each row i of ``X`` (N, 18) with ``active[i]``, in one thread
-        (``work``, ``iwork``: one row per env); then its time ``T[i]`` advances by st unless
+        (``work``, ``iwork``: row 0 used); then its time ``T[i]`` advances by st unless
         the step diverged, and its step count ``elapsed[i]`` by one. Rows not active get
         reward 0 and are not terminated."""
         _key = key  # noqa: F841
         for i in range(X.shape[0]):
-            _batch_row(i, X, actions, active, p, cfg, ground, envcfg, obs, res, work, iwork,
+            _batch_row(i, 0, X, actions, active, p, cfg, ground, envcfg, obs, res, work, iwork,
                        T, elapsed)
 
     @njit(cache=True, parallel=True)
@@ -968,8 +971,9 @@ def _entry_points(key: str):
         """:func:`env_step_batch` across numba's threads."""
         _key = key  # noqa: F841
         for i in prange(X.shape[0]):
-            _batch_row(i, X, actions, active, p, cfg, ground, envcfg, obs, res, work, iwork,
-                       T, elapsed)
+            # one row of work per thread, which stays in its core's cache
+            _batch_row(i, get_thread_id(), X, actions, active, p, cfg, ground, envcfg, obs,
+                       res, work, iwork, T, elapsed)
 
     @njit(cache=True)
     def reset_batch(X, mask, p, cfg, ground, envcfg, obs, res, work, iwork):
@@ -978,7 +982,7 @@ def _entry_points(key: str):
         _key = key  # noqa: F841
         for i in range(X.shape[0]):
             if mask[i]:
-                _env_reset(X[i], p, cfg, ground, envcfg, obs[i], res[i], work[i], iwork[i])
+                _env_reset(X[i], p, cfg, ground, envcfg, obs[i], res[i], work[0], iwork[0])
 
     return step, sensors, env_step, env_step_batch, env_step_batch_parallel, reset_batch
 

@@ -111,7 +111,8 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         self._y_start = np.full(n, float(init.coordinates[1]))  # per episode (z_distance)
         self._obs = np.zeros((n, self._obs_size))
         self._res = np.zeros((n, _kernel.NRES))
-        self._work, self._iwork = _kernel.make_work(n)
+        # one row of work per numba thread (see _kernel.make_work)
+        self._work, self._iwork = _kernel.make_work(numba.config.NUMBA_NUM_THREADS)
         self._elapsed = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=np.bool_)
         self._ended = np.zeros(n, dtype=np.bool_)   # DISABLED mode: ended, not yet reset
