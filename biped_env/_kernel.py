@@ -167,12 +167,6 @@ def _as_tuple10(v):
 
 # -- ground contact and knee limiter (biped_env.contact, biped_env.knees) -----------------
 @njit
-def _arc_length_at(ground, xw, hint):
-    k = _shared.ground_segment(ground, 0, xw, hint)
-    return ground[2, k] + (xw - ground[0, k]) / ground[3, k]
-
-
-@njit
 def _x_at_arc_length(ground, s, hint):
     k = _shared.ground_segment(ground, 2, s, hint)
     return ground[0, k] + (s - ground[2, k]) * ground[3, k]
@@ -187,16 +181,7 @@ def _leg_contact(ground, cfg, px, py, vx, vy, anchor, sliding, decide, m_touch, 
     ``memory``: also compute the contact memory the tip carries on from this state.
     Returns ``(fx, fy, touch, normal_on, sign, new_anchor, new_sliding, k)``.
     """
-    k = _shared.ground_segment(ground, 0, px, hint)
-    tx = ground[3, k]
-    ty = ground[4, k]
-    relx = px - ground[0, k]
-    rely = py - ground[1, k]
-    xp = tx * relx + ty * rely
-    yp = -ty * relx + tx * rely
-    xpd = tx * vx + ty * vy
-    ypd = -ty * vx + tx * vy
-    s_tip = ground[2, k] + xp
+    k, tx, ty, s_tip, yp, xpd, ypd = _shared.tip_frame(ground, px, py, vx, vy, hint)
     if decide:
         touch = 1.0 if yp < 0.0 else 0.0
     else:
@@ -212,7 +197,7 @@ def _leg_contact(ground, cfg, px, py, vx, vy, anchor, sliding, decide, m_touch, 
     if normal_on == 0.0:
         fn = 0.0
     reset = sliding != 0.0
-    d = 0.0 if reset else s_tip - _arc_length_at(ground, anchor, k)
+    d = 0.0 if reset else s_tip - _shared.arc_length_at(ground, anchor, k)
     ft = -cfg[CFG_KX] * d - cfg[CFG_BX] * xpd
     if decide:
         if abs(ft) > cfg[CFG_MUS] * fn:

@@ -140,20 +140,27 @@ def observation(q: np.ndarray, qd: np.ndarray, touch: np.ndarray, exclude_x0: bo
     out[j + 1] = touch[1]
 
 
-def _tip_frame(table: np.ndarray, x: float, y: float, vx: float, vy: float):
-    """A tip in the frame of the ground segment under it: arc length of its foot point,
-    distance above the segment and the rates along and away from it (m, m/s)."""
-    k = ground_segment(table, 0, x, -1)
-    tx, ty = table[3, k], table[4, k]
-    relx, rely = x - table[0, k], y - table[1, k]
-    s_tip = table[2, k] + tx * relx + ty * rely
+def tip_frame(table: np.ndarray, x: float, y: float, vx: float, vy: float, hint: int):
+    """A tip at (x, y) moving at (vx, vy) in the frame of the ground segment under it:
+    ``(k, tx, ty, s_tip, yp, xpd, ypd)``, the segment's index (``hint`` as for
+    :func:`ground_segment`) and unit tangent, the arc length of the tip's foot point, its
+    distance above the segment and its rates along and away from it (m, m/s)."""
+    k = ground_segment(table, 0, x, hint)
+    tx = table[3, k]
+    ty = table[4, k]
+    relx = x - table[0, k]
+    rely = y - table[1, k]
+    xp = tx * relx + ty * rely
     yp = -ty * relx + tx * rely
-    return s_tip, yp, tx * vx + ty * vy, -ty * vx + tx * vy
+    xpd = tx * vx + ty * vy
+    ypd = -ty * vx + tx * vy
+    return k, tx, ty, table[2, k] + xp, yp, xpd, ypd
 
 
-def _arc_length(table: np.ndarray, xw: float) -> float:
-    """Arc length (m) of the ground point at world x ``xw``."""
-    k = ground_segment(table, 0, xw, -1)
+def arc_length_at(table: np.ndarray, xw: float, hint: int) -> float:
+    """Arc length (m) of the ground point at world x ``xw`` (``hint`` as for
+    :func:`ground_segment`)."""
+    k = ground_segment(table, 0, xw, hint)
     return table[2, k] + (xw - table[0, k]) / table[3, k]
 
 
@@ -203,10 +210,10 @@ def switch_fraction(q0: np.ndarray, qd0: np.ndarray, tv0: np.ndarray, q1: np.nda
         if modes0[j] == modes1[j] and modes0[j + 1] == modes1[j + 1] \
                 and modes0[j + 2] == modes1[j + 2]:
             continue
-        s0, yp0, xpd0, ypd0 = _tip_frame(table, tv0[2 * leg], tv0[2 * leg + 1],
-                                         tv0[4 + 2 * leg], tv0[5 + 2 * leg])
-        s1, yp1, xpd1, ypd1 = _tip_frame(table, tv1[2 * leg], tv1[2 * leg + 1],
-                                         tv1[4 + 2 * leg], tv1[5 + 2 * leg])
+        _, _, _, s0, yp0, xpd0, ypd0 = tip_frame(table, tv0[2 * leg], tv0[2 * leg + 1],
+                                                 tv0[4 + 2 * leg], tv0[5 + 2 * leg], -1)
+        _, _, _, s1, yp1, xpd1, ypd1 = tip_frame(table, tv1[2 * leg], tv1[2 * leg + 1],
+                                                 tv1[4 + 2 * leg], tv1[5 + 2 * leg], -1)
         if modes0[j] != modes1[j]:
             best = _crossing(-yp0, -yp1, best)
             continue
@@ -222,7 +229,7 @@ def switch_fraction(q0: np.ndarray, qd0: np.ndarray, tv0: np.ndarray, q1: np.nda
                 fn0, fn1 = max(fn0, 0.0), max(fn1, 0.0)
                 d0 = d1 = 0.0
                 if gcstate[2 * leg + 1] == 0.0:
-                    anchor = _arc_length(table, gcstate[2 * leg])
+                    anchor = arc_length_at(table, gcstate[2 * leg], -1)
                     d0, d1 = s0 - anchor, s1 - anchor
                 g0 = abs(-kx * d0 - bx * xpd0) - mus * fn0
                 g1 = abs(-kx * d1 - bx * xpd1) - mus * fn1
@@ -241,5 +248,5 @@ def switch_cell(u: float, cells: int) -> int:
 
 #: The functions compiled code may call (registered by :mod:`biped_env._kernel`).
 JITABLE = (ground_segment, ground_height, joint_below_ground, is_healthy, is_diverged,
-           reward_terms, observation, _tip_frame, _arc_length, _crossing, switch_fraction,
+           reward_terms, observation, tip_frame, arc_length_at, _crossing, switch_fraction,
            switch_cell)
