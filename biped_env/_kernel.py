@@ -17,7 +17,8 @@ accepted piece's end. The contact and knee laws are those of :mod:`biped_env.con
   mass, A[0, 1] = 0) and an L D L^T (square-root-free Cholesky) factorization of the 5 x 5
   rest; the Rosenbrock matrix W by an LU factorization with partial pivoting, factored once
   per substep; ROS2's first stage uses A0 qdd = b directly instead of solving and
-  multiplying back, and keeps its evaluation when the substep is halved;
+  multiplying back, and keeps its evaluation when a piece of a substep starts where the
+  failed try did;
 - the ground segment of a tip is searched from the previous one, by bisection only when it
   moved further than one segment;
 - everything runs in place on work arrays that the caller allocates once (:func:`make_work`;
@@ -786,6 +787,25 @@ def _sensors(x, p, cfg, ground, out):
 
 
 # -- one env step: simulator, divergence, sensors, health, reward, observation -----------
+@njit(inline="always")
+def _env_work(work, iwork):
+    """The env step's views of its work arrays after the simulator step's part (layout
+    :data:`NWORK`): ``(before, action, moments, sens, tv, force, knee, segt, points, J,
+    modes, hints)``."""
+    o = _NWORK_STEP
+    before = work[o:o + 18]
+    action = work[o + 18:o + 22]
+    moments = work[o + 22:o + 26]
+    sens = work[o + 26:o + 32]
+    tv, force = work[o + 32:o + 40], work[o + 40:o + 44]
+    knee, segt = work[o + 44:o + 46], work[o + 46:o + 50]
+    points = work[o + 54:o + 68].reshape((7, 2))
+    J = work[o + 68:o + 96].reshape((4, 7))
+    modes = iwork[_NIWORK_STEP:_NIWORK_STEP + NMODES]
+    hints = iwork[_NIWORK_STEP + NMODES:_NIWORK_STEP + NMODES + 2]
+    return before, action, moments, sens, tv, force, knee, segt, points, J, modes, hints
+
+
 @njit
 def _env_step(x, action_in, p, cfg, ground, envcfg, obs, res, work_in, iwork_in):
     """One step of the env, as ``FiveLinkBipedEnv.step`` does it on the reference backend.
@@ -798,17 +818,8 @@ def _env_step(x, action_in, p, cfg, ground, envcfg, obs, res, work_in, iwork_in)
     allocations.
     """
     work, iwork = _unmanaged(work_in), _unmanaged(iwork_in)
-    o = _NWORK_STEP
-    before = work[o:o + 18]
-    action = work[o + 18:o + 22]
-    moments = work[o + 22:o + 26]
-    sens = work[o + 26:o + 32]
-    tv, force = work[o + 32:o + 40], work[o + 40:o + 44]
-    knee, segt = work[o + 44:o + 46], work[o + 46:o + 50]
-    points = work[o + 54:o + 68].reshape((7, 2))
-    J = work[o + 68:o + 96].reshape((4, 7))
-    modes = iwork[_NIWORK_STEP:_NIWORK_STEP + NMODES]
-    hints = iwork[_NIWORK_STEP + NMODES:_NIWORK_STEP + NMODES + 2]
+    (before, action, moments, sens, tv, force, knee, segt, points, J, modes,
+     hints) = _env_work(work, iwork)
     for i in range(NRES):
         res[i] = 0.0
     clipped = False
@@ -866,13 +877,7 @@ def _env_reset(x, p, cfg, ground, envcfg, obs, res, work_in, iwork_in):
     """The sensors (into ``res[RES_SL:RES_FRY + 1]``) and the observation at a reset state
     ``x``, as the env's reset computes them; no allocations."""
     work, iwork = _unmanaged(work_in), _unmanaged(iwork_in)
-    o = _NWORK_STEP
-    sens = work[o + 26:o + 32]
-    tv, force = work[o + 32:o + 40], work[o + 40:o + 44]
-    knee, segt = work[o + 44:o + 46], work[o + 46:o + 50]
-    J = work[o + 68:o + 96].reshape((4, 7))
-    modes = iwork[_NIWORK_STEP:_NIWORK_STEP + NMODES]
-    hints = iwork[_NIWORK_STEP + NMODES:_NIWORK_STEP + NMODES + 2]
+    _, _, _, sens, tv, force, knee, segt, _, J, modes, hints = _env_work(work, iwork)
     _sense(x, _as_tuple10(p), cfg, ground, sens, J, tv, force, knee, segt, modes, hints)
     for i in range(6):
         res[RES_SL + i] = sens[i]
