@@ -141,8 +141,7 @@ def make_envcfg(config, st: float) -> np.ndarray:
 
 def make_ground(params: BipedParams) -> np.ndarray:
     """The (5, N) ground table of a parameter set."""
-    geom = GroundGeometry.from_ground(params.groundp.ground)
-    return _shared.ground_table(geom.x, geom.y, geom.s, geom.tx, geom.ty)
+    return GroundGeometry.from_ground(params.groundp.ground).table()
 
 
 for _fn in _shared.JITABLE:

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _shared
 from .params import GroundParams
 
 
@@ -63,6 +64,11 @@ class GroundGeometry:
         k = int(np.searchsorted(self.s, s, side="right")) - 1
         k = min(max(k, 0), self.x.size - 2)
         return float(self.x[k] + (s - self.s[k]) * self.tx[k])
+
+    def table(self) -> np.ndarray:
+        """The (5, N) ground table of :func:`biped_env._shared.ground_table` (rows x, y, arc
+        length, tangent x, tangent y), which the shared rules and the kernel read."""
+        return _shared.ground_table(self.x, self.y, self.s, self.tx, self.ty)
 
     def height_at(self, xw: float) -> float:
         k = self.segment(xw)

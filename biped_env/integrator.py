@@ -61,8 +61,7 @@ class Model:
         self.params = params
         self.p = params.constants()
         self.geom = GroundGeometry.from_ground(params.groundp.ground)
-        g = self.geom
-        self.ground_table = _shared.ground_table(g.x, g.y, g.s, g.tx, g.ty)
+        self.ground_table = self.geom.table()
 
 
 def penalty_forces(model: Model, q: np.ndarray, qd: np.ndarray, gcstate: np.ndarray,

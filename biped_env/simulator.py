@@ -93,7 +93,7 @@ class Simulator:
             _kernel = _compiled()
             self._p = np.array(params.constants(), dtype=np.float64)
             self._cfg = _kernel.make_cfg(params)
-            self._ground = _kernel.make_ground(params)
+            self._ground = self._model.ground_table   # the table the kernel reads
             self._sensor_out = np.empty(6)
 
     @property
