@@ -97,7 +97,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from . import metrics
+from .evaluate import Rollout, rollout_metrics
 from .pd import DEFAULTS_FILE, PDController, make_pdparams
 
 #: The searched constants: name -> (low, high). "torso" is ref[0], the torso reference.
@@ -186,7 +186,6 @@ def run(overrides: Mapping[str, Any], scenario: Scenario, seconds: float,
     """Roll the PD controller with ``overrides`` out in ``scenario`` through the env (its
     reset, rules and end); gait metrics plus ``steady_speed`` (m/s, over the second half)
     and ``fell``."""
-    from .evaluate import rollout_metrics
     env = _env(scenario.env_kwargs, seconds, backend)
     base = env.unwrapped
     ctrl = PDController.from_env(env, overrides)
@@ -202,7 +201,6 @@ def run(overrides: Mapping[str, Any], scenario: Scenario, seconds: float,
         moments.append(mt * a)
         if terminated or truncated:
             break
-    from .evaluate import Rollout
     T = len(moments)
     ro = Rollout(np.array(qs), np.zeros((T + 1, 7)), np.array(touch), np.array(moments),
                  np.zeros(T), bool(terminated), float(base.params.st))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence
+from typing import Any, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -148,6 +148,10 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         vector layout (each key's values and its ``_key`` mask)."""
         idx = np.flatnonzero(mask)
         X = self._X
+        if seeds is not None:
+            for i in idx.tolist():
+                if seeds[i] is not None:
+                    self._rngs[i], _ = seeding.np_random(seeds[i])
         if initstate is not None:
             init = initstate
             X[idx, 0:7], X[idx, 7:14] = init.coordinates, init.speeds
@@ -156,14 +160,8 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
             s = self.config.reset_noise_scale
             start = np.concatenate([init.coordinates, init.speeds])
             for i in idx.tolist():
-                if seeds is not None and seeds[i] is not None:
-                    self._rngs[i], _ = seeding.np_random(seeds[i])
                 # the single env draws 7 coordinates, then 7 speeds: the same 14 numbers
                 X[i, 0:14] = start + self.env_np_random(i).uniform(-s, s, 14)
-        if initstate is not None and seeds is not None:
-            for i in idx.tolist():
-                if seeds[i] is not None:
-                    self._rngs[i], _ = seeding.np_random(seeds[i])
         X[idx, 14:18] = init.gcstate
         self._t[idx] = 0.0
         self._y_start[idx] = float(init.coordinates[1])
@@ -176,9 +174,11 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         for i in idx.tolist():
             if self._renderers[i] is not None:
                 self._renderers[i].reset(self.params)
-        info = {"x_position": X[:, 0].copy(), "s_L": res[:, _kernel.RES_SL].copy(),
-                "s_R": res[:, _kernel.RES_SR].copy(), "gcstate": X[:, 14:18].copy()}
-        return _masked(info, mask)
+        B = np.empty((self.num_envs, 7))
+        B[:, 0] = X[:, 0]
+        B[:, 1:3] = res[:, _kernel.RES_SL:_kernel.RES_SR + 1]
+        B[:, 3:7] = X[:, 14:18]
+        return _masked_block(B, _RESET_INFO, {}, mask)
 
     # -- gym API ------------------------------------------------------------------------
     def reset(self, *, seed: int | Sequence[int | None] | None = None,
@@ -292,8 +292,8 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
             self._ended = ended
         return obs.copy(), rewards, terminated, truncated, infos
 
-    def _step_info(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """The single env's step info as a float block (columns as :data:`_STEP_INFO`) and
+    def _step_info(self) -> tuple[np.ndarray, tuple, dict[str, np.ndarray]]:
+        """The single env's step info as a float block, its layout (:data:`_STEP_INFO`) and
         its bool flags, values of inactive envs unused (see :func:`_masked_block`)."""
         X, res, K = self._X, self._res, _kernel
         B = np.empty((self.num_envs, _INFO_COLUMNS))
@@ -306,7 +306,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         B[:, 12:16] = X[:, 14:18]
         flags = {"action_clipped": res[:, K.RES_CLIPPED] != 0.0,
                  "diverged": res[:, K.RES_DIVERGED] != 0.0}
-        return B, flags
+        return B, _STEP_INFO, flags
 
     def render(self):
         """One rgb frame (uint8 H x W x 3) per env, in ``"rgb_array"`` mode; else None."""
@@ -332,35 +332,23 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         self._single.close()
 
 
-#: The float keys of the step info: name, first column and end column (None: one column)
-#: in the block of :meth:`FiveLinkBipedVectorEnv._step_info`.
+#: The float keys of the step info and of the reset info: name, first column and end
+#: column (None: one column) in the blocks of :meth:`FiveLinkBipedVectorEnv._step_info` and
+#: :meth:`FiveLinkBipedVectorEnv._reset_many`.
 _STEP_INFO = (("x_position", 0, None), ("z_distance_from_origin", 1, None),
               ("x_velocity", 2, None), ("reward_forward", 3, None), ("reward_ctrl", 4, None),
               ("reward_survive", 5, None), ("tip_forces", 6, 10), ("s_L", 10, None),
               ("s_R", 11, None), ("gcstate", 12, 16))
+_RESET_INFO = (("x_position", 0, None), ("s_L", 1, None), ("s_R", 2, None), ("gcstate", 3, 7))
 _INFO_COLUMNS = 16
 
 
-def _masked(info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:
-    """Gymnasium's vector info layout: each key's values (zero where ``mask`` is False) and
-    its ``_key`` mask. The values of ``info`` are not changed."""
-    out: dict[str, np.ndarray] = {}
-    if not mask.any():
-        return out
-    full = bool(mask.all())
-    for key, value in info.items():
-        if not full:
-            value = value.copy()
-            value[~mask] = 0
-        out[key], out[f"_{key}"] = value, mask.copy()
-    return out
-
-
-def _masked_block(B: np.ndarray, flags: dict[str, np.ndarray],
+def _masked_block(B: np.ndarray, layout: tuple, flags: dict[str, np.ndarray],
                   mask: np.ndarray) -> dict[str, np.ndarray]:
-    """:func:`_masked` of the step info given as its float block ``B`` (columns as
-    :data:`_STEP_INFO`) and its bool ``flags``: the block is copied (and zeroed where
-    ``mask`` is False) once, and each float key is a view of its columns."""
+    """Gymnasium's vector info layout of an info given as a float block ``B`` (columns as
+    ``layout``) and bool ``flags``: each key's values (zero where ``mask`` is False) and its
+    ``_key`` mask. The block is copied (and zeroed) once where the mask is not full, and
+    each float key is a view of its columns; ``B`` and ``flags`` are not changed."""
     out: dict[str, np.ndarray] = {}
     if not mask.any():
         return out
@@ -368,7 +356,7 @@ def _masked_block(B: np.ndarray, flags: dict[str, np.ndarray],
         B = B.copy()
         B[~mask] = 0
         flags = {key: value & mask for key, value in flags.items()}
-    for key, a, b in _STEP_INFO:
+    for key, a, b in layout:
         out[key], out[f"_{key}"] = (B[:, a] if b is None else B[:, a:b]), mask.copy()
     for key, value in flags.items():
         out[key], out[f"_{key}"] = value, mask.copy()
