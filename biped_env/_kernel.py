@@ -5,8 +5,8 @@ The algorithm is that of :mod:`biped_env.integrator`, step for step: per substep
 contact, normal force on, sticking or sliding) are decided at the start and frozen; the
 substep is classical RK4 where no penalty force is active and the Rosenbrock-W method ROS2
 with the penalty Jacobian otherwise; a substep across which a branch switches is redone in
-pieces on a grid of ``sim_dt / 2**REFINE_DEPTH`` around the cell where the switch is
-estimated to lie (``_shared.switch_fraction``); the contact memory is advanced at each
+pieces on a grid of ``sim_dt / 2**REFINE_DEPTH``, up to the cell where the switch is
+estimated to lie (``_shared.switch_fraction``) and after it; the contact memory is advanced at each
 accepted piece's end. The contact and knee laws are those of :mod:`biped_env.contact` and
 :mod:`biped_env.knees`. What differs is only how it is computed:
 
@@ -605,7 +605,7 @@ def _modes_differ(a, b):
 
 #: Work array sizes of one step (float64 and int64), and the deepest refinement they allow.
 MAX_DEPTH = 6
-_NSTACK = 2 * 2 ** MAX_DEPTH + 2   # pieces pending: each failed piece adds at most two
+_NSTACK = 2 ** MAX_DEPTH   # pieces pending: disjoint, of one cell or more
 _NWORK_STEP = 9 * 49 + 20 * 7 + 8 * 8
 _NIWORK_STEP = 2 * NMODES + 7 + 2 + _NSTACK
 #: Work of one env step (:func:`_env_step`): the step's, then the state before the step
@@ -631,8 +631,9 @@ def make_work(rows: int | None = None) -> tuple[np.ndarray, np.ndarray]:
 def _step(x, moments, p, cfg, ground):
     """Advance the state ``x`` (18,) = [q, qd, gcstate] in place by ``st``, ``moments`` (4,)
     (N m) held: ``cfg[CFG_SUBSTEPS]`` substeps of ``cfg[CFG_SIM_DT]``, each redone in
-    pieces on a grid of ``2**cfg[CFG_DEPTH]`` cells where the branches at its ends differ,
-    as ``integrator.refined_substep`` (here with an explicit stack of pending pieces)."""
+    pieces on a grid of ``2**cfg[CFG_DEPTH]`` cells where the branches at its ends differ
+    and the switch is not estimated to lie in its last cell, as
+    ``integrator.refined_substep`` (here with an explicit stack of pending pieces)."""
     work = np.empty(_NWORK_STEP)
     iwork = np.zeros(_NIWORK_STEP, dtype=np.int64)
     _advance(x, moments, p, cfg, ground, work, iwork)
@@ -722,21 +723,18 @@ def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
             _tips(yq, yv, pt, Jy, tvy)
             _penalties(yq, yv, tvy, gc, ground, cfg, True, m_end, f_end, k_end, newgc, s_end,
                        hints)
+            k = cells - 1
             if cells > 1 and _modes_differ(m_start, m_end):
-                # pieces around the cell of the first switch, the first on top
                 u = _shared.switch_fraction(q, qd, tv, yq, yv, tvy, m_start, m_end, gc,
                                             cfg[CFG_KK], cfg[CFG_BK], cfg[CFG_KMIN],
                                             cfg[CFG_KMAX], cfg[CFG_KY], cfg[CFG_BY],
                                             cfg[CFG_KX], cfg[CFG_BX], cfg[CFG_MUS], ground)
                 k = _shared.switch_cell(u, cells)
-                if cells - k - 1 > 0:
-                    stack[top] = cells - k - 1
-                    top += 1
-                stack[top] = 1
-                top += 1
-                if k > 0:
-                    stack[top] = k
-                    top += 1
+            if k < cells - 1:
+                # the cells up to and including the switch's on top, the rest below
+                stack[top] = cells - k - 1
+                stack[top + 1] = k + 1
+                top += 2
             else:
                 for i in range(7):
                     q[i] = yq[i]

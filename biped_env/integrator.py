@@ -190,10 +190,11 @@ def _tip_states(model: Model, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
 
 def _piece(model: Model, q, qd, gcstate, moments, cells: int, cell: float,
            tableau: Tableau):
-    """Advance by ``cells`` cells of length ``cell``: one substep if no branch switches
-    across it (or it is one cell), else three pieces around the cell where the first
-    switch is estimated to lie (:func:`biped_env._shared.switch_fraction`): the cells before
-    it (refined again if need be), that cell as one substep, the cells after it."""
+    """Advance by ``cells`` cells of length ``cell``: one substep, kept if no branch
+    switches across it or the first switch is estimated to lie in its last cell
+    (:func:`biped_env._shared.switch_fraction`), or if it is one cell; else two pieces, the
+    cells up to and including the one of the estimated switch (refined again if need be:
+    a switch is kept only in the last cell of a piece) and the cells after it."""
     start = penalty_forces(model, q, qd, gcstate)[6]
     yq, yv, gc = substep(model, q, qd, gcstate, moments, cells * cell, tableau)
     if cells == 1:
@@ -207,11 +208,10 @@ def _piece(model: Model, q, qd, gcstate, moments, cells: int, cell: float,
                                 _flat_modes(end), gcstate, kn.kk, kn.bk, kn.min, kn.max,
                                 gp.ky, gp.by, gp.kx, gp.bx, gp.mus, model.ground_table)
     k = _shared.switch_cell(u, cells)
-    if k > 0:
-        q, qd, gcstate = _piece(model, q, qd, gcstate, moments, k, cell, tableau)
-    q, qd, gcstate = substep(model, q, qd, gcstate, moments, cell, tableau)
-    if cells - k - 1 > 0:
-        q, qd, gcstate = _piece(model, q, qd, gcstate, moments, cells - k - 1, cell, tableau)
+    if k == cells - 1:
+        return yq, yv, gc
+    q, qd, gcstate = _piece(model, q, qd, gcstate, moments, k + 1, cell, tableau)
+    return _piece(model, q, qd, gcstate, moments, cells - k - 1, cell, tableau)
     return q, qd, gcstate
 
 
