@@ -330,6 +330,55 @@ def tip_jacobian(q, p, out):
     out[3, 6] = t12
 
 
+def tip_bias(q, qd, p, out):
+    """(d/dt tip_jacobian) qd, the tips' acceleration at qdd = 0, into out[4]."""
+    alpha = q[2]
+    betaL = q[3]
+    betaR = q[4]
+    gammaL = q[5]
+    gammaR = q[6]
+    dalpha = qd[2]
+    dbetaL = qd[3]
+    dbetaR = qd[4]
+    dgammaL = qd[5]
+    dgammaR = qd[6]
+    l1 = p[1]
+    l2 = p[2]
+    r0 = p[3]
+    t0 = dgammaL**2
+    t1 = alpha - betaL
+    t2 = gammaL + t1
+    t3 = l2*sin(t2)
+    t4 = 2*dalpha
+    t5 = dgammaL*t3
+    t6 = 2*dbetaL
+    t7 = dbetaL**2
+    t8 = l1*sin(t1) + t3
+    t9 = dbetaL*t4
+    t10 = dalpha**2
+    t11 = r0*sin(alpha)
+    t12 = l2*cos(t2)
+    t13 = dgammaL*t12
+    t14 = l1*cos(t1) + t12
+    t15 = r0*cos(alpha)
+    t16 = dgammaR**2
+    t17 = alpha - betaR
+    t18 = gammaR + t17
+    t19 = l2*sin(t18)
+    t20 = dgammaR*t19
+    t21 = 2*dbetaR
+    t22 = dbetaR**2
+    t23 = l1*sin(t17) + t19
+    t24 = dbetaR*t4
+    t25 = l2*cos(t18)
+    t26 = dgammaR*t25
+    t27 = l1*cos(t17) + t25
+    out[0] = t0*t3 + t10*(t11 + t8) + t4*t5 - t5*t6 + t7*t8 - t8*t9
+    out[1] = t0*t12 + t10*(t14 + t15) + t13*t4 - t13*t6 + t14*t7 - t14*t9
+    out[2] = t10*(t11 + t23) + t16*t19 - t20*t21 + t20*t4 + t22*t23 - t23*t24
+    out[3] = t10*(t15 + t27) + t16*t25 - t21*t26 + t22*t27 - t24*t27 + t26*t4
+
+
 def energy(q, qd, p, out):
     """[kinetic, potential] energy (J; potential is zero at y = 0), into out[2]."""
     y0 = q[1]

@@ -152,6 +152,7 @@ _mass_matrix = njit(inline="always")(share_trig(gen.mass_matrix))
 _rhs = njit(inline="always")(share_trig(gen.rhs))
 _tip_positions = njit(inline="always")(gen.tip_positions)
 _tip_jacobian = njit(inline="always")(gen.tip_jacobian)
+_tip_bias = njit(inline="always")(gen.tip_bias)
 _link_points = njit(gen.link_points)
 
 
@@ -603,6 +604,51 @@ def _modes_differ(a, b):
     return False
 
 
+@njit
+def _switch_cell(q, qd, tv, yq, yv, tvy, m_start, m_end, gc, h, cells, pt, cfg, ground, J, A,
+                 A0, b0, V):
+    """The cell (0 .. cells-1) of the first switch in a piece of ``h`` from (q, qd) to
+    (yq, yv) whose branches ``m_start`` differ from ``m_end`` at its end
+    (:func:`_shared.switch_fraction`); ``J`` the tip Jacobian at the start, ``A0``, ``b0``
+    its A and b (of a ROS2 substep), ``A``, ``V`` (>= 2 rows) work arrays. Not inlined: it
+    runs only where a piece fails, and the step's loop stays small."""
+    # the accelerations at the start, where a knee leaves its limiter or a tip's normal
+    # force ends
+    qdd0, ta0 = V[0], V[1]
+    if _needs_start_slopes(m_start, m_end):
+        # (a ROS2 substep: a penalty force is on) A0 qdd0 = b0
+        for i in range(7):
+            for j in range(7):
+                A[i, j] = A0[i, j]
+        _cholesky_solve(A, b0, V, 0)
+        _tip_bias(_as_tuple7(q), _as_tuple7(qd), pt, ta0)
+        for r in range(4):
+            s = ta0[r]
+            for c in range(7):
+                s += J[r, c] * qdd0[c]
+            ta0[r] = s
+    u = _shared.switch_fraction(q, qd, qdd0, tv, ta0, yq, yv, tvy, m_start, m_end, gc, h,
+                                cfg[CFG_KK], cfg[CFG_BK], cfg[CFG_KMIN], cfg[CFG_KMAX],
+                                cfg[CFG_KY], cfg[CFG_BY], cfg[CFG_KX], cfg[CFG_BX],
+                                cfg[CFG_MUS], ground)
+    return _shared.switch_cell(u, cells)
+
+
+@njit
+def _needs_start_slopes(a, b):
+    """Whether :func:`_shared.switch_fraction` reads the start's accelerations for the
+    branches ``a`` -> ``b``: a knee leaves its limiter, or a touching tip's normal force
+    ends."""
+    for i in range(2):
+        if a[i] != 0 and b[i] != a[i]:
+            return True
+    for leg in range(2):
+        j = 2 + 3 * leg
+        if a[j] != 0 and b[j] == a[j] and a[j + 1] != 0 and b[j + 1] == 0:
+            return True
+    return False
+
+
 #: Work array sizes of one step (float64 and int64), and the deepest refinement they allow.
 MAX_DEPTH = 6
 _NSTACK = 2 ** MAX_DEPTH   # pieces pending: disjoint, of one cell or more
@@ -725,11 +771,8 @@ def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
                        hints)
             k = cells - 1
             if cells > 1 and _modes_differ(m_start, m_end):
-                u = _shared.switch_fraction(q, qd, tv, yq, yv, tvy, m_start, m_end, gc,
-                                            cfg[CFG_KK], cfg[CFG_BK], cfg[CFG_KMIN],
-                                            cfg[CFG_KMAX], cfg[CFG_KY], cfg[CFG_BY],
-                                            cfg[CFG_KX], cfg[CFG_BX], cfg[CFG_MUS], ground)
-                k = _shared.switch_cell(u, cells)
+                k = _switch_cell(q, qd, tv, yq, yv, tvy, m_start, m_end, gc, hh, cells, pt,
+                                 cfg, ground, J, A, A0, b0, V)
             if k < cells - 1:
                 # the cells up to and including the switch's on top, the rest below
                 stack[top] = cells - k - 1

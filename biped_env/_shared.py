@@ -173,25 +173,34 @@ def _crossing(g0: float, g1: float, best: float) -> float:
     return best
 
 
-def switch_fraction(q0: np.ndarray, qd0: np.ndarray, tv0: np.ndarray, q1: np.ndarray,
-                    qd1: np.ndarray, tv1: np.ndarray, modes0: np.ndarray, modes1: np.ndarray,
-                    gcstate: np.ndarray, kk: float, bk: float, kmin: float, kmax: float,
-                    ky: float, by: float, kx: float, bx: float, mus: float,
-                    table: np.ndarray) -> float:
+def switch_fraction(q0: np.ndarray, qd0: np.ndarray, qdd0: np.ndarray, tv0: np.ndarray,
+                    ta0: np.ndarray, q1: np.ndarray, qd1: np.ndarray, tv1: np.ndarray,
+                    modes0: np.ndarray, modes1: np.ndarray, gcstate: np.ndarray, h: float,
+                    kk: float, bk: float, kmin: float, kmax: float, ky: float, by: float,
+                    kx: float, bx: float, mus: float, table: np.ndarray) -> float:
     """Where in a substep its first penalty branch switches, as a fraction of the substep.
 
-    The substep runs from (q0, qd0) to (q1, qd1) (7,) with the branches ``modes0`` frozen,
-    and ``modes1`` (8,) are the branches decided at its end with the contact memory of its
-    start, ``gcstate`` (order: knees L, R, then per leg touch, normal force on, slide
-    sign); ``tv0``, ``tv1`` (8,) are the tips' positions and velocities
-    ``[xL, yL, xR, yR, vxL, vyL, vxR, vyR]`` at the two ends. Each branch that differs has
-    a switching function that changes sign where the branch does (the quantity its decision
-    tests): a knee's ``min(min - gamma, kk (min - gamma) - bk gammadot)`` below its range
-    (its mirror above); a tip's depth ``-yp`` for touching, its normal force
-    ``fn = -ky yp - by ypd`` for the normal force, ``|ft| - mus fn`` with the sticking force
-    ``ft = -kx d - bx xpd`` for sticking or sliding, and ``xpd`` for the direction of a
-    slide. The fraction is the earliest zero of their linear interpolations between the two
-    ends; 0.5 where none brackets the change.
+    The substep of ``h`` (s) runs from (q0, qd0) to (q1, qd1) (7,) with the branches
+    ``modes0`` frozen, and ``modes1`` (8,) are the branches decided at its end with the
+    contact memory of its start, ``gcstate`` (order: knees L, R, then per leg touch, normal
+    force on, slide sign); ``tv0``, ``tv1`` (8,) are the tips' positions and velocities
+    ``[xL, yL, xR, yR, vxL, vyL, vxR, vyR]`` at the two ends; ``qdd0`` (7,) and ``ta0``
+    (4,) are the accelerations of the coordinates and of the tips at the start (read only
+    where a knee leaves its limiter or a tip's normal force ends).
+
+    Each branch that differs has switching functions that change sign where the branch does
+    (the quantities its decision tests): a knee's overlap ``min - gamma`` and its limiter's
+    push ``kk (min - gamma) - bk gammadot`` below its range (their mirrors above), on once
+    both are positive, off once either is not; a tip's depth ``-yp`` for touching, its
+    normal force ``fn = -ky yp - by ypd`` for the normal force, ``|ft| - mus fn`` with the
+    sticking force ``ft = -kx d - bx xpd`` for sticking or sliding, and ``xpd`` for the
+    direction of a slide. Each is interpolated linearly between the two ends, and the
+    fraction is the earliest switch so found; 0.5 where none brackets the change. Where a
+    limiter's push or a normal force falls to zero, the substep's end understates the
+    force's drift (the stiff spring-damper relaxes within the first cells, and the L-stable
+    substep smooths that away), so the force is also extrapolated along its slope at the
+    start and the earlier zero taken. (The same extrapolation of a sticking force towards
+    the friction bound made the estimates worse, and is not done.)
     """
     best = 2.0
     for i in range(2):
@@ -199,18 +208,38 @@ def switch_fraction(q0: np.ndarray, qd0: np.ndarray, tv0: np.ndarray, q1: np.nda
             continue
         side = modes0[i] if modes0[i] != 0 else modes1[i]
         if side < 0:
-            g0 = min(kmin - q0[5 + i], kk * (kmin - q0[5 + i]) - bk * qd0[5 + i])
-            g1 = min(kmin - q1[5 + i], kk * (kmin - q1[5 + i]) - bk * qd1[5 + i])
+            p0, p1 = kmin - q0[5 + i], kmin - q1[5 + i]
+            f0 = kk * (kmin - q0[5 + i]) - bk * qd0[5 + i]
+            f1 = kk * (kmin - q1[5 + i]) - bk * qd1[5 + i]
         else:
-            g0 = min(q0[5 + i] - kmax, bk * qd0[5 + i] - kk * (kmax - q0[5 + i]))
-            g1 = min(q1[5 + i] - kmax, bk * qd1[5 + i] - kk * (kmax - q1[5 + i]))
-        best = _crossing(g0, g1, best)
+            p0, p1 = q0[5 + i] - kmax, q1[5 + i] - kmax
+            f0 = bk * qd0[5 + i] - kk * (kmax - q0[5 + i])
+            f1 = bk * qd1[5 + i] - kk * (kmax - q1[5 + i])
+        if modes0[i] == 0:
+            # on once both the overlap and the limiter's push are positive: the later zero
+            u = 0.0
+            if p0 <= 0.0:
+                u = _crossing(p0, p1, 2.0)
+            if f0 <= 0.0:
+                u = max(u, _crossing(f0, f1, 2.0))
+            best = min(best, u)
+        else:
+            # off once either is no longer positive: the earlier zero
+            best = _crossing(p0, p1, best)
+            best = _crossing(f0, f1, best)
+            # the push along its slope at the start
+            if side < 0:
+                slope = -kk * qd0[5 + i] - bk * qdd0[5 + i]
+            else:
+                slope = kk * qd0[5 + i] + bk * qdd0[5 + i]
+            if f0 > 0.0 and slope < 0.0:
+                best = min(best, f0 / (-slope * h))
     for leg in range(2):
         j = 2 + 3 * leg
         if modes0[j] == modes1[j] and modes0[j + 1] == modes1[j + 1] \
                 and modes0[j + 2] == modes1[j + 2]:
             continue
-        _, _, _, s0, yp0, xpd0, ypd0 = tip_frame(table, tv0[2 * leg], tv0[2 * leg + 1],
+        _, tx0, ty0, s0, yp0, xpd0, ypd0 = tip_frame(table, tv0[2 * leg], tv0[2 * leg + 1],
                                                  tv0[4 + 2 * leg], tv0[5 + 2 * leg], -1)
         _, _, _, s1, yp1, xpd1, ypd1 = tip_frame(table, tv1[2 * leg], tv1[2 * leg + 1],
                                                  tv1[4 + 2 * leg], tv1[5 + 2 * leg], -1)
@@ -222,6 +251,13 @@ def switch_fraction(q0: np.ndarray, qd0: np.ndarray, tv0: np.ndarray, q1: np.nda
         fn0, fn1 = -ky * yp0 - by * ypd0, -ky * yp1 - by * ypd1
         if modes0[j + 1] != modes1[j + 1]:
             best = _crossing(fn0, fn1, best)
+            if modes0[j + 1] != 0 and fn0 > 0.0:
+                # the normal force along its slope at the start (the tip's acceleration away
+                # from the segment: ta0 turned into the segment's frame)
+                ypdd0 = -ty0 * ta0[2 * leg] + tx0 * ta0[2 * leg + 1]
+                slope = -ky * ypd0 - by * ypdd0
+                if slope < 0.0:
+                    best = min(best, fn0 / (-slope * h))
         if modes0[j + 2] != modes1[j + 2]:
             if modes0[j + 2] != 0 and modes1[j + 2] != 0:
                 best = _crossing(xpd0, xpd1, best)   # the slide turns

@@ -76,10 +76,13 @@ def _model():
     b = b.applyfunc(sp.expand)
     tips = sp.Matrix([pts["tipL"][0], pts["tipL"][1], pts["tipR"][0], pts["tipR"][1]])
     tipjac = sp.Matrix.vstack(JL, JR)
+    # the tips' acceleration is tipjac qdd + (d tipjac / dt) qd; the second term:
+    tipbias = sp.Matrix([sum(sp.diff(tips[r], q[j], q[k]) * qd[j] * qd[k]
+                             for j in range(7) for k in range(7)) for r in range(4)])
     points = sp.Matrix([[pts[k][0], pts[k][1]] for k in
                         ("top", "torso", "hip", "kneeL", "tipL", "kneeR", "tipR")])
     return dict(q=q, qd=qd, consts=(l0, l1, l2, r0, r1, r2, m0, m1, m2, g), M=M, F=F,
-                A=A, b=b, tips=tips, tipjac=tipjac, T=T, V=V, points=points)
+                A=A, b=b, tips=tips, tipjac=tipjac, tipbias=tipbias, T=T, V=V, points=points)
 
 
 def _emit(name: str, doc: str, args: list[str], unpack: dict, outs: list[tuple[str, sp.Matrix]],
@@ -145,6 +148,8 @@ def generate() -> str:
           ["q", "p", "out"], unpack_q, [("out", m["tips"])], lines)
     _emit("tip_jacobian", "d[xL, yL, xR, yR]/dq, into out[4, 7].",
           ["q", "p", "out"], unpack_q, [("out", m["tipjac"])], lines)
+    _emit("tip_bias", "(d/dt tip_jacobian) qd, the tips' acceleration at qdd = 0, into out[4].",
+          ["q", "qd", "p", "out"], unpack_qd, [("out", m["tipbias"])], lines)
     _emit("energy", "[kinetic, potential] energy (J; potential is zero at y = 0), into out[2].",
           ["q", "qd", "p", "out"], unpack_qd, [("out", sp.Matrix([m["T"], m["V"]]))], lines)
     _emit("link_points",

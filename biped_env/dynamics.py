@@ -81,6 +81,14 @@ def tip_velocities(q: Any, qd: Any, robot: Any) -> np.ndarray:
     return tip_jacobian(q, robot) @ _vec("qd", qd, NQ)
 
 
+def tip_accelerations(q: Any, qd: Any, qdd: Any, robot: Any) -> np.ndarray:
+    """Leg-tip accelerations [axL, ayL, axR, ayR] (m/s^2): J(q) qdd + (dJ/dt) qd."""
+    q, qd = _vec("q", q, NQ), _vec("qd", qd, NQ)
+    bias = np.empty(4)
+    gen.tip_bias(q, qd, constants(robot), bias)
+    return tip_jacobian(q, robot) @ _vec("qdd", qdd, NQ) + bias
+
+
 def energy_terms(q: Any, qd: Any, robot: Any, g: float = 9.81) -> np.ndarray:
     """[kinetic, potential] energy (J), potential zero at y = 0."""
     out = np.empty(2)

@@ -188,6 +188,15 @@ def _tip_states(model: Model, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     return out
 
 
+def _tip_accelerations(model: Model, q, qd, qdd) -> np.ndarray:
+    """[axL, ayL, axR, ayR] of the tips at (q, qd, qdd)."""
+    J = np.empty((4, 7))
+    gen.tip_jacobian(q, model.p, J)
+    bias = np.empty(4)
+    gen.tip_bias(q, qd, model.p, bias)
+    return J @ qdd + bias
+
+
 def _piece(model: Model, q, qd, gcstate, moments, cells: int, cell: float,
            tableau: Tableau):
     """Advance by ``cells`` cells of length ``cell``: one substep, kept if no branch
@@ -203,10 +212,12 @@ def _piece(model: Model, q, qd, gcstate, moments, cells: int, cell: float,
     if end == start:
         return yq, yv, gc
     kn, gp = model.params.knees, model.params.groundp
-    u = _shared.switch_fraction(q, qd, _tip_states(model, q, qd), yq, yv,
+    qdd = acceleration(model, q, qd, moments, gcstate, start)
+    u = _shared.switch_fraction(q, qd, qdd, _tip_states(model, q, qd),
+                                _tip_accelerations(model, q, qd, qdd), yq, yv,
                                 _tip_states(model, yq, yv), _flat_modes(start),
-                                _flat_modes(end), gcstate, kn.kk, kn.bk, kn.min, kn.max,
-                                gp.ky, gp.by, gp.kx, gp.bx, gp.mus, model.ground_table)
+                                _flat_modes(end), gcstate, cells * cell, kn.kk, kn.bk, kn.min,
+                                kn.max, gp.ky, gp.by, gp.kx, gp.bx, gp.mus, model.ground_table)
     k = _shared.switch_cell(u, cells)
     if k == cells - 1:
         return yq, yv, gc

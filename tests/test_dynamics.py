@@ -386,6 +386,19 @@ def test_tip_velocities_match_finite_differences(rng):
                                        atol=1e-7)
 
 
+def test_tip_accelerations_match_finite_differences(rng):
+    # along the path q + t qd + t^2 qdd / 2 the tips' acceleration at t = 0 is J qdd + Jdot qd
+    h = 1e-4
+    for robot in _robots(rng, 4):
+        for _ in range(25):
+            q, qd, qdd = random_q(rng), rng.uniform(-3, 3, 7), rng.uniform(-30, 30, 7)
+            pos = [dynamics.tip_positions(q + t * qd + 0.5 * t * t * qdd, robot)
+                   for t in (-h, 0.0, h)]
+            fd = (pos[0] - 2 * pos[1] + pos[2]) / (h * h)
+            np.testing.assert_allclose(dynamics.tip_accelerations(q, qd, qdd, robot), fd,
+                                       atol=1e-4)
+
+
 def test_energy_matches_independent_sum(rng):
     # T from the transcribed Appendix A matrix, V from MODEL.md's centres of mass
     for robot in _robots(rng, 4):
