@@ -3,7 +3,7 @@
 The algorithm is that of :mod:`biped_env.integrator`, step for step: per substep of
 ``sim_dt`` the penalty branches (knee limiter off / below / above, tip off the ground, in
 contact, normal force on, sticking or sliding) are decided at the start and frozen; the
-substep is classical RK4 where no penalty force is active and the Rosenbrock-W method ROS2
+substep is Ralston's RK3 where no penalty force is active and the Rosenbrock-W method ROS2
 with the penalty Jacobian otherwise; a substep across which a branch switches is redone in
 pieces on a grid of ``sim_dt / 2**REFINE_DEPTH``, up to the cell where the switch is
 estimated to lie (``_shared.switch_fraction``) and after it; the contact memory is advanced at each
@@ -503,23 +503,24 @@ def _lu_solve(W, piv, B, rb, X, r):
 def _substep(q, qd, gc, moments, modes, no_penalty, fk, retry, K, D, h, ground, cfg, pt, A,
              A0, W, Js, KQ, KV, V, b, b0, tvs, fs, piv, hints, yq, yv):
     """One substep of ``h`` from (q, qd) with the branches ``modes`` frozen, into (yq, yv):
-    classical RK4 where no penalty force is active (``integrator._rk4``), else ROS2 with the
+    Ralston's RK3 where no penalty force is active (``integrator._rk3``), else ROS2 with the
     penalty Jacobian K, D (``integrator.substep``); ``fk`` (6,): the penalty forces at the
     start (see :func:`_evaluate`).
 
     ``retry``: the same start as the previous call, with a shorter h: the first stage's
-    evaluation, which does not depend on h, is kept (RK4: KQ[0], KV[0]; ROS2: A0, b0).
+    evaluation, which does not depend on h, is kept (RK3: KQ[0], KV[0]; ROS2: A0, b0).
     One loop over the stages, so that the evaluation is compiled once. Work arrays: A, A0, W,
-    Js (7, 7); KQ, KV (4, 7), the stage slopes (RK4) or increments u (ROS2); V (6, 7) rows
+    Js (7, 7); KQ, KV (4, 7), the stage slopes (RK3) or increments u (ROS2); V (6, 7) rows
     tmp, rv, rq, rhs, stage q, stage qd; b, b0 (7,), tvs (8,), fs (4,).
     """
     if no_penalty:
-        nstages = 4
+        nstages = 3
         half = 0.5 * h
+        h34 = 0.75 * h
         gh = ch = a21 = 0.0
     else:
         nstages = 2
-        half = 0.0
+        half = h34 = 0.0
         gh = cfg[CFG_GAMMA] * h
         ch = cfg[CFG_C21] / h
         a21 = cfg[CFG_A21]
@@ -533,16 +534,20 @@ def _substep(q, qd, gc, moments, modes, no_penalty, fk, retry, K, D, h, ground, 
                 V[SQ, i] = q[i]
                 V[SV, i] = qd[i]
         elif no_penalty:
-            c = h if st == 3 else half
-            for i in range(7):
-                V[SQ, i] = q[i] + c * KQ[st - 1, i]
-                V[SV, i] = qd[i] + c * KV[st - 1, i]
+            if st == 1:
+                for i in range(7):
+                    V[SQ, i] = q[i] + half * KQ[0, i]
+                    V[SV, i] = qd[i] + half * KV[0, i]
+            else:
+                for i in range(7):
+                    V[SQ, i] = q[i] + h34 * KQ[1, i]
+                    V[SV, i] = qd[i] + h34 * KV[1, i]
         else:
             for i in range(7):
                 V[SQ, i] = q[i] + a21 * KQ[0, i]
                 V[SV, i] = qd[i] + a21 * KV[0, i]
         if st > 0 or not retry:
-            # the forces are known at the start, and zero throughout an RK4 substep
+            # the forces are known at the start, and zero throughout an RK3 substep
             _evaluate(V, SQ, SV, moments, modes, no_penalty or st == 0, fk, gc, ground, cfg, pt,
                       A, b, Js, tvs, fs, hints)
         if no_penalty:
@@ -585,10 +590,10 @@ def _substep(q, qd, gc, moments, modes, no_penalty, fk, retry, K, D, h, ground, 
         for i in range(7):
             KQ[st, i] = gh * (V[RQ, i] + KV[st, i])
     if no_penalty:
-        h6 = h / 6
+        h9 = h / 9
         for i in range(7):
-            yq[i] = q[i] + h6 * (KQ[0, i] + 2 * KQ[1, i] + 2 * KQ[2, i] + KQ[3, i])
-            yv[i] = qd[i] + h6 * (KV[0, i] + 2 * KV[1, i] + 2 * KV[2, i] + KV[3, i])
+            yq[i] = q[i] + h9 * (2 * KQ[0, i] + 3 * KQ[1, i] + 4 * KQ[2, i])
+            yv[i] = qd[i] + h9 * (2 * KV[0, i] + 3 * KV[1, i] + 4 * KV[2, i])
     else:
         m1, m2 = cfg[CFG_M1], cfg[CFG_M2]
         for i in range(7):

@@ -142,7 +142,7 @@ def kernel_regimes(sim_dt: float | None, seed: int = 0, n: int = 1000) -> dict:
       +-50 N m, reset noise, restarted every 60 steps): falls, flight, knee stops, slips;
     - ``standing``: double support, knees bent 0.1 rad against the limiter, hip PD (ROS2
       substeps, no branch switching);
-    - ``flight``: high above the ground, knees free (RK4 substeps).
+    - ``flight``: high above the ground, knees free (RK3 substeps).
     """
     from . import _kernel, scenarios
     from .params import make_params

@@ -12,8 +12,9 @@ Stages, as a table of contents:
 
 The model is stiff only through the penalty forces (contact damping on the light tip,
 knee-limiter damping on the near-singular knee mode), so only their Jacobian enters the
-implicit solve; where no penalty force acts the method is the explicit Runge-Kutta method
-underlying the Rosenbrock tableau.
+implicit solve; where no penalty force acts the substep is Ralston's explicit third-order
+Runge-Kutta method. A substep across which a penalty branch switches is redone in pieces
+(``refined_substep``).
 """
 
 from __future__ import annotations
@@ -116,16 +117,18 @@ def acceleration(model: Model, q, qd, moments, gcstate, modes=None):
     return np.linalg.solve(A, b)
 
 
-def _rk4(model: Model, q, qd, gcstate, moments, h: float, modes):
-    """Classical Runge-Kutta step, for substeps in which no penalty force is active."""
+def _rk3(model: Model, q, qd, gcstate, moments, h: float, modes):
+    """Ralston's third-order Runge-Kutta step (the one of least error bound, all weights
+    positive), for substeps in which no penalty force is active: three evaluations where
+    classical RK4 takes four, for an error in flight far below that of the switching
+    instants either way (see the README)."""
     def f(qq, vv):
         return vv, acceleration(model, qq, vv, moments, gcstate, modes)
     k1q, k1v = f(q, qd)
     k2q, k2v = f(q + 0.5 * h * k1q, qd + 0.5 * h * k1v)
-    k3q, k3v = f(q + 0.5 * h * k2q, qd + 0.5 * h * k2v)
-    k4q, k4v = f(q + h * k3q, qd + h * k3v)
-    return (q + h / 6 * (k1q + 2 * k2q + 2 * k3q + k4q),
-            qd + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v))
+    k3q, k3v = f(q + 0.75 * h * k2q, qd + 0.75 * h * k2v)
+    return (q + h / 9 * (2 * k1q + 3 * k2q + 4 * k3q),
+            qd + h / 9 * (2 * k1v + 3 * k2v + 4 * k3v))
 
 
 def substep(model: Model, q, qd, gcstate, moments, h: float, tableau: Tableau = ROS2):
@@ -134,12 +137,12 @@ def substep(model: Model, q, qd, gcstate, moments, h: float, tableau: Tableau = 
     The branches of the penalty forces (knee limiter on or off, tip off the ground, in
     contact, sticking or sliding) are decided at the start and held over the substep, so the
     forces are smooth within it. If no penalty force is active the system is not stiff and the
-    substep is classical RK4; otherwise it is the Rosenbrock-W ``tableau`` with the penalty
-    Jacobian.
+    substep is Ralston's explicit RK3; otherwise it is the Rosenbrock-W ``tableau`` with the
+    penalty Jacobian.
     """
     _, _, K, D, _, _, modes = penalty_forces(model, q, qd, gcstate)
     if modes == _NO_PENALTY and tableau is not LIE:
-        yq, yv = _rk4(model, q, qd, gcstate, moments, h, modes)
+        yq, yv = _rk3(model, q, qd, gcstate, moments, h, modes)
         return yq, yv, penalty_forces(model, yq, yv, gcstate)[5]
     A0 = np.empty((7, 7))
     gen.mass_matrix(q, model.p, A0)

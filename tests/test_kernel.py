@@ -102,7 +102,7 @@ def _standing():
 
 
 def _flight():
-    """High above the ground, knees free: no penalty force, RK4 substeps only."""
+    """High above the ground, knees free: no penalty force, RK3 substeps only."""
     p = scenarios.flight_params()
     return _reference_run(p, lambda k, s: [3.0, -2.0, 1.0, -1.0])
 
