@@ -12,7 +12,8 @@ their centres of mass, joined by frictionless joints; generalized coordinates
 knee angles), moments M = [ML1, MR1, ML2, MR2] acting on betaL, betaR, gammaL, gammaR,
 and tip forces F = [FLx, FLy, FRx, FRy] acting on the leg tips.
 The equations are A(q) qdd = b(q, qd, M, F) with A = sum_i m_i J_i^T J_i and
-b = Q(M, F) - (dA/dt qd - dT/dq) - dV/dq.
+b = Q(M, F) - sum_i m_i J_i^T (dJ_i/dt) qd - dV/dq (Lagrange's equations for point masses:
+sum_i m_i J_i^T (dJ_i/dt) qd = dA/dt qd - dT/dq).
 """
 
 from __future__ import annotations
@@ -25,6 +26,22 @@ import sympy as sp
 from .coordinates import CONSTANTS, COORDINATES
 
 GENERATED = Path(__file__).with_name("_generated.py")
+
+
+def _bias(p: sp.Matrix, q, qd) -> sp.Matrix:
+    """(dJ/dt) qd of a point ``p`` (2,) with J = dp/dq: its acceleration at qdd = 0. A point
+    here is linear in the coordinates and in sines and cosines of angles linear in them, so
+    each term c sin(theta) gives -c sin(theta) thetadot^2 (and cos likewise)."""
+    out = []
+    for r in range(2):
+        e = sp.expand(p[r])
+        total = sp.Integer(0)
+        for trig in sorted(e.atoms(sp.sin, sp.cos), key=sp.default_sort_key):
+            theta = trig.args[0]
+            thetadot = sum(sp.diff(theta, qi) * qdi for qi, qdi in zip(q, qd))
+            total += e.coeff(trig) * (-trig) * thetadot ** 2
+        out.append(total)
+    return sp.Matrix(out)
 
 
 def _model():
@@ -67,18 +84,18 @@ def _model():
     JR = pts["tipR"].jacobian(qv)
     Q = sp.Matrix([0, 0, 0, M[0], M[1], M[2], M[3]])
     Q += JL.T * sp.Matrix([F[0], F[1]]) + JR.T * sp.Matrix([F[2], F[3]])
-    # Lagrange: d/dt(dT/dqd) - dT/dq + dV/dq = Q, and d/dt(dT/dqd) = A qdd + (dA/dt) qd.
-    Adot_qd = sp.Matrix([sum(sp.diff(A[i, j], q[k]) * qd[k] * qd[j]
-                             for j in range(7) for k in range(7)) for i in range(7)])
-    dTdq = sp.Matrix([sp.diff(T, qi) for qi in q])
+    # Lagrange: d/dt(dT/dqd) - dT/dq + dV/dq = Q. For point masses d/dt(dT/dqd) - dT/dq
+    # = sum_i m_i J_i^T (J_i qdd + (dJ_i/dt) qd) = A qdd + sum_i m_i J_i^T (dJ_i/dt) qd,
+    # which keeps the velocity terms in the links' own form (half the operations of the
+    # expanded dA/dt qd - dT/dq).
     dVdq = sp.Matrix([sp.diff(V, qi) for qi in q])
-    b = Q - Adot_qd + dTdq - dVdq
-    b = b.applyfunc(sp.expand)
+    b = Q - dVdq
+    for m, p in masses:
+        b -= m * p.jacobian(qv).T * _bias(p, q, qd)
     tips = sp.Matrix([pts["tipL"][0], pts["tipL"][1], pts["tipR"][0], pts["tipR"][1]])
     tipjac = sp.Matrix.vstack(JL, JR)
     # the tips' acceleration is tipjac qdd + (d tipjac / dt) qd; the second term:
-    tipbias = sp.Matrix([sum(sp.diff(tips[r], q[j], q[k]) * qd[j] * qd[k]
-                             for j in range(7) for k in range(7)) for r in range(4)])
+    tipbias = sp.Matrix.vstack(_bias(pts["tipL"], q, qd), _bias(pts["tipR"], q, qd))
     points = sp.Matrix([[pts[k][0], pts[k][1]] for k in
                         ("top", "torso", "hip", "kneeL", "tipL", "kneeR", "tipR")])
     return dict(q=q, qd=qd, consts=(l0, l1, l2, r0, r1, r2, m0, m1, m2, g), M=M, F=F,
