@@ -318,13 +318,16 @@ def _penalty_jacobians(modes, J, segt, gc, cfg, K, D):
         dv00, dv01 = tx * dft_v[0] + nx * dfn_v[0], tx * dft_v[1] + nx * dfn_v[1]
         dv10, dv11 = ty * dft_v[0] + ny * dfn_v[0], ty * dft_v[1] + ny * dfn_v[1]
         r = 2 * leg
-        # K += Jl^T dp Jl, Jl = J[r:r+2] (2, 7)
-        for c in range(7):
+        # K += Jl^T dp Jl, Jl = J[r:r+2] (2, 7), over the five columns where Jl is not zero
+        # (x0, y0, alpha and the leg's own beta and gamma: the rest add exact zeros)
+        for cc in range(5):
+            c = cc if cc < 3 else (3 + leg if cc == 3 else 5 + leg)
             g0 = dp00 * J[r, c] + dp01 * J[r + 1, c]
             g1 = dp10 * J[r, c] + dp11 * J[r + 1, c]
             h0 = dv00 * J[r, c] + dv01 * J[r + 1, c]
             h1 = dv10 * J[r, c] + dv11 * J[r + 1, c]
-            for i in range(7):
+            for ii in range(5):
+                i = ii if ii < 3 else (3 + leg if ii == 3 else 5 + leg)
                 K[i, c] += J[r, i] * g0 + J[r + 1, i] * g1
                 D[i, c] += J[r, i] * h0 + J[r + 1, i] * h1
 
