@@ -808,7 +808,7 @@ def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
         x[14 + i] = gc[i]
 
 
-@njit(inline="always")
+@njit
 def _sense(x, pt, cfg, ground, out, J, tv, force, knee, segt, modes, hints):
     """Touch sensors and tip forces at ``x`` into ``out`` (6,) = [s_L, s_R, FLx, FLy, FRx,
     FRy], on the given work arrays (``J`` (4, 7), ``tv`` (8,), ``force`` (4,), ``knee`` (2,),
