@@ -159,9 +159,12 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
             init = self.params.initstate
             s = self.config.reset_noise_scale
             start = np.concatenate([init.coordinates, init.speeds])
-            for i in idx.tolist():
-                # the single env draws 7 coordinates, then 7 speeds: the same 14 numbers
-                X[i, 0:14] = start + self.env_np_random(i).uniform(-s, s, 14)
+            # the single env draws uniform(-s, s, 7) coordinates, then 7 speeds: the same 14
+            # numbers, which numpy makes as -s + (s - -s) * random(), as here
+            u = np.empty((idx.shape[0], 14))
+            for j, i in enumerate(idx.tolist()):
+                self.env_np_random(i).random(out=u[j])
+            X[idx, 0:14] = start + (-s + (s - -s) * u)
         X[idx, 14:18] = init.gcstate
         self._t[idx] = 0.0
         self._y_start[idx] = float(init.coordinates[1])
