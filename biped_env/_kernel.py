@@ -693,9 +693,20 @@ def _step(x, moments, p, cfg, ground):
     _advance(x, moments, p, cfg, ground, work, iwork)
 
 
+@njit(inline="always")
+def _end_branches(work, iwork):
+    """Views of :func:`_advance`'s work arrays: the branches (NMODES,) and tip forces (4,)
+    decided at the end of its last accepted piece."""
+    o = 9 * 49 + 20 * 7 + 6 * 8
+    return iwork[NMODES:2 * NMODES], work[o:o + 4]
+
+
 @njit
 def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
     """:func:`_step` on the work arrays ``work``, ``iwork``, which the caller keeps alive.
+    Returns True where the last accepted piece left the contact memory as it was: then the
+    branches and tip forces decided at its end (:func:`_end_branches`) are those of the new
+    state, as :func:`_sensors` would decide them.
 
     Every array used below is an unmanaged view (see :func:`_unmanaged`), so that passing
     it to the stage functions costs no reference counting."""
@@ -715,11 +726,11 @@ def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
     tv, tvy, tvs = small[0], small[1], small[2]
     force, knee, fs = small[3, 0:4], small[3, 4:6], small[4, 0:4]
     segt, gc, newgc = small[4, 4:8], small[5, 0:4], small[5, 4:8]
-    f_end, s_end, k_end = small[6, 0:4], small[6, 4:8], small[7, 0:2]
+    m_end, f_end = _end_branches(w, iw)
+    s_end, k_end = small[6, 4:8], small[7, 0:2]
     fk, b0 = small[7, 2:8], rows[18]
     o += 8 * 8
-    imodes = iw[0:2 * NMODES].reshape((2, NMODES))
-    m_start, m_end = imodes[0], imodes[1]
+    m_start = iw[0:NMODES]
     piv = iw[2 * NMODES:2 * NMODES + 7]
     hints = iw[2 * NMODES + 7:2 * NMODES + 9]
     stack = iw[2 * NMODES + 9:2 * NMODES + 9 + _NSTACK]   # cell counts of pending pieces
@@ -806,6 +817,7 @@ def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
         x[7 + i] = qd[i]
     for i in range(4):
         x[14 + i] = gc[i]
+    return start_known
 
 
 @njit
@@ -886,7 +898,7 @@ def _env_step(x, action_in, p, cfg, ground, envcfg, obs, res, work_in, iwork_in)
         moments[i] = envcfg[ENV_MAX_TORQUE] * a
     for i in range(18):
         before[i] = x[i]
-    _advance(x, moments, p, cfg, ground, work, iwork)
+    known = _advance(x, moments, p, cfg, ground, work, iwork)
     q, qd = x[0:7], x[7:14]
     diverged = _shared.is_diverged(q, qd)
     if diverged:
@@ -895,8 +907,15 @@ def _env_step(x, action_in, p, cfg, ground, envcfg, obs, res, work_in, iwork_in)
         x_velocity = 0.0
     else:
         x_velocity = (x[0] - before[0]) / envcfg[ENV_ST]
-    pt = _as_tuple10(p)
-    _sense(x, pt, cfg, ground, sens, J, tv, force, knee, segt, modes, hints)
+    if known and not diverged:
+        # the sensors as the step's last piece decided them at this state
+        m_end, f_end = _end_branches(work, iwork)
+        sens[0] = float(m_end[2])
+        sens[1] = float(m_end[5])
+        for i in range(4):
+            sens[2 + i] = f_end[i]
+    else:
+        _sense(x, _as_tuple10(p), cfg, ground, sens, J, tv, force, knee, segt, modes, hints)
     healthy = False
     if not diverged:
         _link_points(q, p, points)
