@@ -278,6 +278,15 @@ def _penalties(q, qd, tv, gc, ground, cfg, decide, modes, force, knee, newgc, se
 
 
 @njit(inline="always")
+def _leg_column(n, leg):
+    """The n-th (0 .. 4) of the coordinates a leg's tip depends on: x0, y0, alpha, then the
+    leg's beta and gamma."""
+    if n < 3:
+        return n
+    return 3 + leg if n == 3 else 5 + leg
+
+
+@njit(inline="always")
 def _penalty_jacobians(modes, J, segt, gc, cfg, K, D):
     """K = d(penalty forces)/dq, D = d/dqd (7, 7) of the branches ``modes`` (the active
     branches' derivatives, without the change of the tip Jacobian, as the reference)."""
@@ -321,13 +330,13 @@ def _penalty_jacobians(modes, J, segt, gc, cfg, K, D):
         # K += Jl^T dp Jl, Jl = J[r:r+2] (2, 7), over the five columns where Jl is not zero
         # (x0, y0, alpha and the leg's own beta and gamma: the rest add exact zeros)
         for cc in range(5):
-            c = cc if cc < 3 else (3 + leg if cc == 3 else 5 + leg)
+            c = _leg_column(cc, leg)
             g0 = dp00 * J[r, c] + dp01 * J[r + 1, c]
             g1 = dp10 * J[r, c] + dp11 * J[r + 1, c]
             h0 = dv00 * J[r, c] + dv01 * J[r + 1, c]
             h1 = dv10 * J[r, c] + dv11 * J[r + 1, c]
             for ii in range(5):
-                i = ii if ii < 3 else (3 + leg if ii == 3 else 5 + leg)
+                i = _leg_column(ii, leg)
                 K[i, c] += J[r, i] * g0 + J[r + 1, i] * g1
                 D[i, c] += J[r, i] * h0 + J[r + 1, i] * h1
 
@@ -623,7 +632,7 @@ def _switch_cell(q, qd, tv, yq, yv, tvy, m_start, m_end, gc, h, cells, pt, cfg, 
     # the accelerations at the start, where a knee leaves its limiter or a tip's normal
     # force ends
     qdd0, ta0 = V[0], V[1]
-    if _needs_start_slopes(m_start, m_end):
+    if _shared.reads_start_accelerations(m_start, m_end):
         # (a ROS2 substep: a penalty force is on) A0 qdd0 = b0
         for i in range(7):
             for j in range(7):
@@ -640,21 +649,6 @@ def _switch_cell(q, qd, tv, yq, yv, tvy, m_start, m_end, gc, h, cells, pt, cfg, 
                                 cfg[CFG_KY], cfg[CFG_BY], cfg[CFG_KX], cfg[CFG_BX],
                                 cfg[CFG_MUS], ground)
     return _shared.switch_cell(u, cells)
-
-
-@njit
-def _needs_start_slopes(a, b):
-    """Whether :func:`_shared.switch_fraction` reads the start's accelerations for the
-    branches ``a`` -> ``b``: a knee leaves its limiter, or a touching tip's normal force
-    ends."""
-    for i in range(2):
-        if a[i] != 0 and b[i] != a[i]:
-            return True
-    for leg in range(2):
-        j = 2 + 3 * leg
-        if a[j] != 0 and b[j] == a[j] and a[j + 1] != 0 and b[j + 1] == 0:
-            return True
-    return False
 
 
 #: Work array sizes of one step (float64 and int64), and the deepest refinement they allow.

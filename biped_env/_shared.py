@@ -275,6 +275,21 @@ def switch_fraction(q0: np.ndarray, qd0: np.ndarray, qdd0: np.ndarray, tv0: np.n
     return best
 
 
+def reads_start_accelerations(modes0: np.ndarray, modes1: np.ndarray) -> bool:
+    """Whether :func:`switch_fraction` reads ``qdd0`` and ``ta0`` for the branches
+    ``modes0`` -> ``modes1``: a knee leaves its limiter, or a touching tip's normal force
+    ends (callers that compute the accelerations only where needed ask this)."""
+    for i in range(2):
+        if modes0[i] != 0 and modes1[i] != modes0[i]:
+            return True
+    for leg in range(2):
+        j = 2 + 3 * leg
+        if modes0[j] != 0 and modes1[j] == modes0[j] and modes0[j + 1] != 0 \
+                and modes1[j + 1] == 0:
+            return True
+    return False
+
+
 def switch_cell(u: float, cells: int) -> int:
     """The cell (0 .. cells-1) of a piece of ``cells`` equal cells in which the fraction
     ``u`` of the piece lies."""
@@ -285,4 +300,4 @@ def switch_cell(u: float, cells: int) -> int:
 #: The functions compiled code may call (registered by :mod:`biped_env._kernel`).
 JITABLE = (ground_segment, ground_height, joint_below_ground, is_healthy, is_diverged,
            reward_terms, observation, tip_frame, arc_length_at, _crossing, switch_fraction,
-           switch_cell)
+           reads_start_accelerations, switch_cell)

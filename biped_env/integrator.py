@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _generated as gen
-from . import _shared
+from . import _shared, dynamics
 from .contact import GroundGeometry, leg_contact
 from .knees import knee_moments
 from .params import BipedParams
@@ -183,21 +183,8 @@ def _flat_modes(modes: tuple) -> np.ndarray:
 
 def _tip_states(model: Model, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     """[xL, yL, xR, yR, vxL, vyL, vxR, vyR] of the tips at (q, qd)."""
-    out = np.empty(8)
-    gen.tip_positions(q, model.p, out)
-    J = np.empty((4, 7))
-    gen.tip_jacobian(q, model.p, J)
-    out[4:] = J @ qd
-    return out
-
-
-def _tip_accelerations(model: Model, q, qd, qdd) -> np.ndarray:
-    """[axL, ayL, axR, ayR] of the tips at (q, qd, qdd)."""
-    J = np.empty((4, 7))
-    gen.tip_jacobian(q, model.p, J)
-    bias = np.empty(4)
-    gen.tip_bias(q, qd, model.p, bias)
-    return J @ qdd + bias
+    robot = model.params.robot
+    return np.concatenate([dynamics.tip_positions(q, robot), dynamics.tip_velocities(q, qd, robot)])
 
 
 def _piece(model: Model, q, qd, gcstate, moments, cells: int, cell: float,
@@ -216,8 +203,8 @@ def _piece(model: Model, q, qd, gcstate, moments, cells: int, cell: float,
         return yq, yv, gc
     kn, gp = model.params.knees, model.params.groundp
     qdd = acceleration(model, q, qd, moments, gcstate, start)
-    u = _shared.switch_fraction(q, qd, qdd, _tip_states(model, q, qd),
-                                _tip_accelerations(model, q, qd, qdd), yq, yv,
+    ta = dynamics.tip_accelerations(q, qd, qdd, model.params.robot)
+    u = _shared.switch_fraction(q, qd, qdd, _tip_states(model, q, qd), ta, yq, yv,
                                 _tip_states(model, yq, yv), _flat_modes(start),
                                 _flat_modes(end), gcstate, cells * cell, kn.kk, kn.bk, kn.min,
                                 kn.max, gp.ky, gp.by, gp.kx, gp.bx, gp.mus, model.ground_table)
@@ -226,7 +213,6 @@ def _piece(model: Model, q, qd, gcstate, moments, cells: int, cell: float,
         return yq, yv, gc
     q, qd, gcstate = _piece(model, q, qd, gcstate, moments, k + 1, cell, tableau)
     return _piece(model, q, qd, gcstate, moments, cells - k - 1, cell, tableau)
-    return q, qd, gcstate
 
 
 def refined_substep(model: Model, q, qd, gcstate, moments, h: float, tableau: Tableau = ROS2,
