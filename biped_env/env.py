@@ -15,6 +15,13 @@ from .params import BipedParams, load_toml, make_params, to_dict
 from .simulator import SimState, Simulator
 
 DEFAULT_MAX_TORQUE = 50.0
+#: Largest magnitude of a reward weight, of ``healthy_reward`` and of ``max_torque``: keeps
+#: every reward finite.
+MAX_WEIGHT = 1e9
+#: Largest ``reset_noise_scale``.
+MAX_RESET_NOISE = 1e3
+#: Largest rendered ``width`` and ``height`` (pixels).
+MAX_IMAGE_SIZE = 8192
 
 
 @dataclass(frozen=True)
@@ -22,7 +29,11 @@ class EnvConfig:
     """The env's settings apart from the model's parameters: the action's scale, the reward,
     when an episode ends, the reset noise and the observation (see
     :class:`FiveLinkBipedEnv` for each). The one place of their defaults; checked on
-    construction (``ValueError`` naming the field)."""
+    construction (``ValueError`` naming the field): the weights, ``healthy_reward`` and
+    ``max_torque`` are real numbers of magnitude at most :data:`MAX_WEIGHT` (``max_torque``
+    positive), ``reset_noise_scale`` in [0, :data:`MAX_RESET_NOISE`], the ranges two
+    numbers (low < high, either may be infinite), and ``terminate_when_unhealthy`` and
+    ``exclude_current_positions_from_observation`` real bools (True/False, not 'no' or 0)."""
 
     max_torque: float = DEFAULT_MAX_TORQUE
     forward_reward_weight: float = 1.0
@@ -38,13 +49,20 @@ class EnvConfig:
         for f in ("max_torque", "forward_reward_weight", "ctrl_cost_weight", "healthy_reward",
                   "reset_noise_scale"):
             v = getattr(self, f)
+            if isinstance(v, (bool, np.bool_, str, bytes)):
+                raise ValueError(f"{f} must be a number, got {v!r}")
             try:
                 v = float(v)
-            except (TypeError, ValueError):
-                raise ValueError(f"{f} must be a number, got {v!r}") from None
+            except (TypeError, ValueError, OverflowError):
+                raise ValueError(f"{f} must be a finite number, got {v!r}") from None
             if not math.isfinite(v):
                 raise ValueError(f"{f} must be finite, got {v}")
+            if abs(v) > MAX_WEIGHT:
+                raise ValueError(f"{f} must lie within +-{MAX_WEIGHT:g}, got {v}")
             object.__setattr__(self, f, v)
+        if self.reset_noise_scale > MAX_RESET_NOISE:
+            raise ValueError(f"reset_noise_scale must be at most {MAX_RESET_NOISE:g}, got "
+                             f"{self.reset_noise_scale}")
         if self.max_torque <= 0:
             raise ValueError(f"max_torque must be a finite positive number, got {self.max_torque}")
         if self.reset_noise_scale < 0:
@@ -53,14 +71,20 @@ class EnvConfig:
         for f in ("healthy_z_range", "healthy_angle_range"):
             rng = getattr(self, f)
             try:
+                if isinstance(rng, (str, bytes)) or any(isinstance(v, (bool, np.bool_, str, bytes))
+                                                        for v in rng):
+                    raise TypeError
                 lo, hi = (float(v) for v in rng)
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, OverflowError):
                 raise ValueError(f"{f} must be (low, high) with low < high, got {rng!r}") from None
             if not lo < hi:
                 raise ValueError(f"{f} must be (low, high) with low < high, got {rng!r}")
             object.__setattr__(self, f, (lo, hi))
         for f in ("terminate_when_unhealthy", "exclude_current_positions_from_observation"):
-            object.__setattr__(self, f, bool(getattr(self, f)))
+            v = getattr(self, f)
+            if not isinstance(v, (bool, np.bool_)):
+                raise ValueError(f"{f} must be True or False, got {v!r}")
+            object.__setattr__(self, f, bool(v))
 
     @property
     def obs_size(self) -> int:
@@ -209,8 +233,11 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
                                 healthy_reward, terminate_when_unhealthy, healthy_z_range,
                                 healthy_angle_range, reset_noise_scale,
                                 exclude_current_positions_from_observation)
-        if int(width) < 16 or int(height) < 16:
-            raise ValueError(f"width and height must be at least 16 pixels, got {width} x {height}")
+        for name, v in (("width", width), ("height", height)):
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) \
+                    or not 16 <= v <= MAX_IMAGE_SIZE:
+                raise ValueError(f"{name} must be a whole number of pixels from 16 to "
+                                 f"{MAX_IMAGE_SIZE}, got {v!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         if backend not in ("compiled", "reference"):
@@ -278,7 +305,11 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
         return self._state.as_dict()
 
     def set_state(self, state: Mapping[str, Any]) -> None:
-        """Resume from a dict as :meth:`get_state` returns (``t`` optional, default 0)."""
+        """Resume from a dict as :meth:`get_state` returns (``t`` optional, default 0).
+
+        The rules of :meth:`biped_env.simulator.SimState.from_mapping`: the keys coordinates,
+        speeds, gcstate and t only; finite numbers of the right shapes; the sliding flags
+        ``gcstate[1]``, ``gcstate[3]`` 0 or 1. ``ValueError`` otherwise, the env unchanged."""
         s = SimState.from_mapping(state)
         self._set_x(s.coordinates, s.speeds, s.gcstate, s.t)
 
@@ -393,7 +424,14 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
         return float(self.params.initstate.coordinates[1])
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
+        """Gymnasium's reset; ``seed`` None or a whole number >= 0 (``ValueError`` otherwise),
+        ``options`` as the class docstring says (Starting State)."""
+        if seed is not None and (isinstance(seed, (bool, np.bool_))
+                                 or not isinstance(seed, (int, np.integer)) or seed < 0):
+            raise ValueError(f"seed must be None or a whole number >= 0, got {seed!r}")
+        if options is not None and not isinstance(options, Mapping):
+            raise ValueError(f"reset options must be a dict, got {type(options).__name__}")
+        super().reset(seed=None if seed is None else int(seed))
         options = dict(options or {})
         unknown = set(options) - {"initstate", "groundp"}
         if unknown:
@@ -430,6 +468,13 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
             self._renderer = rendering.Renderer(self.params, self.width, self.height, self.render_mode,
                                                 fps=self.metadata["render_fps"])
         return self._renderer.render(self._x[0:7].copy(), self._sens[0:2].copy(), t=self._t)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # the renderer (fonts, a window) is not copied: a copy or an unpickled env makes its
+        # own on its first render
+        state = dict(self.__dict__)
+        state["_renderer"] = None
+        return state
 
     def close(self):
         if self._renderer is not None:

@@ -3,6 +3,17 @@
 The defaults are read from ``bipedparams.toml`` beside this file, the counterpart of the
 report's bipedparams.m, and nowhere else. Parameters are kept apart from the state: a
 :class:`BipedParams` is frozen and holds numpy arrays marked read-only.
+
+The work of one env step is bounded, so that no parameter set makes a step run for long
+inside compiled code (where Ctrl-C cannot stop it):
+
+- ``st / sim_dt``, the substeps of one step, is at most :data:`MAX_SUBSTEPS` (100,000), and
+  ``sim_dt`` at least :data:`MIN_SIM_DT` (1e-9 s);
+- the ground has at most :data:`MAX_GROUND_POINTS` (1,000,000) points, its x and y within
+  +-:data:`MAX_GROUND_COORD` (1e6 m) (the ground builders check the same before they build).
+
+Every check raises ``ValueError`` naming the field and the bound, also where a value would
+overflow (a float too large, a ratio that is not finite).
 """
 
 from __future__ import annotations
@@ -18,6 +29,17 @@ import numpy as np
 from . import grounds
 
 DEFAULTS_FILE = Path(__file__).with_name("bipedparams.toml")
+
+#: Most substeps one step may take (``st / sim_dt``).
+MAX_SUBSTEPS = 100_000
+#: Smallest integrator substep (s).
+MIN_SIM_DT = 1e-9
+#: Most points a ground may have (the same as :data:`biped_env.grounds.MAX_POINTS`).
+MAX_GROUND_POINTS = grounds.MAX_POINTS
+#: Largest magnitude of a ground point's x or y (m).
+MAX_GROUND_COORD = grounds.MAX_COORD
+#: Largest parameter file read (bytes).
+MAX_PARAMS_FILE_BYTES = 64 * 2**20
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -97,7 +119,12 @@ def load_toml(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     try:
         with open(path, "rb") as f:
-            return tomllib.load(f)
+            text = f.read(MAX_PARAMS_FILE_BYTES + 1)
+        if len(text) > MAX_PARAMS_FILE_BYTES:
+            raise ValueError(f"{path}: parameter file larger than {MAX_PARAMS_FILE_BYTES} bytes")
+        return tomllib.loads(text.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a valid TOML parameter file (not UTF-8 text: {exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: not a valid TOML parameter file: {exc}") from None
     except OSError as exc:
@@ -116,8 +143,8 @@ def defaults_dict() -> dict[str, Any]:
 def _vector(name: str, value: Any, n: int) -> np.ndarray:
     try:
         a = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be {n} numbers, got {value!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{name} must be {n} finite numbers, got {value!r}") from None
     if a.shape != (n,):
         raise ValueError(f"{name} must have shape ({n},), got shape {a.shape}")
     if not np.all(np.isfinite(a)):
@@ -128,7 +155,10 @@ def _vector(name: str, value: Any, n: int) -> np.ndarray:
 def _scalar(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError(f"{name} must be a number, got {value!r}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:
+        raise ValueError(f"{name} must be finite, got a number too large for a float") from None
     if not math.isfinite(v):
         raise ValueError(f"{name} must be finite, got {v}")
     return v
@@ -155,19 +185,29 @@ def _merge(section: str, base: Mapping[str, Any], override: Mapping[str, Any] | 
 
 
 def ground_array(value: Any) -> np.ndarray:
-    """Check a ground given as a (2, N) array, or build it from a builder table."""
+    """Check a ground given as a (2, N) array, or build it from a builder table.
+
+    2 to :data:`MAX_GROUND_POINTS` points, finite, x strictly ascending, every x and y
+    within +-:data:`MAX_GROUND_COORD` m; ``ValueError`` otherwise."""
     if isinstance(value, Mapping):
         value = grounds.build(value)
     try:
         a = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError("groundp.ground must be a (2, N) array of numbers") from None
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError("groundp.ground must be a (2, N) array of finite numbers") from None
     if a.ndim != 2 or a.shape[0] != 2:
         raise ValueError(f"groundp.ground must have shape (2, N), got shape {a.shape}")
     if a.shape[1] < 2:
         raise ValueError(f"groundp.ground needs at least 2 points, got {a.shape[1]}")
+    if a.shape[1] > MAX_GROUND_POINTS:
+        raise ValueError(f"groundp.ground has {a.shape[1]} points; at most {MAX_GROUND_POINTS} "
+                         f"are allowed (bound on the work of a step)")
     if not np.all(np.isfinite(a)):
         raise ValueError("groundp.ground must be finite (no NaN or inf)")
+    big = float(np.max(np.abs(a)))
+    if big > MAX_GROUND_COORD:
+        raise ValueError(f"groundp.ground: every x and y must lie within +-{MAX_GROUND_COORD:g} m, "
+                         f"got a value of magnitude {big:g}")
     bad = np.nonzero(np.diff(a[0]) <= 0)[0]
     if bad.size:
         i = int(bad[0])
@@ -183,10 +223,14 @@ def make_params(robot: Mapping | None = None, initstate: Mapping | None = None,
     """Defaults (or ``base``, a dict laid out as bipedparams.toml) overridden field by field.
 
     A partial dict overrides only the fields it names. Raises ``ValueError`` naming the field
-    and what is wrong.
+    and what is wrong, including the bounds of the module docstring: ``st / sim_dt`` a whole
+    number from 1 to :data:`MAX_SUBSTEPS`, ``sim_dt >= MIN_SIM_DT``, and the ground's
+    (:func:`ground_array`).
     """
     d = defaults_dict()
     if base is not None:
+        if not isinstance(base, Mapping):
+            raise ValueError(f"parameter file: must be a table of sections, got {type(base).__name__}")
         unknown = set(base) - set(_SECTIONS) - set(_SCALARS)
         if unknown:
             raise ValueError(f"parameter file: unknown entries {sorted(unknown)}")
@@ -237,7 +281,13 @@ def make_params(robot: Mapping | None = None, initstate: Mapping | None = None,
         raise ValueError(f"st must be positive, got {stv}")
     if dt <= 0:
         raise ValueError(f"sim_dt must be positive, got {dt}")
-    n = round(stv / dt)
+    if dt < MIN_SIM_DT:
+        raise ValueError(f"sim_dt must be at least {MIN_SIM_DT:g} s, got {dt}")
+    ratio = stv / dt
+    if not ratio <= MAX_SUBSTEPS + 0.5:
+        raise ValueError(f"st / sim_dt (the substeps of one step) must be at most {MAX_SUBSTEPS}, "
+                         f"got st = {stv}, sim_dt = {dt} ({ratio:.6g} substeps)")
+    n = round(ratio)
     if n < 1 or abs(n * dt - stv) > 1e-9 * stv:
         raise ValueError(f"st ({stv}) must be a whole multiple of sim_dt ({dt})")
 
@@ -260,4 +310,5 @@ def to_dict(params: BipedParams) -> dict[str, Any]:
 
 
 __all__ = ["Robot", "InitState", "Knees", "GroundParams", "BipedParams", "make_params",
-           "load_toml", "defaults_dict", "to_dict", "ground_array"]
+           "load_toml", "defaults_dict", "to_dict", "ground_array", "MAX_SUBSTEPS", "MIN_SIM_DT",
+           "MAX_GROUND_POINTS", "MAX_GROUND_COORD"]

@@ -40,18 +40,49 @@ class SimState:
 
     @classmethod
     def from_mapping(cls, d: Mapping[str, Any]) -> "SimState":
+        """The state of a dict(coordinates, speeds, gcstate[, t]), checked.
+
+        Rules (``ValueError`` naming the field): a dict with those keys and no others;
+        coordinates (7,), speeds (7,), gcstate (4,) of finite real numbers (no None, bools
+        or strings); the sliding flags gcstate[1] and gcstate[3] 0 or 1; ``t`` (default 0)
+        a finite number.
+        """
+        if not isinstance(d, Mapping):
+            raise ValueError(f"state must be a dict(coordinates, speeds, gcstate[, t]), "
+                             f"got {type(d).__name__}")
         missing = {"coordinates", "speeds", "gcstate"} - set(d)
         if missing:
             raise ValueError(f"state is missing field(s) {sorted(missing)}")
+        unknown = set(d) - {"coordinates", "speeds", "gcstate", "t"}
+        if unknown:
+            raise ValueError(f"state has unknown field(s) {sorted(map(str, unknown))}; "
+                             f"known: coordinates, speeds, gcstate, t")
         out = {}
         for name, n in (("coordinates", 7), ("speeds", 7), ("gcstate", 4)):
-            a = np.array(d[name], dtype=np.float64)
+            value = d[name]
+            try:
+                a = np.array(value, dtype=np.float64)
+                ok = np.asarray(value).dtype.kind in "iuf" or a.size == 0
+            except (TypeError, ValueError, OverflowError):
+                ok = False
+            if not ok:
+                raise ValueError(f"state.{name} must be {n} finite numbers, got {value!r}")
             if a.shape != (n,):
                 raise ValueError(f"state.{name} must have shape ({n},), got {a.shape}")
             if not np.all(np.isfinite(a)):
                 raise ValueError(f"state.{name} must be finite, got {a.tolist()}")
             out[name] = a
-        t = float(d.get("t", 0.0))
+        for i in (1, 3):
+            if out["gcstate"][i] not in (0.0, 1.0):
+                raise ValueError(f"state.gcstate[{i}] (a sliding flag) must be 0 or 1, "
+                                 f"got {out['gcstate'][i]}")
+        t = d.get("t", 0.0)
+        if isinstance(t, (bool, np.bool_)) or not isinstance(t, (int, float, np.integer, np.floating)):
+            raise ValueError(f"state.t must be a number (s), got {t!r}")
+        try:
+            t = float(t)
+        except OverflowError:
+            raise ValueError("state.t must be finite, got a number too large for a float") from None
         if not np.isfinite(t):
             raise ValueError(f"state.t must be finite, got {t}")
         return cls(out["coordinates"], out["speeds"], out["gcstate"], t)

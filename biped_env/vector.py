@@ -188,18 +188,33 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
               options: dict[str, Any] | None = None):
         """Reset all envs, or those of ``options["reset_mask"]`` (a bool array (N,)).
 
-        ``seed``: None (keep each env's generator), an int (env i gets ``seed + i``) or one
-        seed (or None) per env."""
+        ``seed``: None (keep each env's generator), a whole number >= 0 (env i gets
+        ``seed + i``) or a sequence of one seed (a whole number >= 0, or None) per env;
+        anything else (a negative or fractional seed, a bool, a wrong count) raises
+        ``ValueError``."""
         n = self.num_envs
+
+        def whole(s: Any) -> bool:
+            return (isinstance(s, (int, np.integer)) and not isinstance(s, (bool, np.bool_))
+                    and s >= 0)
+
         if seed is None:
             seeds: list[int | None] = [None] * n
-        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        elif whole(seed):
             super().reset(seed=int(seed))
             seeds = [int(seed) + i for i in range(n)]
         else:
+            if isinstance(seed, (str, bytes)) or not hasattr(seed, "__len__"):
+                raise ValueError(f"seed must be None, a whole number >= 0 or one per env, "
+                                 f"got {seed!r}")
             seeds = list(seed)
             if len(seeds) != n:
                 raise ValueError(f"seed: give one per env ({n}), got {len(seeds)}")
+            bad = [s for s in seeds if s is not None and not whole(s)]
+            if bad:
+                raise ValueError(f"seed: each env's seed must be None or a whole number >= 0, "
+                                 f"got {bad[0]!r}")
+            seeds = [None if s is None else int(s) for s in seeds]
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
         if mask is None:
@@ -326,6 +341,12 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
             frames.append(self._renderers[i].render(
                 self._X[i, 0:7], self._res[i, _kernel.RES_SL:_kernel.RES_SR + 1].copy(), t=self._t[i]))
         return tuple(frames)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # renderers are not copied: a copy or an unpickled env makes its own when it renders
+        state = dict(self.__dict__)
+        state["_renderers"] = [None] * self.num_envs
+        return state
 
     def close_extras(self, **kwargs: Any) -> None:
         for r in self._renderers:
