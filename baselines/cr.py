@@ -52,6 +52,8 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from biped_env._atomic import atomic_write
+from biped_env._npz import read_npz
 from biped_env.env import DEFAULT_MAX_TORQUE  # moment of a full action (N m), the env's default
 
 from ._switch import new_step, switch_legs_moments, switch_legs_state
@@ -765,6 +767,9 @@ def save_model(path: str | PathLike, model: Sequence[LocalModel | Mapping[str, A
     report's pdmodel.mat; ``.npz`` holds the same arrays (``model_<i>_<field>``,
     ``dataprop_<field>``). ``info`` (JSON-serializable, e.g. how the model was taught) is
     stored beside them; :func:`load_model_info` reads it back.
+
+    Atomic (:mod:`biped_env._atomic`): the file is written beside ``path`` and renamed over
+    it once complete, so a failed or killed save leaves the previous model intact.
     """
     path = Path(path)
     models = [as_local_model(m, f"model[{i}]") for i, m in enumerate(model)]
@@ -778,8 +783,7 @@ def save_model(path: str | PathLike, model: Sequence[LocalModel | Mapping[str, A
                 arrays[f"model_{i}_{f}"] = getattr(m, f)
         for f in DATAPROP_FIELDS:
             arrays[f"dataprop_{f}"] = getattr(dp, f)
-        with open(path, "wb") as fh:
-            np.savez(fh, **arrays)
+        atomic_write(path, lambda fh: np.savez(fh, **arrays))
     elif path.suffix == ".mat":
         import scipy.io
         struct = np.empty((1, len(models)), dtype=[(f, object) for f in MODEL_FIELDS])
@@ -788,8 +792,9 @@ def save_model(path: str | PathLike, model: Sequence[LocalModel | Mapping[str, A
                 a = getattr(m, f)
                 struct[0, i][f] = a.reshape(1, -1) if a.ndim == 1 else a
         dpd = {f: getattr(dp, f).reshape(1, -1) for f in DATAPROP_FIELDS}
-        scipy.io.savemat(path, {"model": struct, "dataprop": dpd, "info": info_json},
-                         do_compression=True, oned_as="row")
+        atomic_write(path, lambda fh: scipy.io.savemat(fh, {"model": struct, "dataprop": dpd,
+                                                            "info": info_json},
+                                                       do_compression=True, oned_as="row"))
     else:
         raise ValueError(f"{path}: model files end in .npz or .mat")
     return path
@@ -797,15 +802,17 @@ def save_model(path: str | PathLike, model: Sequence[LocalModel | Mapping[str, A
 
 def _read_npz(path: Path) -> tuple[list[LocalModel], DataProp, dict]:
     try:
-        with np.load(path, allow_pickle=False) as z:
-            files = dict(z)
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{path}: not a readable .npz model file ({exc})") from None
+        files = read_npz(path)  # sizes capped before reading, every member CRC-checked
+    except ValueError as exc:
+        raise ValueError(f"{path}: not a readable .npz model file (truncated or corrupted?): "
+                         f"{exc}") from None
     if files.get("format") is None or str(files["format"]) != _NPZ_FORMAT:
         raise ValueError(f"{path}: not a clustered-regression model file (no format "
                          f"{_NPZ_FORMAT!r}); write one with save_model")
     try:
         Nop = int(files["Nop"])
+        if not 0 <= Nop <= len(files):
+            raise ValueError(f"Nop must be the number of local models stored, got {Nop}")
         models = []
         for i in range(Nop):
             missing = [f for f in MODEL_FIELDS if f"model_{i}_{f}" not in files]
@@ -866,7 +873,8 @@ def _read(path: str | PathLike) -> tuple[list[LocalModel], DataProp, dict]:
 def load_model(path: str | PathLike) -> tuple[list[LocalModel], DataProp]:
     """Read ``(model, dataprop)`` from a ``.npz`` or ``.mat`` file written by
     :func:`save_model` (or by Matlab's ``save f.mat model dataprop``); raise ``ValueError``
-    saying what is wrong with a bad file."""
+    naming the file and saying what is wrong with a bad one (empty, truncated, corrupted,
+    larger than the caps of :mod:`biped_env._npz`, or not a model)."""
     models, dp, _ = _read(path)
     return models, dp
 

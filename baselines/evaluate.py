@@ -36,6 +36,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import gymnasium as gym
 import numpy as np
+from biped_env._atomic import atomic_write_text
 
 from . import metrics
 
@@ -329,7 +330,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.json:
         out = {"config": {**vars(args), "command": "python -m baselines.evaluate " + " ".join(
             sys.argv[1:] if argv is None else argv)}, "results": results}
-        Path(args.json).write_text(json.dumps(_jsonable(out), indent=2, allow_nan=False))
+        atomic_write_text(args.json, json.dumps(_jsonable(out), indent=2, allow_nan=False))
     return 0
 
 

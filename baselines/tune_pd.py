@@ -96,6 +96,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from biped_env._atomic import atomic_write_text
 
 from .evaluate import Rollout, rollout_metrics
 from .pd import DEFAULTS_FILE, PDController, make_pdparams
@@ -418,7 +419,7 @@ def write_params(best: Mapping[str, float], path: Path = DEFAULTS_FILE,
             val = f"{key} = {best[key]:.6g}"
             line = f"{val:<36} # {comment.strip()}" if comment else val
         out.append(line)
-    Path(path).write_text("\n".join(out) + "\n")
+    atomic_write_text(path, "\n".join(out) + "\n")
 
 
 def _start_point(spec: str | None) -> np.ndarray | None:
@@ -481,14 +482,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.error(f"--start: {exc}")
     rec = search(args.evals, args.refine, explore, robust, args.speed, args.workers, args.seed,
                  backend, start=start, sigma=args.sigma, spread=args.spread, lam=args.lam,
-                 checkpoint=(lambda r: Path(args.record).write_text(json.dumps(r, indent=1)))
+                 checkpoint=(lambda r: atomic_write_text(args.record, json.dumps(r, indent=1)))
                  if args.record else None)
     rec["command"] = "python -m baselines.tune_pd " + " ".join(sys.argv[1:] if argv is None else argv)
     from .evaluate import _jsonable
     text = json.dumps(_jsonable(rec), indent=2, allow_nan=False)
     print(text)
     if args.record:
-        Path(args.record).write_text(text)
+        atomic_write_text(args.record, text)
     if args.write:
         write_params(rec["best"], preset=args.preset)
         print(f"wrote {DEFAULTS_FILE}" + (f" [presets.{args.preset}]" if args.preset else ""))

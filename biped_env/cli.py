@@ -282,7 +282,9 @@ def cmd_view(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise CommandError(str(exc)) from None
     if args.snapshot is not None:
-        v.figure.savefig(args.snapshot, dpi=args.dpi)
+        from ._atomic import atomic_path
+        with atomic_path(args.snapshot) as tmp:
+            v.figure.savefig(tmp, dpi=args.dpi)
         print(f"viewer drawn to {args.snapshot}")
         return 0
     v.show()
@@ -412,9 +414,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
             text = f"{v:.4g}" if isinstance(v, float) else str(v)
             print(f"  {name:<20} {text:>10} {unit}")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump({k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                       for k, v in m.items()}, f, indent=2, default=float)
+        from ._atomic import atomic_write_text
+        atomic_write_text(args.json, json.dumps(
+            {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+             for k, v in m.items()}, indent=2, default=float))
         print(f"metrics written to {args.json}")
     return 0
 

@@ -350,7 +350,9 @@ def save_initial_state(path: str, width: int = 480, height: int = 360) -> None:
     touch, _ = Simulator(params).sensors(state)
     frame = Renderer(params, width, height).draw(state.coordinates, touch, t=0.0)
     Image, _, _ = _import_pil()
-    Image.fromarray(frame).save(path)
+    from ._atomic import atomic_path
+    with atomic_path(path) as tmp:  # the suffix stays, so Pillow picks the format
+        Image.fromarray(frame).save(tmp)
 
 
 __all__ = ["Renderer", "RENDER_MODES", "INSTALL_HINT", "save_initial_state"]

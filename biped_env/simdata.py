@@ -23,17 +23,16 @@ import json
 import math
 import os
 import time
-import zipfile
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Protocol
 
 import numpy as np
 
+from ._atomic import atomic_write
+from ._npz import read_npz
 from .params import BipedParams, load_toml, make_params
 from .simulator import SimState, Simulator, is_diverged
-from .statefile import atomic_write
 
 #: Version of the file layout written by :meth:`SimulationData.save`.
 FORMAT_VERSION = 1
@@ -91,7 +90,10 @@ class SimulationData:
     - ``tip_forces`` (T, 4): ground forces [FLx, FLy, FRx, FRy] on the tips (N);
     - ``meta``: JSON-able facts about the run (controller, max_torque, terminated, ...).
 
-    The constructor checks every shape and raises ``ValueError`` naming what is wrong.
+    The constructor checks every shape and value and raises ``ValueError`` naming what is
+    wrong: ``state``, ``controls`` and ``t`` finite; ``gcstate`` and ``tip_forces`` finite
+    or NaN (unknown, as in data imported without them), never infinite; the sliding flags
+    ``gcstate[:, 1]`` and ``gcstate[:, 3]`` 0 or 1 where known.
     """
 
     state: np.ndarray
@@ -127,6 +129,15 @@ class SimulationData:
         for name in ("state", "controls", "t"):
             if not np.all(np.isfinite(getattr(self, name))):
                 raise ValueError(f"{name} must be finite (no NaN or inf)")
+        for name in ("gcstate", "tip_forces"):
+            if np.any(np.isinf(getattr(self, name))):
+                raise ValueError(f"{name} must be finite, or NaN where unknown (no inf)")
+        flags = self.gcstate[:, [1, 3]]
+        bad = ~(np.isnan(flags) | (flags == 0.0) | (flags == 1.0))
+        if bad.any():
+            k, j = (int(v) for v in np.argwhere(bad)[0])
+            raise ValueError(f"gcstate[{k}, {2 * j + 1}] (a sliding flag) must be 0 or 1, "
+                             f"got {flags[k, j]}")
         set_("st", _as_float("st", self.st))
         set_("g", _as_float("g", self.g))
         set_("sim_dt", _as_float("sim_dt", self.sim_dt))
@@ -359,22 +370,29 @@ def _from_fields(path: Path, get: Callable[[str], Any], has: Callable[[str], boo
     return data
 
 
-def _load_npz(path: Path) -> SimulationData:
-    try:
-        z = np.load(path, allow_pickle=False)
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, zlib.error) as exc:
-        raise _bad(path, f"not a readable .npz file (truncated or corrupted?): {exc}") from None
-    if not isinstance(z, np.lib.npyio.NpzFile):
-        raise _bad(path, "holds a single array, not simulation data (an .npz archive of fields)")
-    try:
-        with z:
-            fields = {k: z[k] for k in z.files}  # reads (and CRC-checks) every member now
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, zlib.error) as exc:
-        raise _bad(path, f"not a readable .npz file (truncated or corrupted?): {exc}") from None
-    version = int(fields["format_version"]) if "format_version" in fields else FORMAT_VERSION
+def _check_version(path: Path, value: Any) -> None:
+    """``format_version``, when a file has one, must be a whole number this version reads."""
+    a = np.asarray(value)
+    if a.size != 1 or a.dtype.kind not in "iuf" or not np.isfinite(a).all() \
+            or float(a.reshape(-1)[0]) != int(a.reshape(-1)[0]):
+        raise _bad(path, f"format_version must be a whole number, got {value!r}")
+    version = int(a.reshape(-1)[0])
     if version > FORMAT_VERSION:
         raise _bad(path, f"written by a newer version of the tool (format {version}); "
                          f"this one reads format {FORMAT_VERSION}")
+    if version < 1:
+        raise _bad(path, f"unknown format_version {version}; this version reads format "
+                         f"{FORMAT_VERSION}")
+
+
+def _load_npz(path: Path) -> SimulationData:
+    try:
+        # every size capped before it is read (biped_env._npz), every member CRC-checked
+        fields = read_npz(path)
+    except ValueError as exc:
+        raise _bad(path, f"not a readable .npz file (truncated or corrupted?): {exc}") from None
+    if "format_version" in fields:
+        _check_version(path, fields["format_version"])
     return _from_fields(path, fields.__getitem__, fields.__contains__, ".npz")
 
 
@@ -391,6 +409,8 @@ def _load_mat(path: Path) -> SimulationData:
     data = contents.get("data")
     if not isinstance(data, dict):
         raise _bad(path, "no struct variable 'data' (the report's simulation data) in this .mat file")
+    if "format_version" in data:
+        _check_version(path, data["format_version"])
 
     def lookup(name: str) -> tuple[bool, Any]:
         obj: Any = data
@@ -408,7 +428,10 @@ def load(path: str | os.PathLike) -> SimulationData:
     a .mat with the report's fields state, controls, st, robot, groundp also loads).
 
     Raises ``ValueError`` naming the file and what is wrong: unknown type, truncated or
-    corrupted, a missing field, a field of the wrong shape, or a bad parameter.
+    corrupted, larger than the reader's caps (``.npz``: sizes checked before reading,
+    :mod:`biped_env._npz`), a ``format_version`` other than a whole number from 1 to
+    :data:`FORMAT_VERSION`, a missing field, a field of the wrong shape, a value the
+    :class:`SimulationData` constructor rejects, or a bad parameter.
     """
     path = Path(path)
     if not path.is_file():

@@ -21,58 +21,17 @@ from __future__ import annotations
 
 import math
 import os
-import secrets
 import tomllib
 from pathlib import Path
-from typing import Any, BinaryIO, Callable, Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
+from ._atomic import atomic_write  # noqa: F401  (the one shared helper; was defined here)
 from .simulator import SimState
 
-def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None]) -> None:
-    """Write a file so that a crash never leaves half of it and an existing file survives a failure.
-
-    ``write(f)`` fills a temporary file in the same folder, which is flushed, synced and
-    then renamed over ``path`` (``os.replace``, atomic on POSIX and Windows). If ``write``
-    raises, the temporary file is removed and ``path`` is left as it was.
-    """
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise ValueError(f"{path}: folder {folder} does not exist")
-    for _ in range(100):
-        tmp = folder / f".{path.name}.{secrets.token_hex(4)}.part"
-        try:
-            # 0o666 less the umask, as an ordinary new file gets
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
-            break
-        except FileExistsError:
-            continue
-    else:
-        raise OSError(f"cannot create a temporary file beside {path}")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    try:  # make the rename itself durable where the platform allows
-        dfd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(dfd)
-    except OSError:
-        pass
-    finally:
-        os.close(dfd)
+#: Largest state file read (bytes); a state file is a few hundred.
+MAX_STATE_FILE_BYTES = 2**20
 
 
 _FIELDS = (("coordinates", 7, "q = [x0, y0, alpha, betaL, betaR, gammaL, gammaR] (m, rad)"),
@@ -154,7 +113,12 @@ def read_state(path: str | os.PathLike) -> dict[str, Any]:
     path = Path(path)
     try:
         with open(path, "rb") as f:
-            doc = tomllib.load(f)
+            raw = f.read(MAX_STATE_FILE_BYTES + 1)
+        if len(raw) > MAX_STATE_FILE_BYTES:
+            raise ValueError(f"{path}: larger than {MAX_STATE_FILE_BYTES} bytes; not a state file")
+        doc = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a valid TOML state file (not UTF-8 text: {exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: not a valid TOML state file: {exc}") from None
     except OSError as exc:

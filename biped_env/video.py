@@ -14,7 +14,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from .statefile import atomic_write
+from ._atomic import atomic_path, atomic_write
 
 GIF_MAX_FPS = 50.0
 VIDEO_TYPES = (".gif", ".mp4")
@@ -130,8 +130,7 @@ def _write_mp4(path: Path, frames: Iterator[np.ndarray], fps: float) -> None:
     except ImportError:
         raise VideoError("writing .mp4 needs imageio and imageio-ffmpeg: pip install imageio "
                          "imageio-ffmpeg (or write a .gif)") from None
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.part.mp4")
-    try:
+    with atomic_path(path) as tmp:  # the encoder writes by name; the suffix stays .mp4
         writer = imageio.get_writer(str(tmp), fps=fps, codec="libx264", quality=7,
                                     macro_block_size=2, pixelformat="yuv420p")
         try:
@@ -139,10 +138,6 @@ def _write_mp4(path: Path, frames: Iterator[np.ndarray], fps: float) -> None:
                 writer.append_data(f)
         finally:
             writer.close()
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 __all__ = ["write_video", "frame_indices", "VideoError", "GIF_MAX_FPS"]

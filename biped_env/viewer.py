@@ -406,7 +406,10 @@ def gait_picture(data: Any, path: str | os.PathLike, start: float | None = None,
     ax2.set_ylabel("angles (rad)")
     ax2.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), fontsize=7, ncol=5, frameon=False)
     path = Path(path)
-    fig.savefig(path, dpi=dpi)
+    import matplotlib
+    from ._atomic import atomic_path
+    with atomic_path(path) as tmp:  # written whole beside path, then renamed over it
+        fig.savefig(tmp, dpi=dpi, format=path.suffix[1:].lower() or matplotlib.rcParams["savefig.format"])
     return path
 
 

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from biped_env._atomic import atomic_savefig, atomic_write_text
 
 #: Columns of the Markdown table: (metric key of baselines.metrics, header, format).
 COLUMNS = (("distance", "distance (m)", "{:.2f}"), ("speed", "speed (m/s)", "{:.3f}"),
@@ -156,7 +157,7 @@ def plot_bars(results: Mapping[str, Mapping[str, Any]], path: Path) -> None:
         ax.set_title(title, fontsize=10)
         ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    atomic_savefig(fig, path, dpi=90)
     plt.close(fig)
 
 
@@ -177,7 +178,7 @@ def plot_phase_portraits(rollouts: Mapping[str, Any], path: Path, skip_s: float 
     axes[0].legend(fontsize=7)
     fig.suptitle(f"joint phase portraits (first episode, after {skip_s:g} s of start-up where it is longer)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    atomic_savefig(fig, path, dpi=90)
     plt.close(fig)
 
 
@@ -221,7 +222,7 @@ def plot_stick_figures(rollouts: Mapping[str, Any], params: Any, path: Path, t0:
                      f"(solid: left leg, dashed: right)", fontsize=9)
         ax.set_xlabel("x (m)")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    atomic_savefig(fig, path, dpi=90)
     plt.close(fig)
 
 
@@ -240,9 +241,9 @@ def write_report(out: Path, comparison: Mapping[str, Any], seconds: float, comma
           "Mean ± std over episodes; cost of transport = sum |M · joint rate| dt / (m g distance).",
           "", "![bars](bars.png)", "", "![phase portraits](phase_portraits.png)", "",
           "![stick figures](stick_figures.png)", ""]
-    (out / "results.md").write_text("\n".join(md))
-    (out / "results.json").write_text(json.dumps(_jsonable({"command": command, "config": dict(config),
-                                                             "results": results}), indent=2, allow_nan=False))
+    atomic_write_text(out / "results.md", "\n".join(md))
+    atomic_write_text(out / "results.json", json.dumps(_jsonable({"command": command, "config": dict(config),
+                                                                  "results": results}), indent=2, allow_nan=False))
     plot_bars(results, out / "bars.png")
     plot_phase_portraits(comparison["rollouts"], out / "phase_portraits.png")
     plot_stick_figures(comparison["rollouts"], comparison["params"], out / "stick_figures.png")

@@ -53,6 +53,7 @@ from typing import Any, Callable, Mapping, Sequence
 import gymnasium as gym
 import numpy as np
 import yaml
+from biped_env._atomic import atomic_path, atomic_savefig, atomic_write_bytes, atomic_write_text
 
 ENV_ID = "biped_env/FiveLinkBiped-v0"
 ALGOS = ("ppo", "sac", "td3")
@@ -354,7 +355,8 @@ def _callbacks():
         def _on_step(self) -> bool:
             vn = self.model.get_vec_normalize_env()
             if vn is not None:
-                vn.save(self.path)
+                with atomic_path(self.path) as tmp:
+                    vn.save(str(tmp))
             return True
 
     class GaitEvalCallback(EvalCallback):
@@ -402,12 +404,15 @@ CURVE_FIELDS = ("timesteps", "mean_reward", "std_reward", "mean_ep_length", "min
 
 
 def write_curve_row(path: str, row: Mapping[str, Any]) -> None:
-    new = not os.path.exists(path)
-    with open(path, "a", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=CURVE_FIELDS)
-        if new:
-            w.writeheader()
-        w.writerow(row)
+    """Add ``row`` to the curve file, rewriting it atomically (a kill never leaves half a row)."""
+    import io
+    old = Path(path).read_bytes() if os.path.exists(path) else b""
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=CURVE_FIELDS)
+    if not old:
+        w.writeheader()
+    w.writerow(row)
+    atomic_write_bytes(path, old + buf.getvalue().encode())
 
 
 def read_curve(path: str | os.PathLike) -> dict[str, np.ndarray]:
@@ -464,7 +469,7 @@ def plot_curve(curve_csv: str | os.PathLike, out_png: str | os.PathLike, title: 
         ax.grid(alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(out_png, dpi=90)
+    atomic_savefig(fig, out_png, dpi=90)
     plt.close(fig)
 
 
@@ -552,14 +557,13 @@ def train(args: Args) -> Path:
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     run_dir = Path(args.run_dir or f"runs/{args.algo}_s{args.seed}_{stamp}")
     run_dir.mkdir(parents=True, exist_ok=True)
-    with open(run_dir / "config.yaml", "w") as fh:
-        yaml.safe_dump(_plain(cfg), fh, sort_keys=False)
+    atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(_plain(cfg), sort_keys=False))
     command = shlex.join([Path(sys.executable).name, "-m", "training.train", *sys.argv[1:]])
-    (run_dir / "command.sh").write_text(command + "\n")
+    atomic_write_text(run_dir / "command.sh", command + "\n")
     record = {"algo": args.algo, "seed": args.seed, "timesteps_requested": args.timesteps,
               "torch_threads": args.torch_threads, "device": args.device, "started": stamp,
               "command": command, **machine_info()}
-    (run_dir / "run.json").write_text(json.dumps(record, indent=2) + "\n")
+    atomic_write_text(run_dir / "run.json", json.dumps(record, indent=2) + "\n")
 
     import torch
     from stable_baselines3 import PPO, SAC, TD3
@@ -610,9 +614,11 @@ def train(args: Args) -> Path:
 
     # 6. Learn, then save the final model and the record.
     model.learn(total_timesteps=args.timesteps, callback=CallbackList(callbacks), progress_bar=args.progress_bar)
-    model.save(run_dir / "final_model")
+    with atomic_path(run_dir / "final_model.zip") as tmp:  # SB3 adds .zip to a bare name
+        model.save(tmp)
     if model.get_vec_normalize_env() is not None:
-        model.get_vec_normalize_env().save(str(run_dir / "final_model_vecnormalize.pkl"))
+        with atomic_path(run_dir / "final_model_vecnormalize.pkl") as tmp:
+            model.get_vec_normalize_env().save(str(tmp))
     if (run_dir / "curve.csv").exists():
         plot_curve(run_dir / "curve.csv", run_dir / "curve.png",
                    title=f"{args.algo.upper()} seed {args.seed}, {env_kwargs['backend']} backend",
@@ -620,7 +626,7 @@ def train(args: Args) -> Path:
     record.update(timesteps_done=int(model.num_timesteps), wall_s=round(time.time() - t_start, 1),
                   best_mean_reward=float(callbacks[0].best_mean_reward),
                   best_model_timesteps=callbacks[0].best_timesteps)
-    (run_dir / "run.json").write_text(json.dumps(record, indent=2) + "\n")
+    atomic_write_text(run_dir / "run.json", json.dumps(record, indent=2) + "\n")
     venv.close()
     eval_venv.close()
     return run_dir
