@@ -984,27 +984,32 @@ SOURCE_HASH = sources_hash()
 
 def _entry_points(key: str):
     """The cached entry points, closures over ``key`` (the sources' hash) so that numba's
-    cache index, which hashes a closure's cell contents, changes with every source."""
+    cache index, which hashes a closure's cell contents, changes with every source.
 
-    @njit(cache=True)
+    Cached by :func:`biped_env._jitcache.cached` rather than ``cache=True``: an unwritable
+    cache folder falls back to a writable one and a damaged entry is rebuilt, so the cache
+    never stops the package from working."""
+    from ._jitcache import cached
+
+    @cached(njit)
     def step(x, moments, p, cfg, ground):
         """Advance ``x`` (18,) in place by st with ``moments`` (4,) (N m) held."""
         _key = key  # noqa: F841  (ties the cache entry to the sources)
         _step(x, moments, p, cfg, ground)
 
-    @njit(cache=True)
+    @cached(njit)
     def sensors(x, p, cfg, ground, out):
         """``out`` (6,) = [s_L, s_R, FLx, FLy, FRx, FRy] at ``x`` (18,)."""
         _key = key  # noqa: F841
         _sensors(x, p, cfg, ground, out)
 
-    @njit(cache=True)
+    @cached(njit)
     def env_step(x, action, p, cfg, ground, envcfg, obs, res, work, iwork):
         """One env step (:func:`_env_step`): ``x`` (18,) in place, ``obs`` and ``res`` out."""
         _key = key  # noqa: F841
         _env_step(x, action, p, cfg, ground, envcfg, obs, res, work, iwork)
 
-    @njit(cache=True)
+    @cached(njit)
     def env_step_batch(X, actions, active, p, cfg, ground, envcfg, obs, res, work, iwork, T,
                        elapsed):
         """:func:`env_step` for each row i of ``X`` (N, 18) with ``active[i]``, in one thread
@@ -1016,7 +1021,7 @@ def _entry_points(key: str):
             _batch_row(i, 0, X, actions, active, p, cfg, ground, envcfg, obs, res, work, iwork,
                        T, elapsed)
 
-    @njit(cache=True, parallel=True)
+    @cached(njit, parallel=True)
     def env_step_batch_parallel(X, actions, active, p, cfg, ground, envcfg, obs, res, work,
                                 iwork, T, elapsed):
         """:func:`env_step_batch` across numba's threads."""
@@ -1026,7 +1031,7 @@ def _entry_points(key: str):
             _batch_row(i, get_thread_id(), X, actions, active, p, cfg, ground, envcfg, obs,
                        res, work, iwork, T, elapsed)
 
-    @njit(cache=True)
+    @cached(njit)
     def reset_batch(X, mask, p, cfg, ground, envcfg, obs, res, work, iwork):
         """Sensors (into ``res``) and observations (into ``obs``) of the rows of ``X`` with
         ``mask[i]``, after a reset (:func:`_env_reset`)."""
