@@ -25,8 +25,12 @@ variants only choose the data it is given:
   far and validated: it walks ``--validate-seconds`` from the report's initial state and
   from ``--validate-starts - 1`` noisy starts; the round with the longest walks (from the
   initial state first, then on average, then with the mean speed nearest PD's) gives the
-  result. With ``--beta`` > 0 the applied
+  result; the rounds stop once every validation walk lasts ``--validate-seconds``
+  (``--early-stop 0`` runs them all). With ``--beta`` > 0 the applied
   moments are ``beta * PD + (1 - beta) * taught``, beta halving each round.
+
+``biped-sim teach`` runs the same variants (default ``dagger``) from a data file, asking the
+PD controller that made the data (its constants from the data's record, or ``--pd-params``).
 
 ``--check SECONDS`` then walks the result from the report's initial state on flat ground
 beside PD and prints both walking times and mean speeds. ``--data FILE`` reuses recorded PD
@@ -131,7 +135,7 @@ class TeachConfig:
     runs_starti: int = _opt(1, "first row used of the noisy PD runs (1-based)")
     noise: float = _opt(5e-3, "half-width of the env's uniform reset noise for noisy starts")
     trim: float = _opt(0.3, "seconds before a fall left out of the teaching data")
-    dagger_iters: int = _opt(10, "DAgger rounds")
+    dagger_iters: int = _opt(30, "DAgger rounds (at most; see early_stop)")
     dagger_episodes: int = _opt(4, "episodes per DAgger round")
     dagger_seconds: float = _opt(30.0, "length of a DAgger episode (s)")
     beta: float = _opt(0.0, "share of PD in the applied moments in the first DAgger round")
@@ -141,6 +145,10 @@ class TeachConfig:
     backend: str | None = _opt(None, "simulator backend (default: the fastest available)")
     pd_preset: str | None = _opt("teach", "the PD controller taught: a preset of "
                                  "baselines/pdparams.toml (the default constants if empty)")
+    pd_params: str | None = _opt(None, "the PD controller's constants: a file laid out as "
+                                 "pdparams.toml (default: the shipped file)")
+    early_stop: int = _opt(1, "1: stop the DAgger rounds once every validation walk lasts "
+                           "--validate-seconds; 0: run them all")
 
     def check(self) -> None:
         """Raise ``ValueError`` for values that cannot work."""
@@ -164,14 +172,20 @@ def best_backend() -> str:
     return "compiled" if "compiled" in Simulator.BACKENDS else "reference"
 
 
+def pd_controller(preset: str | None = None, params: str | None = None) -> Any:
+    """A fresh PD controller: the constants of ``params`` (a pdparams TOML; None: the shipped
+    file) with the ``preset`` of pdparams.toml applied under them (None or "": none)."""
+    from .pd import PDController
+    return PDController(params=params, preset=preset or None)
+
+
 def pd_run(seconds: float, seed: int | None = None, backend: str | None = None,
-           noise: float = 5e-3, preset: str | None = None) -> Any:
+           noise: float = 5e-3, preset: str | None = None, params: str | None = None) -> Any:
     """Simulate the PD controller (its ``preset``) for ``seconds`` (s): from the report's
     initial state (``seed`` None) or with the env's reset noise of half-width ``noise``
     drawn with ``seed``. Returns :class:`biped_env.SimulationData`."""
     import biped_env
-    from .pd import PDController
-    return biped_env.simulate(PDController(preset=preset), seconds, seed=seed,
+    return biped_env.simulate(pd_controller(preset, params), seconds, seed=seed,
                               reset_noise_scale=noise, backend=backend or best_backend())
 
 
@@ -234,13 +248,13 @@ def _trimmed_rows(data: Any, trim: float) -> int:
 
 def relabelled_run(learner: ClusteredRegressionController, seconds: float, seed: int | None,
                    backend: str | None, noise: float, beta: float, trim: float,
-                   preset: str | None = None) -> tuple[dict[str, Any] | None, float]:
+                   preset: str | None = None, params: str | None = None
+                   ) -> tuple[dict[str, Any] | None, float]:
     """One DAgger episode: ``(run, walked)``, the run the states the learner visits with PD's
     moments at them (a data dict: state, controls, robot; the last ``trim`` s before a fall
     left out; None if nothing is left) and the time walked (s)."""
     import biped_env
-    from .pd import PDController
-    policy = Relabel(learner, PDController(preset=preset), beta, learner.max_torque)
+    policy = Relabel(learner, pd_controller(preset, params), beta, learner.max_torque)
     data = biped_env.simulate(policy, seconds, seed=seed, reset_noise_scale=noise,
                               backend=backend or best_backend())
     T = _trimmed_rows(data, trim)
@@ -267,7 +281,7 @@ def build(cfg: TeachConfig, data: Any = None, log: Callable[[str], Any] = print
     t0 = time.perf_counter()
     if data is None:
         log(f"simulating {cfg.seconds:g} s of PD gait from the report's initial state ({cfg.backend})")
-        data = pd_run(cfg.seconds, None, cfg.backend, preset=cfg.pd_preset)
+        data = pd_run(cfg.seconds, None, cfg.backend, preset=cfg.pd_preset, params=cfg.pd_params)
     if data.meta.get("terminated"):
         log(f"warning: the PD run fell after {data.duration:.2f} s")
     if cfg.variant == "report":
@@ -279,7 +293,7 @@ def build(cfg: TeachConfig, data: Any = None, log: Callable[[str], Any] = print
     starts: list[int] = [cfg.starti]
     stops: list[int | None] = [cfg.stopi]
     for k in range(1, cfg.runs):
-        d = pd_run(cfg.runs_seconds, k, cfg.backend, cfg.noise, cfg.pd_preset)
+        d = pd_run(cfg.runs_seconds, k, cfg.backend, cfg.noise, cfg.pd_preset, cfg.pd_params)
         log(f"PD run {k + 1}/{cfg.runs} (reset noise {cfg.noise:g}, seed {k}): "
             f"{'fell after' if d.meta.get('terminated') else 'walked'} {d.duration:.2f} s")
         T = _trimmed_rows(d, cfg.trim)
@@ -296,8 +310,8 @@ def build(cfg: TeachConfig, data: Any = None, log: Callable[[str], Any] = print
         info["elapsed_s"] = time.perf_counter() - t0
         return model, dataprop, info, data
 
-    from .pd import PDController
-    v_pd = walk(PDController(preset=cfg.pd_preset), cfg.validate_seconds, None, cfg.backend).speed
+    v_pd = walk(pd_controller(cfg.pd_preset, cfg.pd_params), cfg.validate_seconds, None,
+                cfg.backend).speed
     info["pd_speed"] = v_pd
 
     def score(walks: list[Walk]) -> tuple[float, float, float]:
@@ -317,7 +331,7 @@ def build(cfg: TeachConfig, data: Any = None, log: Callable[[str], Any] = print
         for e in range(cfg.dagger_episodes):
             ep_seed = None if e == 0 else 1000 * it + e
             run, t = relabelled_run(learner, cfg.dagger_seconds, ep_seed, cfg.backend, cfg.noise,
-                                    beta, cfg.trim, cfg.pd_preset)
+                                    beta, cfg.trim, cfg.pd_preset, cfg.pd_params)
             walked.append(round(t, 2))
             if run is not None:
                 run_list.append(run)
@@ -334,6 +348,9 @@ def build(cfg: TeachConfig, data: Any = None, log: Callable[[str], Any] = print
         if score(walks) > best[0]:
             best = (score(walks), it, model, dataprop)
         beta *= 0.5
+        if cfg.early_stop and all(not w.fell and w.time >= cfg.validate_seconds - 1e-9 for w in walks):
+            log(f"every validation walk lasted {cfg.validate_seconds:g} s: no more rounds")
+            break
     _, best_round, model, dataprop = best
     log(f"result: the model of round {best_round}")
     info.update(rounds=rounds, best_round=best_round, elapsed_s=time.perf_counter() - t0)
@@ -360,7 +377,7 @@ def table(cfg: TeachConfig, data: Any = None, noisy_starts: int = 5, seconds: fl
     """
     backend = cfg.backend or best_backend()
     if data is None:
-        data = pd_run(cfg.seconds, None, backend, preset=cfg.pd_preset)
+        data = pd_run(cfg.seconds, None, backend, preset=cfg.pd_preset, params=cfg.pd_params)
     rows = []
     for variant, starti, Nop, n, sigmas in grid:
         built = None
@@ -391,6 +408,16 @@ def format_table(rows: Sequence[dict[str, Any]], seconds: float = 60.0) -> str:
                      f"{r['walked_s']:g} | {r['speed']:.3f} | {r['noisy_mean_s']:g} | {r['noisy_full']} |")
     return "\n".join(lines)
 
+
+#: What the report's recipe does on this model (said when ``--variant report`` is chosen).
+REPORT_RECIPE_NOTE = (
+    "note: the report's recipe (one PD run, teach from row 2001) gives a controller that falls "
+    "within seconds from the report's initial state on this model: that state lies far from "
+    "every operating point taught from 20 s on, and in closed loop small errors lead to states "
+    "PD never visited, where the local linear models extrapolate (behaviour cloning's "
+    "compounding error; PD's moments also depend on its references, which the state does not "
+    "show). The default variant, dagger, asks PD for its moments at the states the taught "
+    "controller visits, and walks.")
 
 _TYPES = {"int": int, "float": float, "str": str, "int | None": int, "str | None": str}
 
@@ -432,6 +459,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if args.data_out:
         first.save(args.data_out)
+    if cfg.variant == "report":
+        print(REPORT_RECIPE_NOTE)
     given = sys.argv[1:] if argv is None else list(argv)
     info["command"] = " ".join(["python -m baselines.teach_default", *given])
     out = save_model(args.out, model, dataprop, info)
@@ -439,11 +468,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.mat:
         print(f"wrote {save_model(Path(args.out).with_suffix('.mat'), model, dataprop, info)}")
     if args.check > 0:
-        from .pd import PDController
         ctrl = ClusteredRegressionController(model, dataprop, cfg.sigma2)
         backend = cfg.backend or best_backend()
         w_cr = walk(ctrl, args.check, backend=backend)
-        w_pd = walk(PDController(preset=cfg.pd_preset), args.check, backend=backend)
+        w_pd = walk(pd_controller(cfg.pd_preset, cfg.pd_params), args.check, backend=backend)
         print(json.dumps({"cr": dataclasses.asdict(w_cr), "pd": dataclasses.asdict(w_pd)}))
     return 0
 

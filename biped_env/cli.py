@@ -8,6 +8,7 @@
     biped-sim state run.npz --at 2.5 --out state.toml
     biped-sim teach run.npz --out model.npz       # the clustered-regression teach
     biped-sim demo                                # PD gait, 20 s: data, GIF and gait metrics
+    biped-sim gui                                 # the report's simulator window
 
 Controllers (``--controller``):
 
@@ -45,6 +46,35 @@ SB3_ALGOS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
 
 class CommandError(Exception):
     """An error the user can act on: printed without a traceback, exit status 2."""
+
+
+def _require(module: str, what: str) -> Any:
+    """``module`` imported, or a :class:`CommandError` naming the extra that installs it."""
+    from .extras import MissingExtra, require
+    try:
+        return require(module, what)
+    except MissingExtra as exc:
+        raise CommandError(str(exc)) from None
+
+
+#: Output files each command writes: option -> (suffixes, what it is).
+DATA_SUFFIXES = (".npz", ".mat")
+
+
+def check_output(path: str | Path, suffixes: Sequence[str], what: str) -> Path:
+    """An output path checked before any work: its type is one of ``suffixes`` and its
+    folder exists (made where missing) and is not a file. ``CommandError`` otherwise."""
+    path = Path(path)
+    if path.suffix.lower() not in suffixes:
+        raise CommandError(f"{path}: unknown {what} type {path.suffix or '(none)'!r}; use "
+                           f"{' or '.join(suffixes)}")
+    if path.is_dir():
+        raise CommandError(f"{path}: is a folder; give a file name for the {what}")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CommandError(f"{path}: cannot make its folder ({exc.strerror or exc})") from None
+    return path
 
 
 # -- controllers ------------------------------------------------------------------------------
@@ -89,10 +119,7 @@ def load_sb3(path: str | Path) -> SB3Policy:
     path = Path(path)
     if not path.is_file():
         raise CommandError(f"{path}: no such model file")
-    try:
-        import stable_baselines3 as sb3
-    except ImportError:
-        raise CommandError("an SB3 model needs stable-baselines3: pip install biped-env[train]") from None
+    sb3 = _require("stable_baselines3", "an SB3 model")
     errors = []
     for name in SB3_ALGOS:
         try:
@@ -209,42 +236,62 @@ def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     return kw
 
 
-def run_simulation(args: argparse.Namespace, out: str | None) -> Any:
-    """Build the env's kwargs and the controller from ``args``, simulate, save, report."""
+def prepare_run(controller: str, params: str | None = None, extra: str | None = None,
+                initstate: str | None = None, max_torque: float | None = None,
+                backend: str | None = None, log: Any = print) -> tuple[Any, dict[str, Any], Any]:
+    """What a run needs, checked: ``(policy, env_kwargs, initstate)`` for the ``controller``
+    spec with its ``extra`` file, the biped parameter file ``params``, a state file
+    ``initstate`` (its dict, with ``t``, or None), ``max_torque`` and ``backend``. The
+    compiled simulator is loaded (or compiled, said through ``log``) first, so that a run's
+    timing leaves it out. ``CommandError`` for anything wrong."""
     from .env import FiveLinkBipedEnv
-    from .simdata import simulate
     from .statefile import read_state
+    from .warmup import warm_up
 
-    kw = _env_kwargs(args)
-    if is_sb3_path(args.controller) and "max_torque" not in kw:
-        kw.update(_sb3_env_kwargs(Path(args.controller)))
-    initstate = None
-    if args.initstate:
+    ns = argparse.Namespace(params=params, max_torque=max_torque, backend=backend)
+    kw = _env_kwargs(ns)
+    if is_sb3_path(controller) and "max_torque" not in kw:
+        kw.update(_sb3_env_kwargs(Path(controller)))
+    init = None
+    if initstate:
         try:
-            initstate = read_state(args.initstate)
+            init = read_state(initstate)
         except ValueError as exc:
             raise CommandError(str(exc)) from None
-        kw["initstate"] = initstate
-    if args.extra and not Path(args.extra).is_file():
-        raise CommandError(f"{args.extra}: no such file (--extra)")
+        kw["initstate"] = init
+    if extra and not Path(extra).is_file():
+        raise CommandError(f"{extra}: no such file (additional parameters, --extra)")
+    warm_up(kw.get("backend", "compiled"), log=log)
     try:
         probe_kw = dict(kw)
-        if initstate is not None:
-            probe_kw["initstate"] = {k: v for k, v in initstate.items() if k != "t"}
+        if init is not None:
+            probe_kw["initstate"] = {k: v for k, v in init.items() if k != "t"}
         probe = FiveLinkBipedEnv(**probe_kw)  # the env the controller is built for
     except ValueError as exc:
         raise CommandError(f"bad parameters: {exc}") from None
-    policy = load_controller(args.controller, probe, args.extra)
-    probe.close()
+    try:
+        policy = load_controller(controller, probe, extra or None)
+    finally:
+        probe.close()
+    return policy, kw, init
+
+
+def run_simulation(args: argparse.Namespace, out: str | None) -> Any:
+    """Build the env's kwargs and the controller from ``args``, simulate, save, report."""
+    from .simdata import simulate
+
+    if out:
+        check_output(out, DATA_SUFFIXES, "data file")
+    policy, kw, initstate = prepare_run(args.controller, args.params, args.extra, args.initstate,
+                                        args.max_torque, args.backend)
     t0 = 0.0 if initstate is None else initstate["t"]
     print(f"simulating {args.seconds:g} s with {args.controller}"
           + (f" from {args.initstate} (t = {t0:g} s)" if initstate else "") + " ...", flush=True)
-    wall = time.perf_counter()
     try:
         data = simulate(policy, args.seconds, seed=args.seed, progress=not args.no_progress, **kw)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
-    wall = time.perf_counter() - wall
+    wall = float(data.meta.get("wall_time_s", 0.0))  # the stepping only: no setup, no compile
     data.meta["policy"] = data.meta.get("controller")
     data.meta["controller"] = f"{args.controller}" + (f" --extra {args.extra}" if args.extra else "")
     simulated = data.duration
@@ -269,9 +316,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
+    matplotlib = _require("matplotlib", "the viewer")
+    if args.snapshot is not None:
+        check_output(args.snapshot, (".png", ".svg", ".pdf", ".jpg"), "snapshot")
     from . import viewer
     data = _load_data(args.data)
-    import matplotlib
     if args.snapshot is None and not viewer.is_interactive_backend(matplotlib.get_backend()):
         raise CommandError(f"the matplotlib backend {matplotlib.get_backend()!r} cannot open a window "
                            f"(no display?); use --snapshot FILE.png to draw the viewer to a file")
@@ -292,6 +341,11 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def cmd_video(args: argparse.Namespace) -> int:
+    out = check_output(args.out, (".gif", ".mp4"), "video")
+    _require("PIL", "drawing video frames")
+    if out.suffix.lower() == ".mp4":
+        _require("imageio", "writing .mp4")
+        _require("imageio_ffmpeg", "writing .mp4")
     from . import video
     data = _load_data(args.data)
     try:
@@ -306,6 +360,8 @@ def cmd_video(args: argparse.Namespace) -> int:
 
 
 def cmd_picture(args: argparse.Namespace) -> int:
+    check_output(args.out, (".png", ".svg", ".pdf", ".jpg"), "picture")
+    _require("matplotlib", "the picture")
     from . import viewer
     data = _load_data(args.data)
     try:
@@ -319,6 +375,7 @@ def cmd_picture(args: argparse.Namespace) -> int:
 
 def cmd_state(args: argparse.Namespace) -> int:
     from .statefile import write_state
+    check_output(args.out, (".toml",), "state file")
     data = _load_data(args.data)
     try:
         state = data.state_at(args.at)
@@ -338,23 +395,56 @@ def _baselines_attr(module: str, attr: str, what: str) -> Any:
                            f"install the project with its baselines package (pip install -e .)") from None
 
 
+def _teacher_of(data: Any, pd_params: str | None) -> str | None:
+    """The PD constants file of the run ``data`` came from (None: the shipped constants),
+    for the variants that ask PD again; ``CommandError`` where the run was not PD's."""
+    if pd_params is not None:
+        if not Path(pd_params).is_file():
+            raise CommandError(f"{pd_params}: no such file (--pd-params)")
+        return pd_params
+    made_by = str(data.meta.get("controller", "pd")).split()
+    if not made_by or made_by[0] != "pd":
+        raise CommandError(f"this data was made by {' '.join(made_by) or 'an unknown controller'!r}, "
+                           f"not by pd: the dagger and runs variants ask the PD controller that "
+                           f"made it; give its constants with --pd-params FILE, or use --variant report")
+    if "--extra" in made_by:
+        extra = made_by[made_by.index("--extra") + 1:]
+        if extra and Path(extra[0]).is_file():
+            return extra[0]
+        raise CommandError(f"the PD run used the constants {' '.join(extra)!r}, which are not found; "
+                           f"give them with --pd-params FILE")
+    return None
+
+
 def cmd_teach(args: argparse.Namespace) -> int:
+    check_output(args.out, (".npz", ".mat"), "model file")
     data = _load_data(args.data)
-    teach = _baselines_attr("baselines.cr", "teach", "teach")
+    TeachConfig = _baselines_attr("baselines.teach_default", "TeachConfig", "teach")
+    build = _baselines_attr("baselines.teach_default", "build", "teach")
     save_model = _baselines_attr("baselines.cr", "save_model", "teach")
     stopi = args.stopi
-    print(f"teaching from {args.data} ({len(data)} samples): Nop={args.Nop}, n={args.n}, "
-          f"epochs={args.epochs}, starti={args.starti}, stopi={stopi if stopi else 'end'} ...", flush=True)
+    pd_params = None if args.variant == "report" else _teacher_of(data, args.pd_params)
+    cfg = TeachConfig(variant=args.variant, Nop=args.Nop, n=args.n, epochs=args.epochs,
+                         starti=args.starti, stopi=stopi, seed=args.seed, pd_preset=None,
+                         pd_params=pd_params, backend=args.backend)
+    print(f"teaching from {args.data} ({len(data)} samples, variant {args.variant}): Nop={args.Nop}, "
+          f"n={args.n}, epochs={args.epochs}, starti={args.starti}, "
+          f"stopi={stopi if stopi else 'end'} ...", flush=True)
+    if args.variant == "report":
+        print(_baselines_attr("baselines.teach_default", "REPORT_RECIPE_NOTE", "teach"), flush=True)
+    else:
+        from .warmup import warm_up
+        warm_up(args.backend or "compiled")
+        print(f"the {args.variant} variant simulates PD and the taught controller on the way "
+              f"(about {'2 to 4 min' if args.variant == 'dagger' else '30 s'})", flush=True)
     wall = time.perf_counter()
     try:
-        model, dataprop = teach(data, Nop=args.Nop, n=args.n, epochs=args.epochs, starti=args.starti,
-                                stopi=stopi, seed=args.seed)
+        model, dataprop, info, _ = build(cfg, data, log=print)
     except ValueError as exc:
         raise CommandError(f"teach: {exc}") from None
     wall = time.perf_counter() - wall
-    info = {"data": str(args.data), "samples": len(data), "Nop": args.Nop, "n": args.n,
-            "epochs": args.epochs, "starti": args.starti, "stopi": stopi, "seed": args.seed,
-            "command": "biped-sim " + " ".join(args.argv)}
+    info.update({"data": str(args.data), "samples": len(data), "variant": args.variant,
+                 "command": "biped-sim " + " ".join(args.argv)})
     try:
         save_model(args.out, model, dataprop, info=info)
     except ValueError as exc:
@@ -386,11 +476,39 @@ def gait_metrics_of(data: Any) -> dict[str, float]:
                         rates, data.st, total_mass, data.g, max_torque)
 
 
+def cmd_gui(args: argparse.Namespace) -> int:
+    matplotlib = _require("matplotlib", "the simulator window")
+    from . import viewer
+    if args.snapshot is not None:
+        check_output(args.snapshot, (".png", ".svg", ".pdf", ".jpg"), "snapshot")
+    elif not viewer.is_interactive_backend(matplotlib.get_backend()):
+        raise CommandError(f"the matplotlib backend {matplotlib.get_backend()!r} cannot open a window "
+                           f"(no display?); use --snapshot FILE.png to draw the window to a file")
+    if args.data is not None and not Path(args.data).is_file():
+        raise CommandError(f"{args.data}: no such data file")
+    from .gui import SimulatorWindow
+    try:
+        window = SimulatorWindow(params=args.params, extra=args.extra, controller=args.controller,
+                                 seconds=args.seconds, initstate=args.initstate or "",
+                                 data_file=args.out, data=args.data, state_out=args.state_out,
+                                 seed=args.seed, max_torque=args.max_torque, backend=args.backend)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    if args.snapshot is not None:
+        window.figure.savefig(args.snapshot, dpi=args.dpi)
+        print(f"simulator window drawn to {args.snapshot}")
+        return 0
+    window.show()
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
+    _require("PIL", "the demo's animation")
     from . import video
     out_dir = Path(args.out_dir)
-    if not out_dir.is_dir():
-        raise CommandError(f"{out_dir}: no such folder (--out-dir)")
+    if args.json:
+        check_output(args.json, (".json",), "metrics file")
+    check_output(out_dir / "demo.gif", (".gif",), "animation")
     args.extra = args.initstate = args.params = None
     args.seed = None
     data_path = out_dir / "demo.npz"
@@ -517,7 +635,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--starti", type=int, default=2001, help="first row used, 1-based (default 2001)")
     p.add_argument("--stopi", type=int, default=None, help="last row used, 1-based (default: the end)")
     p.add_argument("--seed", type=int, default=0, help="seed of the clustering (default 0)")
+    p.add_argument("--variant", choices=("dagger", "runs", "report"), default="dagger",
+                   help="dagger (default): teach, then ask PD for its moments where the taught "
+                   "controller goes, and teach again, until it walks; runs: add noisy PD runs; "
+                   "report: the report's recipe only (falls within seconds on this model)")
+    p.add_argument("--pd-params", metavar="FILE", default=None,
+                   help="the PD constants the data was made with (default: from the data's record)")
+    p.add_argument("--backend", choices=("reference", "compiled"), default=None,
+                   help="simulator backend of the dagger and runs variants")
     p.set_defaults(func=cmd_teach)
+
+    p = sub.add_parser("gui", help="the report's simulator window: files, simulate, load, save, view")
+    _add_run_options(p, 10.0)
+    p.add_argument("--params", metavar="FILE", default=None,
+                   help="biped parameter file (default the shipped bipedparams.toml)")
+    p.add_argument("--extra", metavar="FILE", default=None,
+                   help="additional parameters (default the controller's shipped file)")
+    p.add_argument("--initstate", metavar="FILE", default=None, help="initial state file")
+    p.add_argument("--seed", type=int, default=None, help="reset noise drawn from this seed")
+    p.add_argument("--out", default="run.npz", help="the Data file field: what Load and Save use")
+    p.add_argument("--data", default=None, help="a data file to show at once")
+    p.add_argument("--state-out", default="state_t{t:.2f}.toml", help="where Save state writes")
+    p.add_argument("--snapshot", metavar="PNG", default=None, help="draw the window to this image and exit")
+    p.add_argument("--dpi", type=_positive, default=100)
+    p.set_defaults(func=cmd_gui)
 
     p = sub.add_parser("demo", help="the PD gait for 20 s: data, GIF and gait metrics")
     _add_run_options(p, 20.0)
@@ -536,10 +677,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
     args.argv = argv
+    from .extras import as_missing_extra
     try:
         return int(args.func(args) or 0)
     except CommandError as exc:
         print(f"biped-sim {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:  # an optional module missing where no check foresaw it
+        missing = as_missing_extra(exc, f"biped-sim {args.command}")
+        if missing is None:
+            raise
+        print(f"biped-sim {args.command}: error: {missing}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"biped-sim {args.command}: interrupted", file=sys.stderr)

@@ -56,10 +56,14 @@ class Viewer:
         fps: animation frames per second while playing.
         view_width: metres of ground in view; the camera follows the hip.
         figure: a matplotlib figure to draw in (default: a new one from pyplot).
+        region: ``(left, bottom, width, height)``, the part of the figure the viewer lays
+            itself out in (figure fractions; default the whole figure), so that a window can
+            hold other controls beside it (:mod:`biped_env.gui`).
     """
 
     def __init__(self, data: Any, state_out: str = "state_t{t:.2f}.toml", source: str | None = None,
-                 fps: float = 25.0, view_width: float = 2.5, figure: Any = None):
+                 fps: float = 25.0, view_width: float = 2.5, figure: Any = None,
+                 region: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 1.0)):
         if len(data) < 1:
             raise ValueError("the data has no samples")
         if not (np.isfinite(fps) and fps > 0):
@@ -69,6 +73,7 @@ class Viewer:
         self.source = source
         self.fps = float(fps)
         self.view_width = float(view_width)
+        self.region = tuple(float(v) for v in region)
         self.currentstate: dict[str, Any] | None = None
         self.saved: list[Path] = []
         self.slow = 1.0
@@ -90,12 +95,30 @@ class Viewer:
         for a in self._animated:
             a.set_animated(True)
         self.slider.drawon = False  # the slider is drawn with the animated artists
-        self.figure.canvas.mpl_connect("draw_event", self._on_draw)
+        self._draw_cid = self.figure.canvas.mpl_connect("draw_event", self._on_draw)
         self._timer = self.figure.canvas.new_timer(interval=int(round(1000.0 / self.fps)))
         self._timer.add_callback(self._on_timer)
         self._show(0)
 
     # -- layout ---------------------------------------------------------------------------
+    def _x(self, x: float) -> float:
+        return self.region[0] + x * self.region[2]
+
+    def _y(self, y: float) -> float:
+        return self.region[1] + y * self.region[3]
+
+    def _axes(self, rect: tuple[float, float, float, float]) -> Any:
+        """An axes at ``rect`` in the viewer's region (fractions of the region)."""
+        x, y, w, h = rect
+        ax = self.figure.add_axes((self._x(x), self._y(y), w * self.region[2], h * self.region[3]))
+        self._parts.append(ax)
+        return ax
+
+    def _text(self, x: float, y: float, text: str, **kwargs: Any) -> Any:
+        t = self.figure.text(self._x(x), self._y(y), text, **kwargs)
+        self._parts.append(t)
+        return t
+
     def _build(self, figure: Any) -> None:
         if figure is None:
             import matplotlib.pyplot as plt
@@ -108,8 +131,9 @@ class Viewer:
         except AttributeError:  # no window manager under Agg
             pass
         d = self.data
-        gs = fig.add_gridspec(2, 2, left=0.06, right=0.98, top=0.93, bottom=0.28,
-                              width_ratios=(1.15, 1.0), hspace=0.45, wspace=0.22)
+        self._parts: list[Any] = []  # every axes and text made here (see remove)
+        gs = fig.add_gridspec(2, 2, left=self._x(0.06), right=self._x(0.98), top=self._y(0.93),
+                              bottom=self._y(0.28), width_ratios=(1.15, 1.0), hspace=0.45, wspace=0.22)
         self.ax_anim = ax = fig.add_subplot(gs[:, 0])
         ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel("x (m)")
@@ -146,28 +170,29 @@ class Viewer:
         span = (float(d.t[0]), float(d.t[-1]) if len(d) > 1 else float(d.t[0]) + d.st)
         self.ax_angles.set_xlim(*span)
         self._cursors = [a.axvline(d.t[0], color="crimson", lw=1) for a in (self.ax_angles, self.ax_forces)]
+        self._parts += [self.ax_anim, self.ax_angles, self.ax_forces]
 
         # the report's controls
-        self.ax_slider = fig.add_axes((0.1, 0.11, 0.55, 0.035))
+        self.ax_slider = self._axes((0.1, 0.11, 0.55, 0.035))
         self.slider = Slider(self.ax_slider, "t (s)", span[0], span[1], valinit=span[0],
                              valstep=d.t if len(d) > 1 else None, valfmt="%.2f")
         self.slider.valtext.set_visible(False)
         self.slider.on_changed(self._on_slider)
-        self.time_text = fig.text(0.67, 0.128, "", fontsize=10, va="center")
+        self.time_text = self._text(0.67, 0.128, "", fontsize=10, va="center")
         self.buttons = {}
         for k, (key, label) in enumerate((("play", "Play"), ("pause", "Pause"), ("stop", "Stop"),
                                           ("save", "Save state"))):
-            bax = fig.add_axes((0.1 + k * 0.12, 0.03, 0.1 if key != "save" else 0.13, 0.05))
+            bax = self._axes((0.1 + k * 0.12, 0.03, 0.1 if key != "save" else 0.13, 0.05))
             self.buttons[key] = Button(bax, label)
         self.buttons["play"].on_clicked(lambda _e: self.play())
         self.buttons["pause"].on_clicked(lambda _e: self.pause())
         self.buttons["stop"].on_clicked(lambda _e: self.stop())
         self.buttons["save"].on_clicked(lambda _e: self._on_save())
-        self.ax_slow = fig.add_axes((0.8, 0.02, 0.09, 0.13))
+        self.ax_slow = self._axes((0.8, 0.02, 0.09, 0.13))
         self.ax_slow.set_title("Slow motion", fontsize=9)
         self.slow_selector = RadioButtons(self.ax_slow, tuple(SLOW_MOTION), active=0)
         self.slow_selector.on_clicked(self.set_slow)
-        self.status = fig.text(0.1, 0.175, "", fontsize=9, color="#444444")
+        self.status = self._text(0.1, 0.175, "", fontsize=9, color="#444444")
 
     # -- drawing --------------------------------------------------------------------------
     def _show(self, k: int) -> None:
@@ -346,6 +371,21 @@ class Viewer:
         except (ValueError, OSError) as exc:  # shown in the window, not as a traceback
             self.status.set_text(f"state not saved: {exc}")
             self.figure.canvas.draw_idle()
+
+    def remove(self) -> None:
+        """Take the viewer out of its figure (its axes, texts, timer and callbacks), so that
+        another can be laid out in its place."""
+        self.playing = False
+        self._timer.stop()
+        self._timer.remove_callback(self._on_timer)
+        self.figure.canvas.mpl_disconnect(self._draw_cid)
+        for widget in (self.slider, self.slow_selector, *self.buttons.values()):
+            widget.disconnect_events()
+        for part in self._parts:
+            part.remove()
+        self._parts = []
+        self._background = None
+        self.figure.canvas.draw_idle()
 
     def show(self) -> None:
         """Open the window (blocks until it is closed)."""

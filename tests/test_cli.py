@@ -173,13 +173,17 @@ def test_simulate_an_sb3_model_with_vecnormalize(work):
 def test_teach_and_simulate_the_taught_model(work):
     biped_sim("simulate", "--controller", HOLD, "--params", "rest.toml", "--seconds", "1.5",
               "--out", "teachme.npz", cwd=work)
+    proc = biped_sim("teach", "teachme.npz", "--out", "model.npz", cwd=work, ok=False)
+    assert proc.returncode == 2 and "not by pd" in proc.stderr  # dagger asks the run's PD
     proc = biped_sim("teach", "teachme.npz", "--out", "model.npz", "--Nop", "3", "--n", "4",
-                     "--starti", "1", cwd=work)
+                     "--starti", "1", "--variant", "report", cwd=work)
     assert "model written to model.npz" in proc.stdout
+    assert "falls within seconds" in proc.stdout  # the report's recipe says what it does
     biped_sim("simulate", "--controller", "model.npz", "--params", "rest.toml", "--seconds", "0.05",
               "--out", "cr.npz", cwd=work)
     assert len(load(work / "cr.npz")) >= 2
-    proc = biped_sim("teach", "teachme.npz", "--out", "m.npz", "--Nop", "500", cwd=work, ok=False)
+    proc = biped_sim("teach", "teachme.npz", "--out", "m.npz", "--Nop", "500", "--variant", "report",
+                     cwd=work, ok=False)
     assert proc.returncode == 2 and "teach:" in proc.stderr
 
 
