@@ -410,12 +410,13 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
             "x_position": float(new.coordinates[0]),
             "z_distance_from_origin": float(new.coordinates[1]) - self._y_start,
             "x_velocity": float(x_velocity),
-            "reward_forward": r_fwd, "reward_ctrl": r_ctrl, "reward_survive": r_surv,
+            # Python floats, as the compiled step gives (the backends' infos of one type)
+            "reward_forward": float(r_fwd), "reward_ctrl": float(r_ctrl), "reward_survive": float(r_surv),
             "tip_forces": self._sens[2:6].copy(),
             "s_L": float(self._sens[0]), "s_R": float(self._sens[1]),
             "gcstate": new.gcstate.copy(),
-            "action_clipped": clipped,
-            "diverged": diverged,
+            "action_clipped": bool(clipped),
+            "diverged": bool(diverged),
         }
         return self._get_obs(), float(reward), bool(terminated), info
 

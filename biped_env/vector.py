@@ -93,7 +93,8 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self.autoreset_mode = mode
         self.render_mode = render_mode
-        self.metadata = {**single.metadata, "autoreset_mode": mode}
+        # only the render mode this env draws ("human" is the single env's alone)
+        self.metadata = {**single.metadata, "render_modes": ["rgb_array"], "autoreset_mode": mode}
         self.single_observation_space = single.observation_space
         self.single_action_space = single.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -349,11 +350,14 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         return state
 
     def close_extras(self, **kwargs: Any) -> None:
-        for r in self._renderers:
+        # also called from __del__ after a construction that failed part way: only what exists
+        for r in getattr(self, "_renderers", None) or ():
             if r is not None:
                 r.close()
-        self._renderers = [None] * self.num_envs
-        self._single.close()
+        if hasattr(self, "_renderers"):
+            self._renderers = [None] * self.num_envs
+        if getattr(self, "_single", None) is not None:
+            self._single.close()
 
 
 #: The float keys of the step info and of the reset info: name, first column and end

@@ -317,3 +317,36 @@ def test_target_speed_env_reward_is_the_sum_of_its_terms():
     assert reward == pytest.approx(info["reward_forward_target"] + info["reward_ctrl"] + info["reward_survive"])
     with pytest.raises(ValueError, match="forward_speed_target"):
         T.TargetSpeedReward(env, target=0.0)
+
+
+def test_a_short_run_finishes_with_an_evaluation_and_refuses_its_folder_again(tmp_path):
+    """No scheduled evaluation (freq beyond the run): the final one still gives the best
+    model, the curve and a finite best reward; the same folder is refused, then replaced
+    with --overwrite; an unknown hyperparameter is refused before anything is written."""
+    run_dir = tmp_path / "short"
+    run_train("ppo", run_dir, timesteps=64, extra=["eval.freq=1000000", "checkpoint.freq=0"])
+    for name in ("best_model.zip", "best_model_vecnormalize.pkl", "final_model.zip",
+                 "final_model_vecnormalize.pkl", "curve.csv", "curve.png", "evaluations.npz"):
+        assert (run_dir / name).is_file(), name
+    record = json.loads((run_dir / "run.json").read_text())
+    assert np.isfinite(record["best_mean_reward"]) and record["evaluations"] == 1
+    assert record["final_mean_reward"] == record["best_mean_reward"]
+    assert len(T.read_curve(run_dir / "curve.csv")["timesteps"]) == 1
+    T.load_policy(run_dir / "best_model.zip")
+    cmd = [sys.executable, "-m", "training.train", "--algo", "ppo", "--timesteps", "64",
+           "--run-dir", str(run_dir), "--no-progress-bar", "--verbose", "0", "--set", *TINY["ppo"],
+           *COMMON]
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
+    assert res.returncode == 2 and "exists and is not empty" in res.stderr and "Traceback" not in res.stderr
+    res = subprocess.run(cmd + ["--overwrite"], cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert len(list(run_dir.glob("events.out.tfevents.*"))) == 1  # the old run's events are gone
+    bad = tmp_path / "bad"
+    res = subprocess.run([*cmd[:8], str(bad), *cmd[9:], "hyperparams.gama=0.9"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=600, env=env)
+    assert res.returncode == 2 and "unknown key(s) ['gama']" in res.stderr and "gamma" in res.stderr
+    assert not bad.exists()
+    res = subprocess.run([*cmd[:8], str(bad), *cmd[9:], "eval.every=3"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=600, env=env)
+    assert res.returncode == 2 and "eval: unknown key(s) ['every']" in res.stderr and not bad.exists()

@@ -52,8 +52,12 @@ from typing import Any, Callable, Mapping, Sequence
 
 import gymnasium as gym
 import numpy as np
-import yaml
 from biped_env._atomic import atomic_path, atomic_savefig, atomic_write_bytes, atomic_write_text
+
+try:
+    import yaml
+except ImportError:  # the train extra is missing: main() says which before doing anything
+    yaml = None
 
 ENV_ID = "biped_env/FiveLinkBiped-v0"
 ALGOS = ("ppo", "sac", "td3")
@@ -81,6 +85,16 @@ CONFIG_KEYS = {
     "eval": "freq (env steps), episodes, max_episode_steps, deterministic",
     "checkpoint": "freq (env steps) of checkpoints, 0 for none",
 }
+#: The keys of the mappings under ``eval`` and ``checkpoint`` (checked likewise).
+EVAL_KEYS = ("freq", "episodes", "max_episode_steps", "deterministic")
+CHECKPOINT_KEYS = ("freq",)
+NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon", "norm_obs_keys")
+
+
+def _need_yaml() -> None:
+    if yaml is None:
+        from biped_env.extras import MissingExtra
+        raise MissingExtra("yaml", "training")
 
 
 # --------------------------------------------------------------------------------------
@@ -101,6 +115,9 @@ class Args:
         "help": "config overrides as dotted.key=value, e.g. hyperparams.gamma=0.98 n_envs=4"})
     run_dir: str | None = field(default=None, metadata={
         "help": "run folder; none: runs/<algo>_s<seed>_<YYYYmmdd-HHMMSS>"})
+    overwrite: bool = field(default=False, metadata={
+        "help": "replace an existing run folder (its files are deleted first); without it an "
+                "existing folder is refused"})
     torch_threads: int = field(default=1, metadata={"help": "torch CPU threads (torch.set_num_threads)"})
     device: str = field(default="cpu", metadata={"help": "torch device"})
     progress_bar: bool = field(default=True, metadata={"help": "show SB3's progress bar"})
@@ -132,6 +149,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Args:
 # --------------------------------------------------------------------------------------
 def parse_assignment(text: str) -> tuple[str, Any]:
     """``"key=value"`` -> (key, value), the value read by ``yaml.safe_load`` (never eval)."""
+    _need_yaml()
     if "=" not in text:
         raise ValueError(f"expected key=value, got {text!r}")
     key, raw = text.split("=", 1)
@@ -147,6 +165,7 @@ def parse_assignment(text: str) -> tuple[str, Any]:
 
 def load_config(algo: str, path: str | os.PathLike | None = None) -> dict[str, Any]:
     """Read a YAML config (default: the shipped one of ``algo``) and check its keys."""
+    _need_yaml()
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
     path = Path(path) if path is not None else CONFIG_DIR / f"{algo}.yaml"
@@ -246,6 +265,33 @@ def build_policy_kwargs(pk: Mapping[str, Any] | None) -> dict[str, Any]:
     if arch is not None and not isinstance(arch, (list, dict)):
         raise ValueError(f"policy_kwargs.net_arch must be a list of layer sizes or a dict of lists, got {arch!r}")
     return out
+
+
+def algo_class(algo: str) -> Any:
+    """The SB3 class of ``algo``."""
+    import stable_baselines3 as sb3
+    return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
+
+
+def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
+    """Raise ValueError, naming the valid names, for an unknown hyperparameter (one the
+    algorithm's constructor does not take) or an unknown key under eval, checkpoint or
+    normalize; called before the run folder is made."""
+    takes = set(inspect.signature(algo_class(algo).__init__).parameters) - {"self"}
+    settable = sorted(takes - {"env", "policy", "policy_kwargs", "seed", "device", "tensorboard_log",
+                               "verbose", "_init_setup_model", "action_noise"})
+    unknown = sorted(set(cfg.get("hyperparams") or {}) - takes)
+    if unknown:
+        raise ValueError(f"hyperparams: unknown key(s) {unknown} for {algo.upper()}; valid: {settable}")
+    for key, valid in (("eval", EVAL_KEYS), ("checkpoint", CHECKPOINT_KEYS), ("normalize", NORMALIZE_KEYS)):
+        value = cfg.get(key)
+        if value is None:
+            continue
+        if not isinstance(value, Mapping):
+            raise ValueError(f"{key} must be a mapping of {list(valid)}, got {value!r}")
+        unknown = sorted(set(value) - set(valid))
+        if unknown:
+            raise ValueError(f"{key}: unknown key(s) {unknown}; valid: {list(valid)}")
 
 
 def build_hyperparams(algo: str, hp: Mapping[str, Any] | None) -> dict[str, Any]:
@@ -369,6 +415,7 @@ def _callbacks():
             self.start_time = start_time
             self._distances: list[float] = []
             self.best_timesteps: int | None = None  # env steps of the best evaluation so far
+            self.last_row: dict[str, Any] | None = None  # the last evaluation's curve row
 
         def _log_success_callback(self, locals_, globals_):
             super()._log_success_callback(locals_, globals_)
@@ -385,7 +432,7 @@ def _callbacks():
                 if self.best_mean_reward > best_before:
                     self.best_timesteps = self.num_timesteps
                 lengths = self.evaluations_length[-1]
-                row = {"timesteps": self.num_timesteps,
+                self.last_row = row = {"timesteps": self.num_timesteps,
                        "mean_reward": float(np.mean(self.evaluations_results[-1])),
                        "std_reward": float(np.std(self.evaluations_results[-1])),
                        "mean_ep_length": float(np.mean(lengths)),
@@ -395,6 +442,19 @@ def _callbacks():
                 self.logger.record("eval/mean_distance_m", row["mean_distance_m"])
                 write_curve_row(self.curve_path, row)
             return keep_going
+
+        def evaluate_now(self) -> dict[str, Any]:
+            """Evaluate at the current step, as a scheduled evaluation does (curve row, best
+            model, evaluations.npz), unless the last evaluation was at this step; returns the
+            curve row of the evaluation at the current step."""
+            done = self.evaluations_timesteps[-1] if self.evaluations_timesteps else None
+            if done != self.num_timesteps:
+                freq, self.eval_freq = self.eval_freq, 1  # due now
+                try:
+                    self._on_step()
+                finally:
+                    self.eval_freq = freq
+            return self.last_row
 
     return SaveVecNormalize, GaitEvalCallback
 
@@ -552,10 +612,23 @@ def train(args: Args) -> Path:
     ckpt_freq = int((cfg.get("checkpoint") or {}).get("freq", 0))
     if args.timesteps < 1:
         raise ValueError(f"--timesteps must be >= 1, got {args.timesteps}")
+    # Everything the config says is checked before a file is written.
+    check_config(args.algo, cfg)
+    hyperparams = build_hyperparams(args.algo, cfg.get("hyperparams"))
+    build_policy_kwargs(cfg.get("policy_kwargs"))
+    build_action_noise(cfg.get("action_noise"), 4)
+    if cfg.get("vec_env", "dummy") not in ("dummy", "subproc"):
+        raise ValueError(f"vec_env must be 'dummy' or 'subproc', got {cfg.get('vec_env')!r}")
 
     # 2. Run folder and its record.
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     run_dir = Path(args.run_dir or f"runs/{args.algo}_s{args.seed}_{stamp}")
+    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+        if not args.overwrite or not run_dir.is_dir():
+            raise ValueError(f"run folder {str(run_dir)!r} exists and is not empty; give another "
+                             f"--run-dir, or --overwrite to replace it")
+        import shutil
+        shutil.rmtree(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(_plain(cfg), sort_keys=False))
     command = shlex.join([Path(sys.executable).name, "-m", "training.train", *sys.argv[1:]])
@@ -582,7 +655,6 @@ def train(args: Args) -> Path:
                         monitor_file=str(run_dir / "monitor.csv"), forward_speed_target=target)
     eval_venv = make_vec_env(env_kwargs, 1, int(ev["max_episode_steps"]), "dummy", forward_speed_target=target)
     norm = cfg.get("normalize")
-    hyperparams = build_hyperparams(args.algo, cfg.get("hyperparams"))
     if norm is not None:
         norm = {"gamma": hyperparams.get("gamma", 0.99), **norm}
         venv = VecNormalize(venv, **norm)
@@ -612,8 +684,11 @@ def train(args: Args) -> Path:
         callbacks.append(CheckpointCallback(max(ckpt_freq // n_envs, 1), str(run_dir / "checkpoints"),
                                             name_prefix="model", save_vecnormalize=True))
 
-    # 6. Learn, then save the final model and the record.
+    # 6. Learn; a final evaluation (unless the last one was at the last step), so that every
+    #    run, however short, has its evaluation, its best model and its curve; then the final
+    #    model and the record.
     model.learn(total_timesteps=args.timesteps, callback=CallbackList(callbacks), progress_bar=args.progress_bar)
+    final_eval = callbacks[0].evaluate_now()
     with atomic_path(run_dir / "final_model.zip") as tmp:  # SB3 adds .zip to a bare name
         model.save(tmp)
     if model.get_vec_normalize_env() is not None:
@@ -625,7 +700,9 @@ def train(args: Args) -> Path:
                    monitor_csv=run_dir / "monitor.csv")
     record.update(timesteps_done=int(model.num_timesteps), wall_s=round(time.time() - t_start, 1),
                   best_mean_reward=float(callbacks[0].best_mean_reward),
-                  best_model_timesteps=callbacks[0].best_timesteps)
+                  best_model_timesteps=callbacks[0].best_timesteps,
+                  final_mean_reward=final_eval["mean_reward"], final_mean_distance_m=final_eval["mean_distance_m"],
+                  evaluations=len(callbacks[0].evaluations_timesteps))
     atomic_write_text(run_dir / "run.json", json.dumps(record, indent=2) + "\n")
     venv.close()
     eval_venv.close()
@@ -699,6 +776,7 @@ def load_policy(path: str | os.PathLike, device: str = "cpu") -> LearnedPolicy:
     """
     from stable_baselines3 import PPO, SAC, TD3
 
+    _need_yaml()
     model_path = Path(path)
     if not model_path.is_file():
         raise ValueError(f"policy file {str(model_path)!r} does not exist")
@@ -723,11 +801,22 @@ def load_policy(path: str | os.PathLike, device: str = "cpu") -> LearnedPolicy:
     return LearnedPolicy(model, normalizer, exclude, name=f"{algo}:{model_path.name}")
 
 
-def main(argv: Sequence[str] | None = None) -> None:
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m training.train``: exit status 2, with the reason, for a bad config or a
+    missing extra, before anything is written."""
     args = parse_args(argv)
-    run_dir = train(args)
+    from biped_env.extras import require
+    for module in ("yaml", "torch", "stable_baselines3"):
+        require(module, "training")
+    try:
+        run_dir = train(args)
+    except ValueError as exc:
+        print(f"python -m training.train: error: {exc}", file=sys.stderr)
+        return 2
     print(f"run folder: {run_dir}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    from biped_env.extras import run_main
+    sys.exit(run_main("python -m training.train", main))
