@@ -477,4 +477,5 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from biped_env.extras import run_main
+    sys.exit(run_main("python -m baselines.teach_default", main))

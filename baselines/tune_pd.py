@@ -504,4 +504,5 @@ if __name__ == "__main__":
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import signal
     signal.signal(signal.SIGTERM, _terminate)
-    raise SystemExit(main())
+    from biped_env.extras import run_main
+    raise SystemExit(run_main("python -m baselines.tune_pd", main))

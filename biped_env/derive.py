@@ -21,7 +21,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import sympy as sp
+try:
+    import sympy as sp
+except ImportError:  # the dev extra; main() says which to install
+    sp = None
 
 from .coordinates import CONSTANTS, COORDINATES
 
@@ -178,6 +181,9 @@ def generate() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    if sp is None:
+        from .extras import MissingExtra
+        raise MissingExtra("sympy", "deriving the equations")
     text = generate()
     GENERATED.write_text(text)
     print(f"wrote {GENERATED} ({len(text.splitlines())} lines)")
@@ -185,4 +191,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    from .extras import run_main
+    sys.exit(run_main("python -m biped_env.derive", main, sys.argv[1:]))

@@ -37,7 +37,7 @@ from .contact import GroundGeometry
 from .params import BipedParams
 
 RENDER_MODES = ("rgb_array", "human")
-INSTALL_HINT = "pip install biped-env[render]"
+INSTALL_HINT = 'pip install "biped-env[render]"'
 
 # Colours (RGB). Blue and orange stay distinguishable under the common colour-vision deficiencies.
 SKY = (236, 241, 246)
@@ -64,7 +64,8 @@ def _import_pil() -> tuple[Any, Any, Any]:
     try:
         from PIL import Image, ImageDraw, ImageFont
     except ImportError as exc:
-        raise ImportError(f"rendering the biped needs Pillow; install it with `{INSTALL_HINT}`") from exc
+        from .extras import MissingExtra
+        raise MissingExtra("PIL", "rendering the biped") from exc
     return Image, ImageDraw, ImageFont
 
 
@@ -73,7 +74,8 @@ def _import_matplotlib() -> Any:
     try:
         import matplotlib
     except ImportError as exc:
-        raise ImportError(f"render_mode='human' needs matplotlib; install it with `{INSTALL_HINT}`") from exc
+        from .extras import MissingExtra
+        raise MissingExtra("matplotlib", "render_mode='human'") from exc
     return matplotlib
 
 
@@ -361,4 +363,9 @@ __all__ = ["Renderer", "RENDER_MODES", "INSTALL_HINT", "save_initial_state"]
 if __name__ == "__main__":  # python -m biped_env.rendering docs/initial_state.png
     import sys
 
-    save_initial_state(sys.argv[1] if len(sys.argv) > 1 else "initial_state.png")
+    from .extras import run_main
+
+    def _main(argv):
+        save_initial_state(argv[0] if argv else "initial_state.png")
+        return 0
+    sys.exit(run_main("python -m biped_env.rendering", _main, sys.argv[1:]))

@@ -45,7 +45,7 @@ def _frames(data: Any, rows: np.ndarray, width: int, height: int, fps: float) ->
     try:
         from .rendering import Renderer
     except ImportError as exc:
-        raise VideoError(f"drawing frames needs Pillow: pip install biped-env[render] ({exc})") from None
+        raise VideoError(f"drawing frames needs Pillow: pip install \"biped-env[render]\" ({exc})") from None
     renderer = Renderer(data.params(), width, height, "rgb_array", fps=fps)
     try:
         for k in rows:
@@ -128,8 +128,8 @@ def _write_mp4(path: Path, frames: Iterator[np.ndarray], fps: float) -> None:
         import imageio.v2 as imageio
         import imageio_ffmpeg  # noqa: F401  (the plugin's encoder)
     except ImportError:
-        raise VideoError("writing .mp4 needs imageio and imageio-ffmpeg: pip install imageio "
-                         "imageio-ffmpeg (or write a .gif)") from None
+        raise VideoError('writing .mp4 needs imageio and imageio-ffmpeg, in the render extra: '
+                         'pip install "biped-env[render]" (or write a .gif)') from None
     with atomic_path(path) as tmp:  # the encoder writes by name; the suffix stays .mp4
         writer = imageio.get_writer(str(tmp), fps=fps, codec="libx264", quality=7,
                                     macro_block_size=2, pixelformat="yuv420p")

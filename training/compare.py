@@ -278,4 +278,5 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from biped_env.extras import run_main
+    raise SystemExit(run_main("python -m training.compare", main))
