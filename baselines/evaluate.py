@@ -123,6 +123,12 @@ def load_policy(spec: str, env: gym.Env) -> Any:
     """The policy named by ``spec`` (see the module docstring), built for ``env``."""
     if spec.endswith(".zip") or Path(spec).suffix == ".zip":
         return load_sb3(spec)
+    if Path(spec).suffix.lower() in (".npz", ".mat"):
+        # a taught clustered-regression model, as biped-sim simulate --controller takes it
+        from .cr import ClusteredRegressionController
+        if not Path(spec).is_file():
+            raise ValueError(f"{spec}: no such model file")
+        return ClusteredRegressionController.from_env(env, spec)
     target, kwargs = POLICIES.get(spec, (spec, {}))
     if spec.startswith("pd-") and spec not in POLICIES:
         from .pd import presets

@@ -201,6 +201,13 @@ def load_controller(spec: str, env: Any, extra: str | None = None) -> Any:
             raise CommandError("give a taught model either as --controller FILE or as "
                                "--controller cr --extra FILE, not both")
         return _build(_load_named("cr"), env, str(path))
+    if spec.startswith("pd-") and spec not in controller_names():
+        # a preset of pdparams.toml (pd-teach), the names baselines.evaluate takes
+        factory = _load_named("pd")
+        try:
+            return factory.from_env(env, extra, preset=spec[3:])
+        except ValueError as exc:
+            raise CommandError(f"cannot build the controller {spec!r}: {exc}") from None
     if spec in controller_names() or (":" not in spec and not path.exists()):
         return _build(_load_named(spec), env, extra)
     if ":" in spec:

@@ -205,3 +205,17 @@ def test_demo_writes_data_gif_and_metrics(work):
         assert "gait metrics:" in proc.stdout and "distance" in proc.stdout
     else:
         assert "gait metrics unavailable" in proc.stdout
+
+
+@pytest.mark.skipif(not has("baselines.pd"), reason="needs the PD controller")
+def test_the_policy_names_agree_with_evaluate(work):
+    """pd-PRESET in biped-sim, a taught model file in baselines.evaluate: one set of names."""
+    biped_sim("simulate", "--controller", "pd-teach", "--seconds", "0.1", "--out", "pdt.npz", cwd=work)
+    assert len(load(work / "pdt.npz")) == 11
+    proc = biped_sim("simulate", "--controller", "pd-nope", "--seconds", "0.1", cwd=work, ok=False)
+    assert proc.returncode == 2 and "unknown PD preset 'nope'" in proc.stderr
+    import gymnasium as gym
+    from baselines.cr import DEFAULT_MODEL_FILE
+    from baselines.evaluate import load_policy
+    policy = load_policy(str(DEFAULT_MODEL_FILE), gym.make("biped_env/FiveLinkBiped-v0"))
+    assert type(policy).__name__ == "ClusteredRegressionController"
