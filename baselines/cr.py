@@ -129,7 +129,7 @@ def _as_array(where: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
     (Matlab stores both). ``ValueError`` naming ``where`` otherwise."""
     try:
         a = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ValueError(f"{where} must be numeric, got {type(value).__name__}") from None
     if len(shape) == 1 and a.size == shape[0] and a.squeeze().ndim <= 1:
         a = a.reshape(shape)
@@ -159,7 +159,7 @@ def as_local_model(m: LocalModel | Mapping[str, Any], where: str = "model") -> L
         pxx = np.array(_get(m, "Pxx0", where), dtype=np.float64)
         rxu = np.array(_get(m, "Rxu0", where), dtype=np.float64)
         ryz = np.array(_get(m, "Ryz0", where), dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ValueError(f"{where}: Pxx0, Rxu0 and Ryz0 must be numeric matrices") from None
     if pxx.size <= 1:  # a 1 x 1 or empty matrix may lose its shape in a file
         pxx = pxx.reshape(pxx.size, pxx.size)
@@ -319,7 +319,7 @@ def select_rows(data: Any, starti: int = 2001, stopi: int | None = None,
     try:
         state = np.asarray(state, dtype=np.float64)
         controls = np.asarray(controls, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ValueError(f"{where}.state and {where}.controls must be numeric arrays") from None
     if state.ndim != 2 or state.shape[1] != STATE_SIZE:
         raise ValueError(f"{where}.state must have shape (T, {STATE_SIZE}) (rows [q, qd, s_L, s_R]), "
@@ -705,7 +705,7 @@ class ClusteredRegressionController:
     def _check_obs(self, observation: Any) -> np.ndarray:
         try:
             obs = np.asarray(observation, dtype=np.float64)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise ValueError("observation must be numeric") from None
         if obs.ndim not in (1, 2) or obs.shape[-1] not in (STATE_SIZE, STATE_SIZE - 1):
             raise ValueError(f"observation must have shape (16,) or (n_envs, 16) ([q, qd, s_L, s_R]; "

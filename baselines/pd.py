@@ -137,7 +137,7 @@ def _number(name: str, v: Any) -> float:
 def _array(name: str, v: Any, shape: tuple[int, ...]) -> np.ndarray:
     try:
         a = np.array(v, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ValueError(f"{name} must be an array of numbers of shape {shape}, got {v!r}") from None
     if a.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got shape {a.shape}")

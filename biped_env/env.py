@@ -334,7 +334,7 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
     def _as_action(action: Any) -> np.ndarray:
         try:
             a = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise ValueError(f"action must be 4 numbers, got {action!r}") from None
         if a.shape != (4,):
             raise ValueError(f"action must have shape (4,), got shape {a.shape}")

@@ -152,7 +152,7 @@ def build(spec: dict) -> np.ndarray:
     ``ValueError`` for an unknown builder or argument, or a bad value."""
     spec = dict(spec)
     name = spec.pop("builder", None)
-    if name not in BUILDERS:
+    if not isinstance(name, str) or name not in BUILDERS:
         raise ValueError(f"groundp.ground: unknown builder {name!r}; choose one of {sorted(BUILDERS)}")
     try:
         return BUILDERS[name](**spec)

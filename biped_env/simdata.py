@@ -54,7 +54,7 @@ def _as_array(name: str, value: Any, shape: tuple) -> np.ndarray:
     """``value`` as a float64 array of ``shape`` (-1 = any length >= 1), or ValueError."""
     try:
         a = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ValueError(f"{name} must be numeric, got {type(value).__name__}") from None
     if a.ndim != len(shape) or any(n != -1 and a.shape[i] != n for i, n in enumerate(shape)):
         want = " x ".join("T" if n == -1 else str(n) for n in shape)

@@ -242,7 +242,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         """The actions as float64 (N, 4); the kernel clips them (and says where it did)."""
         try:
             a = np.asarray(actions, dtype=np.float64)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise ValueError(f"actions must be a ({self.num_envs}, 4) array of numbers") from None
         if a.shape != (self.num_envs, 4):
             raise ValueError(f"actions must have shape ({self.num_envs}, 4), got shape {a.shape}")
