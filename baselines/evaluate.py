@@ -321,6 +321,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--json", type=str, default=None, help="write the results here")
     args = ap.parse_args(argv)
     try:
+        from biped_env.warmup import warm_up
+        warm_up(resolve_backend(args.backend))  # a cold compile said, and done first
         groundp = load_groundp(args.groundp) if args.groundp else None
         extra = {} if args.healthy_z_range is None else {"healthy_z_range": tuple(args.healthy_z_range)}
         env = make_env(args.seconds, groundp, args.noise, args.sim_dt, resolve_backend(args.backend),

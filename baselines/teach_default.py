@@ -453,6 +453,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.table:
             print(format_table(table(cfg, data)))
             return 0
+        from biped_env.warmup import warm_up
+        warm_up(cfg.backend or best_backend())  # a cold compile said, and done first
         model, dataprop, info, first = build(cfg, data)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)

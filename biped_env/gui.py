@@ -204,7 +204,6 @@ class SimulatorWindow:
         self.run: SimulationRun | None = None
         self.messages: list[str] = []
         self._compiling: threading.Thread | None = None
-        self._pending: dict[str, Any] | None = None
         self._last_draw = 0.0
         if extra is None:
             extra = self.defaults.get(controller, "")
@@ -300,18 +299,24 @@ class SimulatorWindow:
         self.figure.canvas.draw_idle()
 
     # -- simulate -------------------------------------------------------------------------
-    def _request(self) -> dict[str, Any]:
-        """The run the fields describe, checked: ``ValueError`` with the reason."""
-        from .cli import CommandError, prepare_run
+    def _seconds(self) -> float:
+        """The length field, checked: ``ValueError`` with the reason."""
         try:
             seconds = float(self.field("seconds"))
         except ValueError:
             raise ValueError(f"the length must be a number of seconds, got {self.field('seconds')!r}") from None
         if not (np.isfinite(seconds) and seconds > 0):
             raise ValueError(f"the length must be a positive number of seconds, got {seconds:g}")
-        controller = self.field("controller")
-        if not controller:
+        if not self.field("controller"):
             raise ValueError("give a controller: pd, cr, a model .npz/.mat or an SB3 .zip")
+        return seconds
+
+    def _request(self) -> dict[str, Any]:
+        """The run the fields describe, checked: ``ValueError`` with the reason. It builds
+        an env and the controller: on a cold cache only after the compile."""
+        from .cli import CommandError, prepare_run
+        seconds = self._seconds()
+        controller = self.field("controller")
         extra = self.field("extra") or None
         if Path(controller).suffix.lower() in (".zip", ".npz", ".mat") and extra in (
                 self.defaults.get("pd"), self.defaults.get("cr")):
@@ -338,32 +343,36 @@ class SimulatorWindow:
             self.say("a simulation is under way: Stop it first")
             return False
         try:
-            self._pending = self._request()
+            self._seconds()
         except ValueError as exc:
             self.say(f"cannot simulate: {exc}")
             return False
         from . import warmup
-        backend = self._pending["env_kwargs"].get("backend") or "compiled"
-        if warmup.needs_compile(backend):
+        if warmup.needs_compile(self.backend or "compiled"):
+            # the compile holds no lock the window needs: it runs beside the window's events
             self.say(warmup.compile_notice())
             self._compiling = threading.Thread(target=warmup.warm_up, kwargs={"log": None}, daemon=True)
             self._compiling.start()
-        else:
-            self._start_run()
-        self._timer.start()
-        self._draw_progress(0.0, "starting")
-        return True
+            self._timer.start()
+            self._draw_progress(0.0, "compiling")
+            return True
+        return self._start_run()
 
-    def _start_run(self) -> None:
-        req, self._pending = self._pending, None
+    def _start_run(self) -> bool:
+        """Check the fields, build the controller and start the run (False: the reason said)."""
         try:
+            req = self._request()
             self.run = SimulationRun(req["policy"], req["seconds"], seed=self.seed, **req["env_kwargs"])
         except ValueError as exc:
             self.say(f"cannot simulate: {exc}")
-            return
+            self._timer.stop()
+            return False
+        self._timer.start()
+        self._draw_progress(0.0, "starting")
         self.run.label = req["controller"]
         self.say(f"simulating {req['seconds']:g} s with {req['controller']}"
                  + (f" from t = {req['t0']:g} s" if req["t0"] else "") + " ...")
+        return True
 
     def poll(self) -> None:
         """One tick of the timer: go on with the compile or the simulation for a moment."""
@@ -371,7 +380,8 @@ class SimulatorWindow:
             if self._compiling.is_alive():
                 return
             self._compiling = None
-            self._start_run()
+            if not self._start_run():
+                return
         run = self.run
         if run is None:
             self._timer.stop()

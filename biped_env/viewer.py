@@ -358,6 +358,7 @@ class Viewer:
         :attr:`currentstate`; ``path`` default :attr:`state_out` with ``{t}`` filled in."""
         state = self.data.state_at(self.time)
         target = Path(path) if path is not None else Path(self.state_out.format(t=self.time))
+        target.parent.mkdir(parents=True, exist_ok=True)  # a missing folder is made
         write_state(target, state, source=self.source)
         self.currentstate = state
         self.saved.append(target)

@@ -148,6 +148,21 @@ def test_stop_keeps_what_was_simulated(window, monkeypatch):
     assert window.data.duration == pytest.approx(0.3) and window.data.meta["stopped"]
 
 
+def test_a_cold_compile_runs_in_the_background(window, monkeypatch):
+    import time
+    from biped_env import warmup
+    calls = []
+    monkeypatch.setattr(warmup, "needs_compile", lambda backend="compiled": True)
+    monkeypatch.setattr(warmup, "warm_up", lambda *a, **kw: calls.append(time.sleep(0.3)))
+    type_into(window, "seconds", "0.2")
+    click(window.figure, window.buttons["simulate"].ax)
+    assert window.messages[-1].startswith("compiling the simulator once")
+    window.poll()
+    assert window.busy and window.run is None  # still compiling: the window answers meanwhile
+    run_to_end(window, ticks=10_000_000)
+    assert calls and window.messages[-1].startswith("done: simulated 0.20 s")
+
+
 def test_wrong_fields_say_why(window, tmp_path):
     cases = {"seconds": ("abc", "must be a number"),
              "params": ("nothere.toml", "no such parameter file"),
@@ -191,7 +206,7 @@ def test_real_window_under_xvfb(tmp_path):
     and a state, and takes a screenshot of the screen, which must show the window."""
     from PIL import Image
     env = {**os.environ, "MPLBACKEND": "TkAgg"}
-    proc = subprocess.run([_x_server(), "-a", "-s", "-screen 0 1300x900x24", sys.executable,
+    proc = subprocess.run([_x_server(), "-a", "-s", "-screen 0 1600x1200x24", sys.executable,
                            str(HERE / "gui_window.py"), str(tmp_path)],
                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr

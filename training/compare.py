@@ -262,7 +262,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--out", type=str, required=True, help="report folder")
     args = ap.parse_args(argv)
     command = shlex.join(["python", "-m", "training.compare", *(sys.argv[1:] if argv is None else argv)])
+    from biped_env.extras import require
+    require("matplotlib", "the comparison's plots")  # before any episode is run
     try:
+        from biped_env.warmup import warm_up
+        warm_up(_resolve_backend(args.backend))  # a cold compile said, and done first
         from baselines.evaluate import load_groundp
         groundp = load_groundp(args.groundp) if args.groundp else None
         specs = [parse_policy_spec(p) for p in args.policy]

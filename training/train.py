@@ -648,7 +648,10 @@ def train(args: Args) -> Path:
     torch.set_num_threads(args.torch_threads)
     set_random_seed(args.seed)
 
-    # 3. Training and evaluation envs (the evaluation env shares the normalization statistics).
+    # 3. Training and evaluation envs (the evaluation env shares the normalization statistics);
+    #    a cold compile of the simulator is said, and done, first.
+    from biped_env.warmup import warm_up
+    warm_up(env_kwargs["backend"], log=print if args.verbose >= 1 else None)
     target = cfg.get("forward_speed_target")
     target = None if target is None else float(target)
     venv = make_vec_env(env_kwargs, n_envs, max_steps, cfg.get("vec_env", "dummy"),
