@@ -98,7 +98,8 @@ def load_sb3(path: str | Path) -> Any:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"policy file {path} does not exist")
-    import stable_baselines3 as sb3
+    from biped_env.extras import require
+    sb3 = require("stable_baselines3", "an SB3 model")
     errors = []
     model = None
     for name in SB3_ALGOS:

@@ -263,7 +263,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     command = shlex.join(["python", "-m", "training.compare", *(sys.argv[1:] if argv is None else argv)])
     from biped_env.extras import require
-    require("matplotlib", "the comparison's plots")  # before any episode is run
+    require("matplotlib", "drawing the comparison's plots")  # before any episode is run
     try:
         from biped_env.warmup import warm_up
         warm_up(_resolve_backend(args.backend))  # a cold compile said, and done first
