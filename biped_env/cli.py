@@ -502,7 +502,8 @@ def cmd_gui(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CommandError(str(exc)) from None
     if args.snapshot is not None:
-        window.figure.savefig(args.snapshot, dpi=args.dpi)
+        from ._atomic import atomic_savefig
+        atomic_savefig(window.figure, args.snapshot, dpi=args.dpi)
         print(f"simulator window drawn to {args.snapshot}")
         return 0
     window.show()
