@@ -205,6 +205,7 @@ class SimulatorWindow:
         self.messages: list[str] = []
         self._compiling: threading.Thread | None = None
         self._last_draw = 0.0
+        self._syncing_choice = False  # the selector set from the controller field
         if extra is None:
             extra = self.defaults.get(controller, "")
         self._build(figure, params or self.defaults["params"], extra, controller, seconds, initstate,
@@ -248,6 +249,7 @@ class SimulatorWindow:
         active = CONTROLLER_CHOICES.index(controller) if controller in CONTROLLER_CHOICES[:2] else 2
         self.choice = RadioButtons(self.ax_choice, CONTROLLER_CHOICES, active=active)
         self.choice.on_clicked(self.choose_controller)
+        self.fields["controller"].on_submit(self._on_controller_typed)
         self.buttons: dict[str, Any] = {}
         for key, label, rect in (("load", "Load", (0.43, 0.76, 0.04, 0.03)),
                                  ("save", "Save", (0.475, 0.76, 0.04, 0.03)),
@@ -282,6 +284,8 @@ class SimulatorWindow:
     def choose_controller(self, label: str) -> None:
         """The selector: ``pd`` or ``cr`` fill the controller field and its default additional
         parameters; ``model file`` leaves the field for a model's path, with no additional file."""
+        if self._syncing_choice:
+            return  # set from the controller field: nothing more to fill in
         if label in ("pd", "cr"):
             if self.field("controller") != label:
                 self.set_field("controller", label)
@@ -291,6 +295,20 @@ class SimulatorWindow:
                 self.set_field("controller", "")
             self.set_field("extra", "")
         self.say(f"controller: {self.field('controller') or '(type a model file)'}")
+
+    def _on_controller_typed(self, text: str) -> None:
+        # a name typed by hand: its default additional parameters replace the other name's
+        text = text.strip()
+        if text in ("pd", "cr") and self.field("extra") in (self.defaults.get("pd"), self.defaults.get("cr"), ""):
+            self.set_field("extra", self.defaults.get(text, ""))
+        labels = [lab.get_text() for lab in self.choice.labels]
+        want = text if text in ("pd", "cr") else "model file"
+        if self.choice.value_selected != want and text:
+            self._syncing_choice = True
+            try:
+                self.choice.set_active(labels.index(want))
+            finally:
+                self._syncing_choice = False
 
     def say(self, text: str) -> None:
         """Show a line in the status bar (and keep it in :attr:`messages`)."""

@@ -101,6 +101,10 @@ def test_controller_selector_sets_the_additional_parameters(window):
     assert window.field("controller") == "" and window.field("extra") == ""
     radio(window, "pd")
     assert window.field("controller") == "pd" and window.field("extra").endswith("pdparams.toml")
+    type_into(window, "controller", "cr")  # typed by hand: the same as choosing it
+    assert window.field("extra") == str(DEFAULT_MODEL_FILE) and window.choice.value_selected == "cr"
+    type_into(window, "controller", "my/model.npz")
+    assert window.choice.value_selected == "model file"
 
 
 def test_simulate_play_save_load_and_save_state(window, tmp_path):
