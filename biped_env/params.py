@@ -142,9 +142,12 @@ def defaults_dict() -> dict[str, Any]:
 
 def _vector(name: str, value: Any, n: int) -> np.ndarray:
     try:
+        kind = np.asarray(value).dtype.kind
         a = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError, OverflowError):
-        raise ValueError(f"{name} must be {n} finite numbers, got {value!r}") from None
+        kind = ""
+    if kind not in ("i", "u", "f"):  # numbers only: no bools, strings or None
+        raise ValueError(f"{name} must be {n} finite numbers, got {value!r}")
     if a.shape != (n,):
         raise ValueError(f"{name} must have shape ({n},), got shape {a.shape}")
     if not np.all(np.isfinite(a)):
@@ -192,9 +195,12 @@ def ground_array(value: Any) -> np.ndarray:
     if isinstance(value, Mapping):
         value = grounds.build(value)
     try:
-        a = np.asarray(value, dtype=np.float64)
+        raw = np.asarray(value)
+        a = raw.astype(np.float64, copy=False)
     except (TypeError, ValueError, OverflowError):
-        raise ValueError("groundp.ground must be a (2, N) array of finite numbers") from None
+        raw = None
+    if raw is None or raw.dtype.kind not in ("i", "u", "f"):  # numbers only: no bools or None
+        raise ValueError("groundp.ground must be a (2, N) array of finite numbers")
     if a.ndim != 2 or a.shape[0] != 2:
         raise ValueError(f"groundp.ground must have shape (2, N), got shape {a.shape}")
     if a.shape[1] < 2:
