@@ -283,7 +283,7 @@ def test_human_mode_updates_one_image_in_place(agg, monkeypatch):
 # -- errors ----------------------------------------------------------------------------------
 def test_missing_pillow_names_the_render_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "PIL", None)
-    with pytest.raises(ImportError, match=r"pip install biped-env\[render\]"):
+    with pytest.raises(ImportError, match=r'pip install "biped-env\[render\]"'):
         Renderer(make_params(), W, H, "rgb_array")
 
 
@@ -291,7 +291,7 @@ def test_missing_matplotlib_names_the_render_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "matplotlib", None)
     monkeypatch.setitem(sys.modules, "matplotlib.pyplot", None)
     r = Renderer(make_params(), W, H, "human")
-    with pytest.raises(ImportError, match=r"pip install biped-env\[render\]"):
+    with pytest.raises(ImportError, match=r'pip install "biped-env\[render\]"'):
         r.render(_q(), [1, 1])
 
 
