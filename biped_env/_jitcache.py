@@ -64,6 +64,16 @@ _InTree = _locator("InTreeCacheLocator", "_InTreeCacheLocator")
 _UserWide = _locator("UserWideCacheLocator", "_UserWideCacheLocator")
 _SourceBacked = _locator("_SourceFileBackedLocatorMixin")
 _LocatorBase = _locator("_CacheLocator")
+#: Whether this numba has the internals the cache below builds on; where it does not (a
+#: future numba), :func:`enable_cache` uses numba's own cache, guarded.
+AVAILABLE = None not in (_InTree, _SourceBacked, _LocatorBase) and all(
+    hasattr(_caching, name) for name in ("IndexDataCacheFile", "CompileResultCacheImpl",
+                                         "FunctionCache"))
+if not AVAILABLE:  # keep the class statements below importable
+    _SourceBacked = _LocatorBase = object
+_IndexDataCacheFile = getattr(_caching, "IndexDataCacheFile", object)
+_CompileResultCacheImpl = getattr(_caching, "CompileResultCacheImpl", object)
+_FunctionCache = getattr(_caching, "FunctionCache", object)
 
 
 def temp_root() -> str:
@@ -110,7 +120,7 @@ class _Damaged(Exception):
     """A cache file that exists but cannot be read back."""
 
 
-class _CheckedCacheFile(_caching.IndexDataCacheFile):
+class _CheckedCacheFile(_IndexDataCacheFile):
     """numba's index and data files, whose read failures other than a missing file are
     reported as :class:`_Damaged`."""
 
@@ -147,11 +157,11 @@ class _CheckedCacheFile(_caching.IndexDataCacheFile):
         return removed
 
 
-class _Impl(_caching.CompileResultCacheImpl):
+class _Impl(_CompileResultCacheImpl):
     _locator_classes = _LOCATORS
 
 
-class RobustFunctionCache(_caching.FunctionCache):
+class RobustFunctionCache(_FunctionCache):
     """numba's per-function cache with the fallbacks and repairs of the module docstring."""
 
     _impl_class = _Impl
@@ -184,6 +194,13 @@ def enable_cache(dispatcher: Any) -> Any:
     """Give a numba dispatcher (made without ``cache=True``) the cache of this module;
     return it. Never raises: without any writable folder it stays uncached (one warning)."""
     py_func = dispatcher.py_func
+    if not AVAILABLE:
+        try:
+            dispatcher.enable_caching()
+        except Exception as exc:
+            _warn_once("none", f"biped_env: the compile cache is off ({exc}); the kernel is "
+                               f"compiled in every process")
+        return dispatcher
     try:
         cache = RobustFunctionCache(py_func)
     except Exception as exc:

@@ -132,6 +132,22 @@ def test_without_any_writable_folder_it_runs_uncached(monkeypatch):
     assert len(msgs) == 1 and "no writable folder" in msgs[0]
 
 
+def test_a_numba_without_the_internals_uses_its_own_cache_guarded(monkeypatch):
+    from numba import njit
+
+    from biped_env import _jitcache
+    monkeypatch.setattr(_jitcache, "AVAILABLE", False)
+    monkeypatch.setattr(_jitcache, "_WARNED", set())
+    dispatcher = njit(lambda a: 4 * a)
+    calls = []
+    monkeypatch.setattr(dispatcher, "enable_caching", lambda: calls.append(1) or 1 / 0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert _jitcache.enable_cache(dispatcher) is dispatcher
+    assert calls == [1] and dispatcher(2) == 8
+    assert [str(w.message) for w in caught if w.category is _jitcache.CompileCacheWarning]
+
+
 @pytest.mark.parametrize("damage", ["empty index", "truncated index", "garbage index",
                                     "empty data", "truncated data", "garbage data"])
 def test_a_damaged_entry_is_rebuilt(mini, damage):
