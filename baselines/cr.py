@@ -53,7 +53,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 from biped_env._atomic import atomic_write
-from biped_env._npz import read_npz
+from biped_env._npz import check_mat, read_npz
 from biped_env.env import DEFAULT_MAX_TORQUE  # moment of a full action (N m), the env's default
 
 from ._switch import new_step, switch_legs_moments, switch_legs_state
@@ -833,6 +833,7 @@ def _read_npz(path: Path) -> tuple[list[LocalModel], DataProp, dict]:
 def _read_mat(path: Path) -> tuple[list[LocalModel], DataProp, dict]:
     import scipy.io
     try:
+        check_mat(path)  # sizes capped before scipy inflates anything
         mat = scipy.io.loadmat(path, squeeze_me=False, struct_as_record=True)
     except Exception as exc:  # scipy raises several types for a file that is not a .mat
         raise ValueError(f"{path}: not a readable .mat file ({exc})") from None

@@ -1,4 +1,5 @@
-"""Reading ``.npz`` archives with every size capped before it is read.
+"""Reading ``.npz`` archives (and checking ``.mat`` files) with every size capped before
+it is read.
 
 ``numpy.load`` believes an archive: a member's header may declare an array of any size (a
 ``MemoryError``, or a long wait), and a small compressed member may inflate to gigabytes
@@ -102,4 +103,56 @@ def read_npz(path: str | os.PathLike, max_bytes: int = MAX_BYTES) -> dict[str, n
         raise ValueError(f"{type(exc).__name__}: {exc}") from None
 
 
-__all__ = ["read_npz", "MAX_BYTES", "MAX_MEMBERS"]
+def check_mat(path: str | os.PathLike, max_bytes: int = MAX_BYTES) -> None:
+    """Check a Matlab 5 ``.mat`` file's sizes before ``scipy.io.loadmat`` reads it: its
+    top-level elements, compressed ones inflated in a stream and counted, may hold at most
+    ``max_bytes`` in all; ``ValueError`` otherwise (scipy inflates each compressed element
+    whole, so a small file could otherwise take gigabytes). Files that are not Matlab 5
+    (v4, v7.3) are left to scipy."""
+    try:
+        with open(path, "rb") as fh:
+            header = fh.read(128)
+            if len(header) < 128 or not header.startswith(b"MATLAB 5.0"):
+                return
+            endian = {b"IM": "<", b"MI": ">"}.get(header[126:128])
+            if endian is None:
+                return
+            total = 0
+            while True:
+                tag = fh.read(8)
+                if len(tag) < 8:
+                    return
+                dtype, nbytes = np.frombuffer(tag, dtype=f"{endian}u4")
+                if dtype >> 16:  # a small element: its data is in the tag
+                    continue
+                if dtype != 15:  # not compressed: its size is what it says
+                    total += int(nbytes)
+                    if total > max_bytes:
+                        raise ValueError(f"its elements hold more than {max_bytes} bytes")
+                    fh.seek(int(nbytes), os.SEEK_CUR)
+                    continue
+                inflate = zlib.decompressobj()
+                left = int(nbytes)
+                while left > 0:
+                    chunk = fh.read(min(left, 2**20))
+                    if not chunk:
+                        break
+                    left -= len(chunk)
+                    data = chunk
+                    while data:
+                        out = inflate.decompress(data, 2**24)
+                        total += len(out)
+                        if total > max_bytes:
+                            raise ValueError(f"its compressed elements inflate to more than "
+                                             f"{max_bytes} bytes")
+                        data = inflate.unconsumed_tail
+                    if inflate.eof:
+                        break
+                fh.seek(left, os.SEEK_CUR)
+    except ValueError:
+        raise
+    except (OSError, zlib.error, EOFError):
+        return  # damaged: scipy says what is wrong
+
+
+__all__ = ["read_npz", "check_mat", "MAX_BYTES", "MAX_MEMBERS"]

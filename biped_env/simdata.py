@@ -30,7 +30,7 @@ from typing import Any, Callable, Mapping, Protocol
 import numpy as np
 
 from ._atomic import atomic_write
-from ._npz import read_npz
+from ._npz import check_mat, read_npz
 from .params import BipedParams, load_toml, make_params
 from .simulator import SimState, Simulator, is_diverged
 
@@ -398,6 +398,10 @@ def _load_npz(path: Path) -> SimulationData:
 
 def _load_mat(path: Path) -> SimulationData:
     import scipy.io
+    try:
+        check_mat(path)  # sizes capped before scipy inflates anything
+    except ValueError as exc:
+        raise _bad(path, f"not a readable .mat file: {exc}") from None
     try:
         contents = scipy.io.loadmat(path, simplify_cells=True)
     except NotImplementedError as exc:  # Matlab's -v7.3 files are HDF5

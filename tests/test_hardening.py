@@ -265,6 +265,29 @@ def test_a_2_gib_zip_bomb_is_rejected_before_it_is_inflated(tmp_path):
     assert time.perf_counter() - t < 0.5
 
 
+def test_mat_sizes_are_capped_before_scipy_reads(tmp_path):
+    import scipy.io
+    from biped_env._npz import check_mat
+    path = tmp_path / "run.mat"
+    open_loop(np.zeros((3, 4))).save(path)
+    raw = bytearray(path.read_bytes())
+    # an uncompressed element declaring 4 GiB after the header
+    big = tmp_path / "big.mat"
+    big.write_bytes(bytes(raw[:128]) + struct.pack("<II", 14, 2**32 - 8) + bytes(64))
+    with pytest.raises(ValueError, match="not a readable .mat file: its elements hold more"):
+        load(big)
+    # a compressed element inflating past the cap: refused while inflating, in a stream
+    bomb = tmp_path / "bomb.mat"
+    scipy.io.savemat(bomb, {"data": {"state": np.zeros((2**16, 16))}}, do_compression=True)
+    assert bomb.stat().st_size < 2**16
+    with pytest.raises(ValueError, match="inflate to more than 1000000 bytes"):
+        check_mat(bomb, max_bytes=10**6)
+    check_mat(bomb)  # 8 MiB: within the default cap
+    from baselines.cr import load_model
+    with pytest.raises(ValueError, match="big.mat: not a readable .mat file"):
+        load_model(big)
+
+
 # -- 3. atomic writes, damaged files -----------------------------------------------------------
 def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
     path = tmp_path / "out.json"
