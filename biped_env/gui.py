@@ -346,7 +346,9 @@ class SimulatorWindow:
                                            max_torque=self.max_torque, backend=self.backend)
         except CommandError as exc:
             raise ValueError(str(exc)) from None
-        return {"policy": policy, "seconds": seconds, "env_kwargs": kw, "controller": controller,
+        # the record names the controller as biped-sim simulate does (teach reads it back)
+        label = controller if extra in (None, self.defaults.get(controller)) else f"{controller} --extra {extra}"
+        return {"policy": policy, "seconds": seconds, "env_kwargs": kw, "controller": label,
                 "t0": 0.0 if init is None else float(init["t"])}
 
     @property
