@@ -103,56 +103,157 @@ def read_npz(path: str | os.PathLike, max_bytes: int = MAX_BYTES) -> dict[str, n
         raise ValueError(f"{type(exc).__name__}: {exc}") from None
 
 
+#: Matlab 5 data types (mi*): item sizes of the numeric ones.
+_MI_SIZES = {1: 1, 2: 1, 3: 2, 4: 2, 5: 4, 6: 4, 7: 4, 9: 8, 12: 8, 13: 8, 16: 1, 17: 2, 18: 4}
+_MI_MATRIX, _MI_COMPRESSED = 14, 15
+#: Matlab 5 array classes (mx*) read: cell, struct, object, char, numeric (double .. uint64).
+_MX_CELL, _MX_STRUCT, _MX_OBJECT, _MX_CHAR = 1, 2, 3, 4
+_MX_NUMERIC = set(range(6, 16))
+
+
+class _Elements:
+    """Reads the data elements of a Matlab 5 buffer, each checked to fit."""
+
+    def __init__(self, buf: bytes, endian: str):
+        self.buf, self.pos, self.endian = buf, 0, endian
+
+    def next(self) -> tuple[int, bytes]:
+        buf, pos = self.buf, self.pos
+        if pos + 8 > len(buf):
+            if pos + 4 <= len(buf):
+                first = int(np.frombuffer(buf, f"{self.endian}u4", 1, pos)[0])
+                if first >> 16:
+                    return self._small(first)
+            raise ValueError("an element runs past the end of its parent")
+        first, nbytes = (int(v) for v in np.frombuffer(buf, f"{self.endian}u4", 2, pos))
+        if first >> 16:  # small element: 2-byte type, 2-byte size, 4 bytes of data in the tag
+            return self._small(first)
+        end = pos + 8 + nbytes
+        if end > len(buf):
+            raise ValueError(f"an element of {nbytes} bytes runs past the end of its parent")
+        self.pos = end + (-nbytes) % 8 if first != _MI_COMPRESSED else end
+        return first, buf[pos + 8:end]
+
+    def _small(self, first: int) -> tuple[int, bytes]:
+        nbytes, dtype = first >> 16, first & 0xFFFF
+        if nbytes > 4:
+            raise ValueError("a small element holds more than 4 bytes")
+        data = self.buf[self.pos + 4:self.pos + 4 + nbytes]
+        self.pos += 8
+        return dtype, data
+
+    def done(self) -> bool:
+        return self.pos >= len(self.buf)
+
+
+def _ints(endian: str, dtype: int, data: bytes, what: str) -> np.ndarray:
+    if dtype not in (5, 6) or len(data) % 4:  # miINT32 / miUINT32
+        raise ValueError(f"{what}: not 32-bit integers (type {dtype}, {len(data)} bytes)")
+    return np.frombuffer(data, f"{endian}{'i4' if dtype == 5 else 'u4'}").astype(np.int64)
+
+
+def _check_matrix(data: bytes, endian: str, depth: int = 0) -> None:
+    """An miMATRIX element's contents are consistent: flags, dimensions, name, and data
+    whose sizes match the dimensions; cells and structs checked recursively."""
+    if not data:
+        return  # an empty matrix
+    if depth > 32:
+        raise ValueError("structs or cells nested deeper than 32")
+    el = _Elements(data, endian)
+    flags = _ints(endian, *el.next(), "array flags")
+    if flags.size != 2:
+        raise ValueError("bad array flags")
+    mx, complex_ = int(flags[0]) & 0xFF, bool(int(flags[0]) & 0x800)
+    dims = _ints(endian, *el.next(), "dimensions")
+    if dims.size < 2 or (dims < 0).any():
+        raise ValueError(f"bad dimensions {dims.tolist()}")
+    count = math.prod(int(d) for d in dims)
+    if count * 8 > MAX_BYTES:
+        raise ValueError(f"dimensions {dims.tolist()} exceed the size cap")
+    name_type, _ = el.next()
+    if name_type not in (1, 2):
+        raise ValueError("bad array name")
+    if mx in _MX_NUMERIC or mx == _MX_CHAR:
+        for _ in range(2 if complex_ else 1):
+            dtype, part = el.next()
+            size = _MI_SIZES.get(dtype)
+            if size is None:
+                raise ValueError(f"array data of unknown type {dtype}")
+            if mx != _MX_CHAR and len(part) != count * size:
+                raise ValueError(f"array data of {len(part)} bytes for dimensions {dims.tolist()}")
+        return
+    if mx in (_MX_STRUCT, _MX_OBJECT):
+        if mx == _MX_OBJECT:
+            el.next()  # the class name
+        length = _ints(endian, *el.next(), "field name length")
+        names_type, names = el.next()
+        if length.size != 1 or length[0] <= 0 or names_type not in (1, 2) or len(names) % int(length[0]):
+            raise ValueError("bad struct field names")
+        count *= len(names) // int(length[0])
+    elif mx != _MX_CELL:
+        raise ValueError(f"array class {mx} (sparse, function handle or opaque) is not read")
+    for _ in range(count):
+        dtype, part = el.next()
+        if dtype != _MI_MATRIX:
+            raise ValueError(f"a cell or field of type {dtype}, not a matrix")
+        _check_matrix(part, endian, depth + 1)
+
+
+def _inflate(data: bytes, max_bytes: int) -> bytes:
+    inflate = zlib.decompressobj()
+    out = inflate.decompress(data, max_bytes + 1)
+    if len(out) > max_bytes:
+        raise ValueError(f"its compressed elements inflate to more than {max_bytes} bytes")
+    if not inflate.eof or inflate.unconsumed_tail or inflate.unused_data:
+        raise ValueError("a compressed element is damaged (truncated or corrupted)")
+    return out
+
+
 def check_mat(path: str | os.PathLike, max_bytes: int = MAX_BYTES) -> None:
-    """Check a Matlab 5 ``.mat`` file's sizes before ``scipy.io.loadmat`` reads it: its
-    top-level elements, compressed ones inflated in a stream and counted, may hold at most
-    ``max_bytes`` in all; ``ValueError`` otherwise (scipy inflates each compressed element
-    whole, so a small file could otherwise take gigabytes). Files that are not Matlab 5
-    (v4, v7.3) are left to scipy."""
+    """Check a Matlab 5 ``.mat`` file before ``scipy.io.loadmat`` reads it; ``ValueError``
+    saying what is wrong. scipy trusts a file: it inflates each compressed element whole
+    (a small file could take gigabytes) and may crash the process on a damaged one. So:
+
+    - every top-level element is a matrix or a compressed one and fits in the file;
+    - compressed elements inflate (one at a time, at most ``max_bytes`` in all) to one
+      whole matrix, the zlib checksum intact;
+    - every matrix is consistent (flags, dimensions, name, data sizes matching the
+      dimensions, cells and structs recursively); sparse, function-handle and opaque
+      arrays are refused (the project never writes them).
+
+    Files that are not Matlab 5 (v4, v7.3) are left to scipy."""
     try:
         with open(path, "rb") as fh:
-            header = fh.read(128)
-            if len(header) < 128 or not header.startswith(b"MATLAB 5.0"):
-                return
-            endian = {b"IM": "<", b"MI": ">"}.get(header[126:128])
-            if endian is None:
-                return
-            total = 0
-            while True:
-                tag = fh.read(8)
-                if len(tag) < 8:
-                    return
-                dtype, nbytes = np.frombuffer(tag, dtype=f"{endian}u4")
-                if dtype >> 16:  # a small element: its data is in the tag
-                    continue
-                if dtype != 15:  # not compressed: its size is what it says
-                    total += int(nbytes)
-                    if total > max_bytes:
-                        raise ValueError(f"its elements hold more than {max_bytes} bytes")
-                    fh.seek(int(nbytes), os.SEEK_CUR)
-                    continue
-                inflate = zlib.decompressobj()
-                left = int(nbytes)
-                while left > 0:
-                    chunk = fh.read(min(left, 2**20))
-                    if not chunk:
-                        break
-                    left -= len(chunk)
-                    data = chunk
-                    while data:
-                        out = inflate.decompress(data, 2**24)
-                        total += len(out)
-                        if total > max_bytes:
-                            raise ValueError(f"its compressed elements inflate to more than "
-                                             f"{max_bytes} bytes")
-                        data = inflate.unconsumed_tail
-                    if inflate.eof:
-                        break
-                fh.seek(left, os.SEEK_CUR)
-    except ValueError:
-        raise
-    except (OSError, zlib.error, EOFError):
-        return  # damaged: scipy says what is wrong
+            raw = fh.read(max_bytes + 129)
+    except OSError:
+        return  # the loader's own open says what is wrong
+    if len(raw) > max_bytes + 128:
+        raise ValueError(f"larger than {max_bytes} bytes")
+    if len(raw) < 128 or not raw.startswith(b"MATLAB 5.0"):
+        return
+    endian = {b"IM": "<", b"MI": ">"}.get(raw[126:128])
+    if endian is None:
+        return
+    el = _Elements(raw[128:], endian)
+    total = 0
+    while not el.done():
+        dtype, data = el.next()
+        if dtype == _MI_COMPRESSED:
+            try:
+                data = _inflate(data, max_bytes - total)
+            except zlib.error as exc:
+                raise ValueError(f"a compressed element is damaged ({exc})") from None
+            inner = _Elements(data, endian)
+            dtype, matrix = inner.next()
+            if dtype != _MI_MATRIX or not inner.done():
+                raise ValueError("a compressed element does not hold one matrix")
+            data = matrix
+        elif dtype != _MI_MATRIX:
+            raise ValueError(f"a top-level element of type {dtype}, not a matrix")
+        total += len(data)
+        if total > max_bytes:
+            raise ValueError(f"its elements hold more than {max_bytes} bytes")
+        _check_matrix(data, endian)
 
 
 __all__ = ["read_npz", "check_mat", "MAX_BYTES", "MAX_MEMBERS"]

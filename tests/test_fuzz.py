@@ -317,8 +317,12 @@ def _originals() -> dict[str, bytes]:
     write_state(_TMP / "state.toml", d.state_at(0.0))
     (_TMP / "params.toml").write_text('st = 0.01\n[groundp]\nground = { builder = "steps", length = 0.5 }\n'
                                       '[knees]\nkk = 900.0\n')
+    import scipy.io
+    mat = scipy.io.loadmat(_TMP / "data.mat")  # the same data in an uncompressed file
+    scipy.io.savemat(_TMP / "data-plain.mat", {"data": mat["data"]}, do_compression=False)
     out = {name: (_TMP / name).read_bytes() for name in ("data.npz", "data.mat", "model.mat",
-                                                        "state.toml", "params.toml")}
+                                                        "data-plain.mat", "state.toml",
+                                                        "params.toml")}
     out["model.npz"] = Path(DEFAULT_MODEL_FILE).read_bytes()
     return out
 

@@ -274,8 +274,23 @@ def test_mat_sizes_are_capped_before_scipy_reads(tmp_path):
     # an uncompressed element declaring 4 GiB after the header
     big = tmp_path / "big.mat"
     big.write_bytes(bytes(raw[:128]) + struct.pack("<II", 14, 2**32 - 8) + bytes(64))
-    with pytest.raises(ValueError, match="not a readable .mat file: its elements hold more"):
+    with pytest.raises(ValueError, match="not a readable .mat file: an element of 4294967288 bytes runs past"):
         load(big)
+    # a damaged compressed element: refused before scipy parses what it inflates to
+    cut = tmp_path / "cut.mat"
+    cut.write_bytes(bytes(raw[:300]) + bytes(reversed(raw[300:340])) + bytes(raw[340:]))
+    with pytest.raises(ValueError, match="compressed element is damaged"):
+        load(cut)
+    # an uncompressed matrix whose data does not match its dimensions
+    plain = tmp_path / "plain.mat"
+    scipy.io.savemat(plain, {"data": np.arange(6.0).reshape(2, 3)})
+    check_mat(plain)
+    wrong = bytearray(plain.read_bytes())
+    i = wrong.index(struct.pack("<II", 5, 8)) + 8    # the dimensions: 2 x 3 -> 2 x 4
+    struct.pack_into("<i", wrong, i + 4, 4)
+    plain.write_bytes(bytes(wrong))
+    with pytest.raises(ValueError, match=r"array data of 48 bytes for dimensions \[2, 4\]"):
+        check_mat(plain)
     # a compressed element inflating past the cap: refused while inflating, in a stream
     bomb = tmp_path / "bomb.mat"
     scipy.io.savemat(bomb, {"data": {"state": np.zeros((2**16, 16))}}, do_compression=True)
