@@ -401,7 +401,7 @@ def _load_mat(path: Path) -> SimulationData:
     try:
         check_mat(path)  # sizes capped before scipy inflates anything
     except ValueError as exc:
-        raise _bad(path, f"not a readable .mat file: {exc}") from None
+        raise _bad(path, f"not a readable .mat file (truncated or corrupted?): {exc}") from None
     try:
         contents = scipy.io.loadmat(path, simplify_cells=True)
     except NotImplementedError as exc:  # Matlab's -v7.3 files are HDF5
