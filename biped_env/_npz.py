@@ -106,8 +106,8 @@ def read_npz(path: str | os.PathLike, max_bytes: int = MAX_BYTES) -> dict[str, n
 #: Matlab 5 data types (mi*): item sizes of the numeric ones.
 _MI_SIZES = {1: 1, 2: 1, 3: 2, 4: 2, 5: 4, 6: 4, 7: 4, 9: 8, 12: 8, 13: 8, 16: 1, 17: 2, 18: 4}
 _MI_MATRIX, _MI_COMPRESSED = 14, 15
-#: Matlab 5 array classes (mx*) read: cell, struct, object, char, numeric (double .. uint64).
-_MX_CELL, _MX_STRUCT, _MX_OBJECT, _MX_CHAR = 1, 2, 3, 4
+#: Matlab 5 array classes (mx*) read: cell, struct, object, char, sparse, numeric.
+_MX_CELL, _MX_STRUCT, _MX_OBJECT, _MX_CHAR, _MX_SPARSE = 1, 2, 3, 4, 5
 _MX_NUMERIC = set(range(6, 16))
 
 
@@ -190,8 +190,22 @@ def _check_matrix(data: bytes, endian: str, depth: int = 0) -> None:
         if length.size != 1 or length[0] <= 0 or names_type not in (1, 2) or len(names) % int(length[0]):
             raise ValueError("bad struct field names")
         count *= len(names) // int(length[0])
+    elif mx == _MX_SPARSE:
+        if dims.size != 2:
+            raise ValueError(f"a sparse matrix of dimensions {dims.tolist()}")
+        rows = _ints(endian, *el.next(), "sparse row indices")
+        cols = _ints(endian, *el.next(), "sparse column starts")
+        if cols.size != int(dims[1]) + 1 or cols[0] != 0 or (np.diff(cols) < 0).any() \
+                or cols[-1] > rows.size or (rows < 0).any() or (rows >= max(int(dims[0]), 1)).any():
+            raise ValueError("a sparse matrix's indices do not match its dimensions")
+        for _ in range(2 if complex_ else 1):
+            dtype, part = el.next()
+            size = _MI_SIZES.get(dtype)
+            if size is None or len(part) < int(cols[-1]) * size:
+                raise ValueError("a sparse matrix's values do not match its indices")
+        return
     elif mx != _MX_CELL:
-        raise ValueError(f"array class {mx} (sparse, function handle or opaque) is not read")
+        raise ValueError(f"array class {mx} (a function handle or an opaque object) is not read")
     for _ in range(count):
         dtype, part = el.next()
         if dtype != _MI_MATRIX:
@@ -218,8 +232,8 @@ def check_mat(path: str | os.PathLike, max_bytes: int = MAX_BYTES) -> None:
     - compressed elements inflate (one at a time, at most ``max_bytes`` in all) to one
       whole matrix, the zlib checksum intact;
     - every matrix is consistent (flags, dimensions, name, data sizes matching the
-      dimensions, cells and structs recursively); sparse, function-handle and opaque
-      arrays are refused (the project never writes them).
+      dimensions, a sparse matrix's indices, cells and structs recursively); function
+      handles and opaque objects are refused (the project never writes them).
 
     Files that are not Matlab 5 (v4, v7.3) are left to scipy."""
     try:

@@ -301,6 +301,18 @@ def test_mat_sizes_are_capped_before_scipy_reads(tmp_path):
     from baselines.cr import load_model
     with pytest.raises(ValueError, match="big.mat: not a readable .mat file"):
         load_model(big)
+    # a sparse matrix beside the data reads; one whose indices are wrong is refused
+    import scipy.sparse
+    mat = scipy.io.loadmat(path)
+    both = tmp_path / "both.mat"
+    scipy.io.savemat(both, {"data": mat["data"], "S": scipy.sparse.eye(3, format="csc")})
+    assert len(load(both)) == 4
+    raw = bytearray(both.read_bytes())
+    i = raw.rindex(struct.pack("<IIiiii", 5, 16, 0, 1, 2, 3))  # the column starts
+    struct.pack_into("<i", raw, i + 12, 9)
+    both.write_bytes(bytes(raw))
+    with pytest.raises(ValueError, match="sparse matrix's indices"):
+        load(both)
 
 
 # -- 3. atomic writes, damaged files -----------------------------------------------------------
