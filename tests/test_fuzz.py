@@ -6,7 +6,10 @@ observations and rewards, or raises ``ValueError`` (never another exception), an
 hangs (each example is bounded by a timer, and by hypothesis's deadline).
 
 Bounded for CI: the module runs in well under a minute at the default example counts.
-``BIPED_FUZZ_EXAMPLES=N`` runs N examples per test instead (the local campaign runs 2,000).
+``BIPED_FUZZ_EXAMPLES=N`` runs N examples per test instead; the local campaign is five runs
+of ``BIPED_FUZZ_EXAMPLES=2000 python -m pytest tests/test_fuzz.py --hypothesis-seed=S``
+(a campaign found scipy crashing on a damaged .mat, now checked first by
+:func:`biped_env._npz.check_mat`; since then 5 x 12,000 examples have found nothing).
 """
 
 from __future__ import annotations
