@@ -91,8 +91,9 @@ def _unmanaged(typingctx, arr):
 
 # -- parameters ---------------------------------------------------------------------------
 (CFG_KK, CFG_BK, CFG_KMIN, CFG_KMAX, CFG_KY, CFG_BY, CFG_KX, CFG_BX, CFG_MUS, CFG_MUK,
- CFG_SIM_DT, CFG_SUBSTEPS, CFG_DEPTH, CFG_GAMMA, CFG_A21, CFG_C21, CFG_M1, CFG_M2) = range(18)
-NCFG = 18
+ CFG_SIM_DT, CFG_SUBSTEPS, CFG_DEPTH, CFG_GAMMA, CFG_A21, CFG_C21, CFG_M1, CFG_M2,
+ CFG_ENERGY_TOL) = range(19)
+NCFG = 19
 
 #: Env-level settings of :func:`env_step` (``envcfg``).
 (ENV_MAX_TORQUE, ENV_FORWARD_W, ENV_CTRL_W, ENV_HEALTHY_REWARD, ENV_TERMINATE, ENV_Z_LOW,
@@ -102,11 +103,13 @@ NENV = 11
 #: Layout of :func:`env_step`'s result row (``res``, float64): reward and its terms, the
 #: torso's mean x speed, flags (0 or 1), touch sensors and tip forces.
 #: ``RES_BAD_ACTION``: the action was not finite, and nothing was done; ``RES_CLIPPED``: the
-#: action was clipped to [-1, 1].
+#: action was clipped to [-1, 1]; ``RES_ENERGY``: the mechanical energy after the step (J);
+#: ``RES_WORK``: the work of the moments over the step (J); ``RES_SOLVES``: the substep
+#: solves the step took.
 (RES_REWARD, RES_FORWARD, RES_CTRL, RES_SURVIVE, RES_X_VELOCITY, RES_HEALTHY, RES_DIVERGED,
  RES_TERMINATED, RES_SL, RES_SR, RES_FLX, RES_FLY, RES_FRX, RES_FRY, RES_BAD_ACTION,
- RES_CLIPPED) = range(16)
-NRES = 16
+ RES_CLIPPED, RES_ENERGY, RES_WORK, RES_SOLVES) = range(19)
+NRES = 19
 
 
 def make_cfg(params: BipedParams) -> np.ndarray:
@@ -120,6 +123,7 @@ def make_cfg(params: BipedParams) -> np.ndarray:
     cfg[CFG_DEPTH] = integrator.REFINE_DEPTH
     cfg[CFG_GAMMA], cfg[CFG_A21], cfg[CFG_C21] = ros2.gamma, ros2.a[1][0], ros2.c[1][0]
     cfg[CFG_M1], cfg[CFG_M2] = ros2.m
+    cfg[CFG_ENERGY_TOL] = integrator.ENERGY_TOL
     return cfg
 
 
@@ -154,6 +158,7 @@ _tip_positions = njit(inline="always")(gen.tip_positions)
 _tip_jacobian = njit(inline="always")(gen.tip_jacobian)
 _tip_bias = njit(inline="always")(gen.tip_bias)
 _link_points = njit(gen.link_points)
+_energy_terms = njit(gen.energy)
 
 
 @njit
@@ -563,6 +568,10 @@ def _substep(q, qd, gc, moments, modes, no_penalty, fk, retry, K, D, h, ground, 
             _evaluate(V, SQ, SV, moments, modes, no_penalty or st == 0, fk, gc, ground, cfg, pt,
                       A, b, Js, tvs, fs, hints)
         if no_penalty:
+            if st == 0:
+                for i in range(7):
+                    for j in range(7):
+                        A0[i, j] = A[i, j]
             for i in range(7):
                 KQ[st, i] = V[SV, i]
             _cholesky_solve(A, b, KV, st)
@@ -601,16 +610,65 @@ def _substep(q, qd, gc, moments, modes, no_penalty, fk, retry, K, D, h, ground, 
         _lu_solve(W, piv, V, RHS, KV, st)
         for i in range(7):
             KQ[st, i] = gh * (V[RQ, i] + KV[st, i])
+    # the local error estimate, into KQ[3], KV[3] (rows the stages leave free)
     if no_penalty:
         h9 = h / 9
         for i in range(7):
             yq[i] = q[i] + h9 * (2 * KQ[0, i] + 3 * KQ[1, i] + 4 * KQ[2, i])
             yv[i] = qd[i] + h9 * (2 * KV[0, i] + 3 * KV[1, i] + 4 * KV[2, i])
+            # against the embedded second-order midpoint rule y + h k2
+            KQ[3, i] = yq[i] - q[i] - h * KQ[1, i]
+            KV[3, i] = yv[i] - qd[i] - h * KV[1, i]
     else:
         m1, m2 = cfg[CFG_M1], cfg[CFG_M2]
+        e = 0.5 / cfg[CFG_GAMMA]
         for i in range(7):
             yq[i] = q[i] + m1 * KQ[0, i] + m2 * KQ[1, i]
             yv[i] = qd[i] + m1 * KV[0, i] + m2 * KV[1, i]
+            # against the embedded first-order y + u1 / gamma
+            KQ[3, i] = e * (KQ[0, i] + KQ[1, i])
+            KV[3, i] = e * (KV[0, i] + KV[1, i])
+
+
+@njit(inline="always")
+def _energy_error(qd, moments, fk, J, A0, eq, ev):
+    """The first-order energy error (J) of a piece whose local error is ``eq``, ``ev`` (7,)
+    (``integrator.energy_error``): the work of the held moments and of the penalty forces at
+    the start, ``fk`` = [tip forces (4), knee moments (2)], through the position error,
+    and the momentum A0 qd through the velocity error; ``J`` is the tip Jacobian and ``A0``
+    the mass matrix at the start."""
+    w = 0.0
+    for i in range(4):
+        w += moments[i] * eq[3 + i]
+    wp = fk[4] * eq[5] + fk[5] * eq[6]
+    for r in range(4):
+        s = 0.0
+        for c in range(7):
+            s += J[r, c] * eq[c]
+        wp += fk[r] * s
+    pv = 0.0
+    for i in range(7):
+        s = 0.0
+        for j in range(7):
+            s += A0[i, j] * qd[j]
+        pv += s * ev[i]
+    return abs(w) + abs(wp) + abs(pv)
+
+
+@njit(inline="always")
+def _anchor_at_start(gc, newgc):
+    """A touching tip that sticks while its anchor is still to be set (it has just touched
+    down, or its slide has ended) is anchored at the start of the piece, so that its
+    tangential spring acts over the piece (``integrator.anchor_at_start``): the memory
+    ``gc`` takes such a leg's values from ``newgc``, the memory decided at the start.
+    Returns whether it changed."""
+    changed = False
+    for leg in range(2):
+        if gc[2 * leg + 1] != 0.0 and newgc[2 * leg + 1] == 0.0:
+            gc[2 * leg] = newgc[2 * leg]
+            gc[2 * leg + 1] = 0.0
+            changed = True
+    return changed
 
 
 @njit
@@ -652,14 +710,17 @@ def _switch_cell(q, qd, tv, yq, yv, tvy, m_start, m_end, gc, h, cells, pt, cfg, 
 
 
 #: Work array sizes of one step (float64 and int64), and the deepest refinement they allow.
-MAX_DEPTH = 6
+MAX_DEPTH = 10
 _NSTACK = 2 ** MAX_DEPTH   # pieces pending: disjoint, of one cell or more
 _NWORK_STEP = 9 * 49 + 20 * 7 + 8 * 8
-_NIWORK_STEP = 2 * NMODES + 7 + 2 + _NSTACK
+_NIWORK_STEP = 2 * NMODES + 7 + 2 + _NSTACK + 2
+#: iwork index of the count of substep solves of the last call of :func:`_advance`.
+IW_SOLVES = _NIWORK_STEP - 2
+IW_REJECTS = _NIWORK_STEP - 1
 #: Work of one env step (:func:`_env_step`): the step's, then the state before the step
 #: (18), the clipped action (4), the moments (4), the sensors (6, with 22 of their own
-#: scratch: tip velocities 8, forces 4, knee moments 2, tangents 4, 4 spare), the link
-#: points (14) and the sensors' tip Jacobian (28); integers: branches and segment hints.
+#: scratch: tip velocities 8, forces 4, knee moments 2, tangents 4, the energy's two terms
+#: 2, 2 spare), the link points (14) and the sensors' tip Jacobian (28); integers: branches and segment hints.
 NWORK = _NWORK_STEP + 18 + 4 + 4 + 6 + 22 + 14 + 28
 NIWORK = _NIWORK_STEP + NMODES + 2
 
@@ -685,6 +746,7 @@ def _step(x, moments, p, cfg, ground):
     work = np.empty(_NWORK_STEP)
     iwork = np.zeros(_NIWORK_STEP, dtype=np.int64)
     _advance(x, moments, p, cfg, ground, work, iwork)
+    return iwork[IW_SOLVES], iwork[IW_REJECTS]
 
 
 @njit(inline="always")
@@ -742,6 +804,9 @@ def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
     # the branches, forces and tangents at the start are already known (from the end of the
     # substep just accepted, when that left the contact memory as it was)
     start_known = False
+    pref = ncells   # the longest piece (cells) to try next: the error control's proposal
+    iw[IW_SOLVES] = 0
+    iw[IW_REJECTS] = 0
     for _ in range(int(cfg[CFG_SUBSTEPS])):
         stack[0] = ncells
         top = 1
@@ -751,6 +816,11 @@ def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
         while top > 0:
             top -= 1
             cells = stack[top]
+            if cells > pref:
+                stack[top] = cells - pref
+                stack[top + 1] = pref
+                top += 2
+                continue
             hh = cells * cell
             if fresh:
                 # branches at the start, with the contact memory as it now is
@@ -762,8 +832,11 @@ def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
                         segt[i] = s_end[i]
                     knee[0], knee[1] = k_end[0], k_end[1]
                 else:
-                    _penalties(q, qd, tv, gc, ground, cfg, True, m_start, force, knee, None,
+                    _penalties(q, qd, tv, gc, ground, cfg, True, m_start, force, knee, newgc,
                                segt, hints)
+                    if _anchor_at_start(gc, newgc):
+                        _penalties(q, qd, tv, gc, ground, cfg, True, m_start, force, knee,
+                                   None, segt, hints)
                 no_penalty = True
                 for i in range(NMODES):
                     if m_start[i] != 0:
@@ -775,8 +848,10 @@ def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
                 fk[4], fk[5] = knee[0], knee[1]
                 fresh = False
                 retry = False
+            iw[IW_SOLVES] += 1
             _substep(q, qd, gc, moments, m_start, no_penalty, fk, retry, K, D, hh, ground, cfg,
                      pt, A, A0, W, Js, KQ, KV, V, bvec, b0, tvs, fs, piv, hints, yq, yv)
+            err = _energy_error(qd, moments, fk, J, A0, KQ[3], KV[3]) / cfg[CFG_ENERGY_TOL]
             retry = True
             # branches at the end, with the memory of the start; the memory carried on
             _tips(yq, yv, pt, Jy, tvy)
@@ -786,6 +861,14 @@ def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
             if cells > 1 and _modes_differ(m_start, m_end):
                 k = _switch_cell(q, qd, tv, yq, yv, tvy, m_start, m_end, gc, hh, cells, pt,
                                  cfg, ground, J, A, A0, b0, V)
+            if k == cells - 1:
+                # no switch across the piece, or in its last cell: the error control
+                if err > 1.0 and cells > 1:
+                    iw[IW_REJECTS] += 1
+                    pref = _shared.piece_after_rejection(cells, err)
+                    k = pref - 1
+                else:
+                    pref = _shared.piece_after_acceptance(cells, err, ncells)
             if k < cells - 1:
                 # the cells up to and including the switch's on top, the rest below
                 stack[top] = cells - k - 1
@@ -845,7 +928,7 @@ def _sensors(x, p, cfg, ground, out):
 def _env_work(work, iwork):
     """The env step's views of its work arrays after the simulator step's part (layout
     :data:`NWORK`): ``(before, action, moments, sens, tv, force, knee, segt, points, J,
-    modes, hints)``."""
+    modes, hints, energy)``; ``energy`` (2,) takes two of the sensors' spare places."""
     o = _NWORK_STEP
     before = work[o:o + 18]
     action = work[o + 18:o + 22]
@@ -855,9 +938,10 @@ def _env_work(work, iwork):
     knee, segt = work[o + 44:o + 46], work[o + 46:o + 50]
     points = work[o + 54:o + 68].reshape((7, 2))
     J = work[o + 68:o + 96].reshape((4, 7))
+    energy = work[o + 50:o + 52]
     modes = iwork[_NIWORK_STEP:_NIWORK_STEP + NMODES]
     hints = iwork[_NIWORK_STEP + NMODES:_NIWORK_STEP + NMODES + 2]
-    return before, action, moments, sens, tv, force, knee, segt, points, J, modes, hints
+    return before, action, moments, sens, tv, force, knee, segt, points, J, modes, hints, energy
 
 
 @njit
@@ -873,7 +957,7 @@ def _env_step(x, action_in, p, cfg, ground, envcfg, obs, res, work_in, iwork_in)
     """
     work, iwork = _unmanaged(work_in), _unmanaged(iwork_in)
     (before, action, moments, sens, tv, force, knee, segt, points, J, modes,
-     hints) = _env_work(work, iwork)
+     hints, energy) = _env_work(work, iwork)
     for i in range(NRES):
         res[i] = 0.0
     clipped = False
@@ -895,12 +979,16 @@ def _env_step(x, action_in, p, cfg, ground, envcfg, obs, res, work_in, iwork_in)
     known = _advance(x, moments, p, cfg, ground, work, iwork)
     q, qd = x[0:7], x[7:14]
     diverged = _shared.is_diverged(q, qd)
+    res[RES_SOLVES] = float(iwork[IW_SOLVES])
     if diverged:
         for i in range(18):
             x[i] = before[i]
         x_velocity = 0.0
     else:
         x_velocity = (x[0] - before[0]) / envcfg[ENV_ST]
+        res[RES_WORK] = _shared.moment_work(moments, before, x)
+    _energy_terms(q, qd, p, energy)
+    res[RES_ENERGY] = energy[0] + energy[1]
     if known and not diverged:
         # the sensors as the step's last piece decided them at this state
         m_end, f_end = _end_branches(work, iwork)
@@ -938,7 +1026,7 @@ def _env_reset(x, p, cfg, ground, envcfg, obs, res, work_in, iwork_in):
     """The sensors (into ``res[RES_SL:RES_FRY + 1]``) and the observation at a reset state
     ``x``, as the env's reset computes them; no allocations."""
     work, iwork = _unmanaged(work_in), _unmanaged(iwork_in)
-    _, _, _, sens, tv, force, knee, segt, _, J, modes, hints = _env_work(work, iwork)
+    _, _, _, sens, tv, force, knee, segt, _, J, modes, hints, _ = _env_work(work, iwork)
     _sense(x, _as_tuple10(p), cfg, ground, sens, J, tv, force, knee, segt, modes, hints)
     for i in range(6):
         res[RES_SL + i] = sens[i]
@@ -993,9 +1081,10 @@ def _entry_points(key: str):
 
     @cached(njit)
     def step(x, moments, p, cfg, ground):
-        """Advance ``x`` (18,) in place by st with ``moments`` (4,) (N m) held."""
+        """Advance ``x`` (18,) in place by st with ``moments`` (4,) (N m) held; returns
+        the numbers of substep solves and of rejected pieces."""
         _key = key  # noqa: F841  (ties the cache entry to the sources)
-        _step(x, moments, p, cfg, ground)
+        return _step(x, moments, p, cfg, ground)
 
     @cached(njit)
     def sensors(x, p, cfg, ground, out):

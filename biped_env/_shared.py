@@ -297,7 +297,38 @@ def switch_cell(u: float, cells: int) -> int:
     return min(max(k, 0), cells - 1)
 
 
+def moment_work(moments: np.ndarray, x0: np.ndarray, x1: np.ndarray) -> float:
+    """The work (J) of the joint moments [ML1, MR1, ML2, MR2] (N m), held over a step from the
+    state ``x0`` to ``x1`` ([q, ...]): each acts on its own relative angle (q[3:7]), so the
+    work is the moment times that angle's change, exactly."""
+    w = 0.0
+    for i in range(4):
+        w += moments[i] * (x1[3 + i] - x0[3 + i])
+    return w
+
+
+#: The error control's step-size rule: the local error estimate of the embedded
+#: first-order solution grows as h**2, so a piece of relative error ``err`` (its estimate
+#: over the tolerance) is scaled by SAFETY / sqrt(err), within [SHRINK_MIN, GROW_MAX].
+SAFETY, SHRINK_MIN, GROW_MAX = 0.9, 0.2, 4.0
+
+
+def piece_after_rejection(cells: int, err: float) -> int:
+    """Cells of the next try after a piece of ``cells`` cells failed with relative error
+    ``err`` > 1: fewer than ``cells``, at least 1."""
+    n = int(cells * max(SHRINK_MIN, SAFETY / math.sqrt(err)))
+    return max(1, min(cells - 1, n))
+
+
+def piece_after_acceptance(cells: int, err: float, ncells: int) -> int:
+    """The longest piece (cells) to try next after a piece of ``cells`` cells was kept with
+    relative error ``err``: at least 1, at most a whole substep's ``ncells``."""
+    n = int(cells * min(GROW_MAX, SAFETY / math.sqrt(max(err, 1e-12))))
+    return max(1, min(ncells, n))
+
+
 #: The functions compiled code may call (registered by :mod:`biped_env._kernel`).
 JITABLE = (ground_segment, ground_height, joint_below_ground, is_healthy, is_diverged,
            reward_terms, observation, tip_frame, arc_length_at, _crossing, switch_fraction,
-           reads_start_accelerations, switch_cell)
+           reads_start_accelerations, switch_cell, piece_after_rejection, piece_after_acceptance,
+           moment_work)

@@ -18,6 +18,10 @@ action box, episodes reset when they end.
   ``sim_dt = 1e-5`` (issue 2's criteria: 1e-6, 0.1 %, 1e-3 rad), diverged steps among
   ``--stability-steps`` of random and of bang-bang actions (none), and the compiled step
   against the reference one (1 s from the report's initial state);
+- accuracy under exploration: from each state of ``--exploration-steps`` steps of uniform
+  random and of bang-bang actions, the energy after the default step against that after
+  the same step at ``sim_dt = 1e-4`` (share of steps off by more than 1 J, the worst step;
+  :func:`exploration_accuracy`);
 - start-up: a fresh process to its first env step, with an empty numba cache (cold: the
   first-ever compile) and again with that cache (warm).
 
@@ -291,6 +295,58 @@ def stability(sim_dt: float | None, steps: int, seed: int = 0) -> dict:
     return out
 
 
+def exploration_accuracy(sim_dt: float | None, steps: int, fine_dt: float = 1e-4,
+                         floor_dt: float = 5e-5, seed: int = 0) -> dict:
+    """The one-step error under the actions a learning agent explores: ``steps`` env steps of
+    uniform random and of bang-bang (+-1) actions, episodes reset when they end; from each
+    state before a step, the same step is also taken at ``sim_dt = fine_dt``, and the
+    mechanical energies after the two are compared (J). ``floor_dt``: the same figures for
+    ``floor_dt`` against ``fine_dt`` on the first tenth of the states, the noise floor of
+    the comparison itself (its branch switches at slightly different instants)."""
+    import gymnasium as gym
+
+    from . import dynamics
+    from .params import make_params
+    from .simulator import SimState, Simulator
+
+    kwargs = {} if sim_dt is None else {"sim_dt": sim_dt}
+    fine = Simulator(make_params(sim_dt=fine_dt), "compiled")
+    floor = Simulator(make_params(sim_dt=floor_dt), "compiled")
+    out = {"steps": steps, "fine_dt": fine_dt}
+    for kind in ("uniform", "bang_bang"):
+        env = gym.make(ENV_ID, **kwargs).unwrapped
+        robot = env.params.robot
+        rng = np.random.default_rng(seed)
+        env.reset(seed=seed)
+        errors, floors = np.empty(steps), []
+        for k in range(steps):
+            a = rng.uniform(-1.0, 1.0, 4)
+            if kind == "bang_bang":
+                a = np.sign(a)
+            x0 = env._x.copy()
+            start = SimState(x0[0:7], x0[7:14], x0[14:18])
+            _, _, terminated, _, _ = env.step(a)
+            e = dynamics.energy(env._x[0:7], env._x[7:14], robot)
+            ref = fine.step(start, env.max_torque * a)
+            e_ref = dynamics.energy(ref.coordinates, ref.speeds, robot)
+            errors[k] = e - e_ref
+            if k < steps // 10:
+                other = floor.step(start, env.max_torque * a)
+                floors.append(dynamics.energy(other.coordinates, other.speeds, robot) - e_ref)
+            if terminated:
+                env.reset(seed=int(rng.integers(2 ** 31)))
+        env.close()
+        err, fl = np.abs(errors), np.abs(np.array(floors))
+        out[kind] = {"over_1J_fraction": float(np.mean(err > 1.0)),
+                     "over_5J_steps": int(np.sum(err > 5.0)), "worst_J": float(err.max()),
+                     "mean_abs_J": float(err.mean()),
+                     "energy_lost_fraction_of_over_1J": float(np.mean(errors[err > 1.0] < 0))
+                     if np.any(err > 1.0) else 0.0,
+                     "floor_over_1J_fraction": float(np.mean(fl > 1.0)),
+                     "floor_worst_J": float(fl.max())}
+    return out
+
+
 _STARTUP = """
 import time
 t0 = time.perf_counter()
@@ -373,6 +429,9 @@ def run(args: argparse.Namespace) -> dict:
         res["accuracy"] = accuracy(args.sim_dt)
         if args.stability_steps:
             res["accuracy"].update(stability(args.sim_dt, args.stability_steps))
+        if args.exploration_steps:
+            res["exploration_accuracy"] = exploration_accuracy(args.sim_dt,
+                                                               args.exploration_steps)
     if not args.no_startup:
         res["startup_s"] = {"single_env": startup(False), "vector_env": startup(True)}
     res["machine"]["load_average_after"] = list(os.getloadavg())
@@ -399,6 +458,17 @@ def print_table(res: dict) -> None:
                      round(ratios["cpu"][k], 2)))
     for k, v in res.get("accuracy", {}).items():
         rows.append((f"accuracy: {k}", f"{v:.3g}", ""))
+    expl = res.get("exploration_accuracy")
+    if expl:
+        for kind in ("uniform", "bang_bang"):
+            d = expl[kind]
+            rows.append((f"one step vs sim_dt {expl['fine_dt']:g}, {kind.replace('_', '-')}: "
+                         f"|dE| > 1 J (% of {expl['steps']})",
+                         f"{100 * d['over_1J_fraction']:.2f}",
+                         f"floor {100 * d['floor_over_1J_fraction']:.2f}"))
+            rows.append((f"  {kind.replace('_', '-')}: steps > 5 J, worst (J)",
+                         f"{d['over_5J_steps']}, {d['worst_J']:.1f}",
+                         f"floor {d['floor_worst_J']:.1f}"))
     for which, d in res.get("startup_s", {}).items():
         for k, v in d.items():
             rows.append((f"start-up {which.replace('_', ' ')}: {k.replace('_', ' ')} (s)",
@@ -422,6 +492,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sim-dt", type=float, default=None, help="substep (s); default the parameter file's")
     ap.add_argument("--stability-steps", type=int, default=100000,
                     help="env steps of random and of bang-bang actions checked for divergence (0: skip)")
+    ap.add_argument("--exploration-steps", type=int, default=20000,
+                    help="env steps of uniform and of bang-bang actions whose one-step energy is "
+                         "compared with a 0.1 ms step from the same state (0: skip)")
     ap.add_argument("--json", default="runs/bench.json", help="where to write the figures")
     ap.add_argument("--no-walker", action="store_true", help="skip Walker2d-v5")
     ap.add_argument("--no-accuracy", action="store_true", help="skip the accuracy runs")

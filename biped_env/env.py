@@ -127,8 +127,10 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
     ``q = [x0, y0, alpha, betaL, betaR, gammaL, gammaR]``, links that are point masses, a
     piecewise-linear ground with spring-damper normal forces and static/kinetic friction at
     the tips, and a spring-damper knee-angle limiter. The hip and knee moments are held for
-    the sample time ``st`` (zero-order hold); inside it the model is integrated in fixed
-    substeps of ``sim_dt`` (see :mod:`biped_env.integrator`). The goal is to walk forward (+x).
+    the sample time ``st`` (zero-order hold); inside it the model is integrated in substeps
+    of ``sim_dt``, each cut into shorter pieces where a contact or limiter branch switches
+    or the estimated energy error of a piece is above a tolerance (see
+    :mod:`biped_env.integrator`). The goal is to walk forward (+x).
 
     ## Action Space
     ``Box(-1, 1, (4,), float32)``: the moments ``[ML1, MR1, ML2, MR2] = max_torque * action``
@@ -161,6 +163,17 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
     - ``reward_ctrl = -ctrl_cost_weight * sum(action**2)`` (the clipped, normalized action);
     - ``reward_survive = healthy_reward`` while healthy, else 0.
     ``info`` holds each term; their sum is the reward exactly.
+
+    ## Info
+    Besides the reward terms: ``x_position``, ``z_distance_from_origin``, ``x_velocity``,
+    ``tip_forces`` [FLx, FLy, FRx, FRy] (N), ``s_L``, ``s_R``, ``gcstate``,
+    ``action_clipped``, ``diverged``, and an energy diagnostic: ``energy``, the mechanical
+    energy T + V after the step (J, V zero at y = 0), and ``work_moments``, the work of the
+    held moments over the step (J, exactly ``sum(M * change of [betaL, betaR, gammaL,
+    gammaR])``); the energy change minus that work is the work of the ground contact and the
+    knee limiter (their springs store energy, their dampers and friction dissipate it).
+    ``substeps``: the integrator's substep solves in the step (5 at the least, more where
+    the error control and the branch switches cut substeps into pieces).
 
     ## Starting State
     The report's initial state (bipedparams.m: a double support with the left leg behind,
@@ -383,6 +396,9 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
             "gcstate": x[14:18].copy(),
             "action_clipped": r[K.RES_CLIPPED] != 0.0,
             "diverged": diverged,
+            "energy": r[K.RES_ENERGY],
+            "work_moments": r[K.RES_WORK],
+            "substeps": int(r[K.RES_SOLVES]),
         }
         return obs, r[K.RES_REWARD], r[K.RES_TERMINATED] != 0.0, info
 
@@ -392,14 +408,18 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
         action, clipped = self._check_action(action)
         c = self.config
         before = self._state
+        moments = c.max_torque * action
+        counts: dict[str, int] = {}
         with np.errstate(all="ignore"):   # a diverging step is reported, not warned of
-            new = self._sim.step(before, c.max_torque * action)
+            new = self._sim.step(before, moments, counts)
         diverged = _shared.is_diverged(new.coordinates, new.speeds)
+        work = 0.0
         if diverged:
             new = before  # keep the last finite state; the episode ends here
             x_velocity = 0.0
         else:
             x_velocity = (new.coordinates[0] - before.coordinates[0]) / self.params.st
+            work = _shared.moment_work(moments, before.coordinates, new.coordinates)
         self._set_x(new.coordinates, new.speeds, new.gcstate, new.t)
         healthy = (not diverged) and self.is_healthy
         reward, r_fwd, r_ctrl, r_surv = _shared.reward_terms(
@@ -417,6 +437,9 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
             "gcstate": new.gcstate.copy(),
             "action_clipped": bool(clipped),
             "diverged": bool(diverged),
+            "energy": dynamics.energy(new.coordinates, new.speeds, self.params.robot, self.params.g),
+            "work_moments": float(work),
+            "substeps": int(counts.get("solves", 0)),
         }
         return self._get_obs(), float(reward), bool(terminated), info
 

@@ -13,8 +13,8 @@ Stages, as a table of contents:
 The model is stiff only through the penalty forces (contact damping on the light tip,
 knee-limiter damping on the near-singular knee mode), so only their Jacobian enters the
 implicit solve; where no penalty force acts the substep is Ralston's explicit third-order
-Runge-Kutta method. A substep across which a penalty branch switches is redone in pieces
-(``refined_substep``).
+Runge-Kutta method. A substep across which a penalty branch switches is redone in pieces,
+and so is one whose estimated energy error is above a tolerance (``step``).
 """
 
 from __future__ import annotations
@@ -127,12 +127,16 @@ def _rk3(model: Model, q, qd, gcstate, moments, h: float, modes):
     k1q, k1v = f(q, qd)
     k2q, k2v = f(q + 0.5 * h * k1q, qd + 0.5 * h * k1v)
     k3q, k3v = f(q + 0.75 * h * k2q, qd + 0.75 * h * k2v)
-    return (q + h / 9 * (2 * k1q + 3 * k2q + 4 * k3q),
-            qd + h / 9 * (2 * k1v + 3 * k2v + 4 * k3v))
+    yq = q + h / 9 * (2 * k1q + 3 * k2q + 4 * k3q)
+    yv = qd + h / 9 * (2 * k1v + 3 * k2v + 4 * k3v)
+    # the local error against the embedded second-order midpoint rule y + h k2
+    return yq, yv, yq - q - h * k2q, yv - qd - h * k2v
 
 
 def substep(model: Model, q, qd, gcstate, moments, h: float, tableau: Tableau = ROS2):
-    """One substep of length ``h``; returns ``(q, qd, gcstate)``.
+    """One substep of length ``h``; returns ``(q, qd, gcstate, eq, ev)``, the last two the
+    local error estimate (7,) each: the difference to the embedded solution of one order
+    less (RK3: the midpoint rule; ROS2: y + u1 / gamma).
 
     The branches of the penalty forces (knee limiter on or off, tip off the ground, in
     contact, sticking or sliding) are decided at the start and held over the substep, so the
@@ -142,8 +146,8 @@ def substep(model: Model, q, qd, gcstate, moments, h: float, tableau: Tableau = 
     """
     _, _, K, D, _, _, modes = penalty_forces(model, q, qd, gcstate)
     if modes == _NO_PENALTY and tableau is not LIE:
-        yq, yv = _rk3(model, q, qd, gcstate, moments, h, modes)
-        return yq, yv, penalty_forces(model, yq, yv, gcstate)[5]
+        yq, yv, eq, ev = _rk3(model, q, qd, gcstate, moments, h, modes)
+        return yq, yv, penalty_forces(model, yq, yv, gcstate)[5], eq, ev
     A0 = np.empty((7, 7))
     gen.mass_matrix(q, model.p, A0)
     gh = tableau.gamma * h
@@ -168,12 +172,19 @@ def substep(model: Model, q, qd, gcstate, moments, h: float, tableau: Tableau = 
         yq += tableau.m[i] * uq
         yv += tableau.m[i] * uv
     new_gc = penalty_forces(model, yq, yv, gcstate)[5]
-    return yq, yv, new_gc
+    if len(us_q) < 2:
+        return yq, yv, new_gc, np.zeros(7), np.zeros(7)   # LIE: no embedded solution
+    e = 0.5 / tableau.gamma
+    return yq, yv, new_gc, e * (us_q[0] + us_q[1]), e * (us_v[0] + us_v[1])
 
 
 #: A substep across which a penalty branch switches is redone in pieces on a grid of
-#: ``sim_dt / 2**REFINE_DEPTH``: switching instants are resolved to that cell.
-REFINE_DEPTH = 4
+#: ``sim_dt / 2**REFINE_DEPTH``: switching instants are resolved to that cell, and the error
+#: control shortens pieces down to one cell.
+REFINE_DEPTH = 10
+#: The error control's tolerance (J): a piece is kept when its estimated energy error
+#: (:func:`energy_error`) is at most this, or when it is one cell long.
+ENERGY_TOL = 0.6
 
 
 def _flat_modes(modes: tuple) -> np.ndarray:
@@ -187,48 +198,104 @@ def _tip_states(model: Model, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     return np.concatenate([dynamics.tip_positions(q, robot), dynamics.tip_velocities(q, qd, robot)])
 
 
-def _piece(model: Model, q, qd, gcstate, moments, cells: int, cell: float,
-           tableau: Tableau):
-    """Advance by ``cells`` cells of length ``cell``: one substep, kept if no branch
-    switches across it or the first switch is estimated to lie in its last cell
-    (:func:`biped_env._shared.switch_fraction`), or if it is one cell; else two pieces, the
-    cells up to and including the one of the estimated switch (refined again if need be:
-    a switch is kept only in the last cell of a piece) and the cells after it."""
-    start = penalty_forces(model, q, qd, gcstate)[6]
-    yq, yv, gc = substep(model, q, qd, gcstate, moments, cells * cell, tableau)
-    if cells == 1:
-        return yq, yv, gc
-    end = penalty_forces(model, yq, yv, gcstate)[6]
-    if end == start:
-        return yq, yv, gc
+def energy_error(model: Model, q, qd, gcstate, moments, eq, ev) -> float:
+    """The first-order energy error (J) of a piece from (q, qd) whose local error estimate
+    is ``eq``, ``ev`` (7,): the work that the held ``moments`` and the penalty forces at the
+    start (knee-limiter moments, tip forces) would do through the position error, plus the
+    momentum A(q) qd through the velocity error, each term taken in absolute value."""
+    knee, force, *_ = penalty_forces(model, q, qd, gcstate)
+    J = dynamics.tip_jacobian(q, model.params.robot)
+    A = dynamics.inertia_matrix(q, model.params.robot)
+    work = abs(float(moments @ eq[3:7]))
+    penalty = abs(float(knee @ eq[5:7] + force @ (J @ eq)))
+    return work + penalty + abs(float((A @ qd) @ ev))
+
+
+def anchor_at_start(model: Model, q, qd, gcstate) -> np.ndarray:
+    """The contact memory for a piece starting at (q, qd): a touching tip that sticks while
+    its anchor is still to be set (sliding flag 1: it has just touched down, or its slide
+    has ended) is anchored here, at the piece's start. Held to the end of the piece, the
+    flag would leave the tip without its tangential spring for the whole piece, an error
+    that grows with the piece's length."""
+    new = penalty_forces(model, q, qd, gcstate)[5]
+    out = gcstate
+    for leg in range(2):
+        if gcstate[2 * leg + 1] != 0.0 and new[2 * leg + 1] == 0.0:
+            if out is gcstate:
+                out = gcstate.copy()
+            out[2 * leg], out[2 * leg + 1] = new[2 * leg], 0.0
+    return out
+
+
+def _switch_cell(model: Model, q, qd, gcstate, moments, start, end, yq, yv, h: float,
+                 cells: int) -> int:
+    """The cell (0 .. cells-1) of a piece of ``cells`` cells from (q, qd) to (yq, yv) in
+    which the first branch switch is estimated to lie (:func:`_shared.switch_fraction`)."""
     kn, gp = model.params.knees, model.params.groundp
     qdd = acceleration(model, q, qd, moments, gcstate, start)
     ta = dynamics.tip_accelerations(q, qd, qdd, model.params.robot)
     u = _shared.switch_fraction(q, qd, qdd, _tip_states(model, q, qd), ta, yq, yv,
                                 _tip_states(model, yq, yv), _flat_modes(start),
-                                _flat_modes(end), gcstate, cells * cell, kn.kk, kn.bk, kn.min,
+                                _flat_modes(end), gcstate, h, kn.kk, kn.bk, kn.min,
                                 kn.max, gp.ky, gp.by, gp.kx, gp.bx, gp.mus, model.ground_table)
-    k = _shared.switch_cell(u, cells)
-    if k == cells - 1:
-        return yq, yv, gc
-    q, qd, gcstate = _piece(model, q, qd, gcstate, moments, k + 1, cell, tableau)
-    return _piece(model, q, qd, gcstate, moments, cells - k - 1, cell, tableau)
-
-
-def refined_substep(model: Model, q, qd, gcstate, moments, h: float, tableau: Tableau = ROS2,
-                    depth: int = REFINE_DEPTH):
-    """A substep of ``h``, redone in pieces on a grid of ``h / 2**depth`` where a penalty
-    branch switches across it (:func:`_piece`)."""
-    cells = 2 ** depth
-    return _piece(model, q, qd, gcstate, moments, cells, h / cells, tableau)
+    return _shared.switch_cell(u, cells)
 
 
 def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
-         depth: int = REFINE_DEPTH):
-    """Advance by ``st`` with ``moments`` held; returns ``(q, qd, gcstate)``."""
-    h = model.params.sim_dt
+         depth: int = REFINE_DEPTH, energy_tol: float = ENERGY_TOL, counts: dict | None = None):
+    """Advance by ``st`` with ``moments`` held; returns ``(q, qd, gcstate)``.
+
+    ``st / sim_dt`` substeps, each cut into pieces on a grid of ``2**depth`` cells and
+    advanced piece by piece (a stack of the pieces still to do, the next one on top):
+
+    - a piece longer than the error control's proposal is split, the proposal first;
+    - a piece across which a penalty branch switches, not in its last cell, is split into
+      the cells up to and including the switch's cell and the rest (the switch is then in
+      the last cell of the first);
+    - otherwise a piece whose estimated energy error (:func:`energy_error`) exceeds
+      ``energy_tol`` is split, the first part as long as the step-size rule proposes
+      (:func:`biped_env._shared.piece_after_rejection`); a piece of one cell is always kept;
+    - a piece that is kept sets the next proposal (``piece_after_acceptance``); the
+      proposal starts at a whole substep and is carried from substep to substep.
+
+    ``counts``: a dict that receives the numbers of substep solves and rejections.
+    """
+    ncells = 2 ** depth
+    cell = model.params.sim_dt / ncells
+    pref = ncells
+    solves = rejects = 0
     for _ in range(model.params.substeps):
-        q, qd, gcstate = refined_substep(model, q, qd, gcstate, moments, h, tableau, depth)
+        stack = [ncells]
+        while stack:
+            cells = stack.pop()
+            if cells > pref:
+                stack += [cells - pref, pref]
+                continue
+            h = cells * cell
+            gcstate = anchor_at_start(model, q, qd, gcstate)
+            start = penalty_forces(model, q, qd, gcstate)[6]
+            yq, yv, gc, eq, ev = substep(model, q, qd, gcstate, moments, h, tableau)
+            solves += 1
+            err = energy_error(model, q, qd, gcstate, moments, eq, ev) / energy_tol
+            k = cells - 1
+            if cells > 1:
+                end = penalty_forces(model, yq, yv, gcstate)[6]
+                if end != start:
+                    k = _switch_cell(model, q, qd, gcstate, moments, start, end, yq, yv, h,
+                                     cells)
+            if k == cells - 1:
+                if err > 1.0 and cells > 1:
+                    rejects += 1
+                    pref = _shared.piece_after_rejection(cells, err)
+                    k = pref - 1
+                else:
+                    pref = _shared.piece_after_acceptance(cells, err, ncells)
+            if k < cells - 1:
+                stack += [cells - k - 1, k + 1]
+            else:
+                q, qd, gcstate = yq, yv, gc
+    if counts is not None:
+        counts["solves"], counts["rejects"] = solves, rejects
     return q, qd, gcstate
 
 

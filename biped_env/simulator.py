@@ -148,15 +148,20 @@ class Simulator:
             raise ValueError(f"moments must have shape (4,), got {m.shape}")
         return m
 
-    def step(self, state: SimState, moments: np.ndarray) -> SimState:
-        """The state after ``st`` with ``moments`` (4,) = [ML1, MR1, ML2, MR2] (N m) held."""
+    def step(self, state: SimState, moments: np.ndarray, counts: dict | None = None) -> SimState:
+        """The state after ``st`` with ``moments`` (4,) = [ML1, MR1, ML2, MR2] (N m) held.
+
+        ``counts``: a dict that receives the step's numbers of substep solves and of
+        rejected pieces (``"solves"``, ``"rejects"``), the work the error control did."""
         m = self._moments(moments)
         if self.backend == "compiled":
             x = np.concatenate((state.coordinates, state.speeds, state.gcstate))
-            _compiled().step(x, m, self._p, self._cfg, self._ground)
+            solves, rejects = _compiled().step(x, m, self._p, self._cfg, self._ground)
+            if counts is not None:
+                counts["solves"], counts["rejects"] = int(solves), int(rejects)
             return SimState(x[0:7], x[7:14], x[14:18], state.t + self.params.st)
         q, qd, gc = integrator.step(self._model, state.coordinates, state.speeds,
-                                    state.gcstate, m)
+                                    state.gcstate, m, counts=counts)
         return SimState(q, qd, gc, state.t + self.params.st)
 
     def sensors(self, state: SimState) -> tuple[np.ndarray, np.ndarray]:

@@ -323,8 +323,11 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         B[:, 6:10] = res[:, K.RES_FLX:K.RES_FRY + 1]
         B[:, 10:12] = res[:, K.RES_SL:K.RES_SR + 1]
         B[:, 12:16] = X[:, 14:18]
+        B[:, 16] = res[:, K.RES_ENERGY]
+        B[:, 17] = res[:, K.RES_WORK]
         flags = {"action_clipped": res[:, K.RES_CLIPPED] != 0.0,
-                 "diverged": res[:, K.RES_DIVERGED] != 0.0}
+                 "diverged": res[:, K.RES_DIVERGED] != 0.0,
+                 "substeps": res[:, K.RES_SOLVES].astype(np.int64)}
         return B, _STEP_INFO, flags
 
     def render(self):
@@ -366,15 +369,17 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
 _STEP_INFO = (("x_position", 0, None), ("z_distance_from_origin", 1, None),
               ("x_velocity", 2, None), ("reward_forward", 3, None), ("reward_ctrl", 4, None),
               ("reward_survive", 5, None), ("tip_forces", 6, 10), ("s_L", 10, None),
-              ("s_R", 11, None), ("gcstate", 12, 16))
+              ("s_R", 11, None), ("gcstate", 12, 16), ("energy", 16, None),
+              ("work_moments", 17, None))
 _RESET_INFO = (("x_position", 0, None), ("s_L", 1, None), ("s_R", 2, None), ("gcstate", 3, 7))
-_INFO_COLUMNS = 16
+_INFO_COLUMNS = 18
 
 
 def _masked_block(B: np.ndarray, layout: tuple, flags: dict[str, np.ndarray],
                   mask: np.ndarray) -> dict[str, np.ndarray]:
     """Gymnasium's vector info layout of an info given as a float block ``B`` (columns as
-    ``layout``) and bool ``flags``: each key's values (zero where ``mask`` is False) and its
+    ``layout``) and ``flags`` (bool or int arrays): each key's values (zero or False where
+    ``mask`` is False) and its
     ``_key`` mask. The block is copied (and zeroed) once where the mask is not full, and
     each float key is a view of its columns; ``B`` and ``flags`` are not changed."""
     out: dict[str, np.ndarray] = {}
@@ -383,7 +388,7 @@ def _masked_block(B: np.ndarray, layout: tuple, flags: dict[str, np.ndarray],
     if not mask.all():
         B = B.copy()
         B[~mask] = 0
-        flags = {key: value & mask for key, value in flags.items()}
+        flags = {key: np.where(mask, value, 0).astype(value.dtype) for key, value in flags.items()}
     for key, a, b in layout:
         out[key], out[f"_{key}"] = (B[:, a] if b is None else B[:, a:b]), mask.copy()
     for key, value in flags.items():

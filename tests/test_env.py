@@ -244,8 +244,8 @@ def test_divergence_ends_with_finite_observation(monkeypatch):
     obs0, _ = env.reset(seed=0)
     real_step = env._sim.step
 
-    def blow_up(state, moments):
-        s = real_step(state, moments)
+    def blow_up(state, moments, counts=None):
+        s = real_step(state, moments, counts)
         return type(s)(s.coordinates * np.nan, s.speeds, s.gcstate, s.t)
 
     monkeypatch.setattr(env._sim, "step", blow_up)
