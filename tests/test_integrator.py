@@ -82,3 +82,156 @@ def test_tableaus_agree_in_smooth_contact():
             q, qd, gc = integrator.step(model, q, qd, gc, np.zeros(4), tab)
         out[name] = q
     assert np.abs(out["lie"] - out["ros2"]).max() < 1e-3
+
+
+# -- the error control under the actions that learning explores ----------------------------
+ENV_ID = "biped_env/FiveLinkBiped-v0"
+
+
+def _explored_states(kind: str, n: int, seed: int) -> list:
+    """(state x (18,), action) pairs from ``n`` env steps of uniform random or bang-bang
+    actions, episodes reset when they end."""
+    import gymnasium as gym
+
+    env = gym.make(ENV_ID).unwrapped
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    out = []
+    for _ in range(n):
+        a = rng.uniform(-1.0, 1.0, 4)
+        if kind == "bang_bang":
+            a = np.sign(a)
+        out.append((env._x.copy(), a))
+        _, _, terminated, _, _ = env.step(a)
+        if terminated:
+            env.reset(seed=int(rng.integers(2 ** 31)))
+    return out
+
+
+def _energy_after(sim: Simulator, x: np.ndarray, moments: np.ndarray) -> float:
+    from biped_env import dynamics
+
+    s = sim.step(SimState(x[0:7], x[7:14], x[14:18]), moments)
+    return dynamics.energy(s.coordinates, s.speeds, sim.params.robot)
+
+
+@pytest.mark.slow
+def test_error_control_keeps_explored_steps_near_a_fine_step():
+    """From states and actions of bang-bang exploration, the default step's energy stays
+    within 1 J of a 0.1 ms step's in all but a few steps; with the error control switched
+    off (a tolerance no piece exceeds) many more steps are off by over 1 J, and some by
+    over 5 J."""
+    fine = Simulator(make_params(sim_dt=1e-4), "compiled")
+    default = Simulator(make_params(), "compiled")
+    off = Simulator(make_params(), "compiled")
+    from biped_env import _kernel
+
+    off._cfg[_kernel.CFG_ENERGY_TOL] = 1e300
+    errors = {"default": [], "off": []}
+    for x, a in _explored_states("bang_bang", 1500, seed=3):
+        m = 50.0 * a
+        e = _energy_after(fine, x, m)
+        errors["default"].append(abs(_energy_after(default, x, m) - e))
+        errors["off"].append(abs(_energy_after(off, x, m) - e))
+    d, o = np.array(errors["default"]), np.array(errors["off"])
+    assert np.mean(d > 1.0) <= 0.01 and d.max() < 30.0
+    assert np.mean(o > 1.0) >= 5 * max(np.mean(d > 1.0), 1e-3) and o.max() > 5.0
+
+
+def test_reported_hard_step_is_accurate():
+    """Two uniform random steps from ``reset(seed=1591)`` once gained 270 J at the default
+    substep (375 J against 105 J at 0.25 ms); now within a few joules of a 0.25 ms run."""
+    import gymnasium as gym
+
+    out = {}
+    for dt in (None, 2.5e-4):
+        env = gym.make(ENV_ID, **({} if dt is None else {"sim_dt": dt})).unwrapped
+        env.reset(seed=1591)
+        rng = np.random.default_rng(1591)
+        for _ in range(2):
+            _, _, _, _, info = env.step(rng.uniform(-1, 1, 4))
+        out[dt] = info["energy"]
+    assert abs(out[None] - out[2.5e-4]) < 3.0
+
+
+def test_reported_diverging_actions_stay_finite():
+    """``reset(seed=1)`` and three bang-bang actions once diverged at the defaults."""
+    import gymnasium as gym
+
+    env = gym.make(ENV_ID)
+    env.reset(seed=1)
+    for a in ([1, 1, -1, -1], [-1, -1, 1, 1], [-1, -1, -1, -1]):
+        obs, _, terminated, _, info = env.step(np.array(a, np.float32))
+        assert not info["diverged"] and np.all(np.isfinite(obs))
+        if terminated:
+            break
+
+
+def test_error_control_is_the_same_on_both_backends():
+    """Hard explored steps (bang-bang), where the error control and the switches cut
+    substeps into many pieces: the compiled step equals the reference step, and so do the
+    counts of substep solves and rejections."""
+    p = make_params()
+    ref, fast = Simulator(p, "reference"), Simulator(p, "compiled")
+    rejected = 0
+    for x, a in _explored_states("bang_bang", 120, seed=5)[::3]:
+        s = SimState(x[0:7], x[7:14], x[14:18])
+        c_ref, c_fast = {}, {}
+        r = ref.step(s, 50.0 * a, c_ref)
+        f = fast.step(s, 50.0 * a, c_fast)
+        for u, v in ((r.coordinates, f.coordinates), (r.speeds, f.speeds),
+                     (r.gcstate, f.gcstate)):
+            np.testing.assert_allclose(v, u, rtol=0, atol=1e-9)
+        assert c_ref == c_fast
+        rejected += c_ref["rejects"]
+    assert rejected > 0   # the error control was exercised
+
+
+def test_work_per_step_is_bounded():
+    """Each try either keeps a piece (at least one cell) or splits one in two, so a substep
+    takes at most 2 * 2**REFINE_DEPTH - 1 solves; bang-bang steps stay far below it."""
+    p = make_params()
+    sim = Simulator(p, "compiled")
+    bound = p.substeps * (2 * 2 ** integrator.REFINE_DEPTH - 1)
+    for x, a in _explored_states("bang_bang", 200, seed=7):
+        counts = {}
+        sim.step(SimState(x[0:7], x[7:14], x[14:18]), 50.0 * a, counts)
+        assert p.substeps <= counts["solves"] <= bound
+
+
+def test_energy_info_balances_in_flight():
+    """High above the ground, knees inside their range: no penalty force works, so the
+    change of ``info["energy"]`` equals ``info["work_moments"]`` to the integrator's
+    accuracy (RK3 pieces, each within the error control's tolerance); on both backends."""
+    import gymnasium as gym
+
+    init = scenarios.flight_params().initstate
+    for backend in ("compiled", "reference"):
+        env = gym.make(ENV_ID, backend=backend).unwrapped
+        env.reset(options={"initstate": {"coordinates": init.coordinates,
+                                         "speeds": init.speeds, "gcstate": init.gcstate}})
+        from biped_env import dynamics
+
+        e0 = dynamics.energy(env._x[0:7], env._x[7:14], env.params.robot)
+        for a in ([0.2, -0.2, 0.1, 0.1], [-0.1, 0.3, 0.0, -0.05]):
+            _, _, _, _, info = env.step(np.array(a, np.float32))
+            assert info["s_L"] == 0 and info["s_R"] == 0
+            assert abs(info["energy"] - e0 - info["work_moments"]) < 0.02
+            assert abs(info["work_moments"]) > 0.5 and info["substeps"] >= env.params.substeps
+            e0 = info["energy"]
+
+
+def test_anchor_is_set_at_the_start_of_a_sticking_piece():
+    """A tip in contact whose anchor is still to be set (sliding flag 1), at rest: it
+    sticks, and the memory for the piece anchors it where it is now."""
+    from biped_env import dynamics
+
+    p = make_params()
+    model = integrator.Model(p)
+    q = p.initstate.coordinates.copy()
+    qd = np.zeros(7)
+    gc = np.array([0.0, 1.0, 0.0, 1.0])
+    out = integrator.anchor_at_start(model, q, qd, gc)
+    tips = dynamics.tip_positions(q, p.robot)
+    assert gc[1] == 1.0 and gc[3] == 1.0   # the input is not changed
+    assert out[1] == 0.0 and out[0] == pytest.approx(tips[0], abs=1e-12)
