@@ -71,7 +71,9 @@ def test_pcr_matches_direct_pca_and_least_squares(n):
     np.testing.assert_allclose(m.Rxu0, (xs.T @ (U - mu)) / (len(U) - 1), rtol=1e-6, atol=1e-9)
     zs = xs / np.sqrt(np.diag(np.linalg.inv(m.Pxx0)))
     np.testing.assert_allclose(np.cov(zs.T), np.eye(n), atol=1e-8)
-    np.testing.assert_allclose(m.Ryz0, (Y - my).T @ zs / (len(U) - 1), rtol=1e-6, atol=1e-9)
+    # (the last of 15 latents has the smallest variance: its column is the least well
+    # conditioned, 1e-6 relative apart between numpy builds)
+    np.testing.assert_allclose(m.Ryz0, (Y - my).T @ zs / (len(U) - 1), rtol=1e-5, atol=1e-9)
     # with every component, PCR is ordinary least squares on u
     if n == 15:
         full, *_ = np.linalg.lstsq(np.column_stack([np.ones(len(U)), U]), Y, rcond=None)
