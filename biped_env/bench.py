@@ -269,28 +269,29 @@ def accuracy(sim_dt: float | None) -> dict:
     return out
 
 
-def stability(sim_dt: float | None, steps: int, seed: int = 0) -> dict:
-    """Diverged steps in ``steps`` env steps of random and of bang-bang actions (issue 2:
-    none in 1e5 each), run on 100 envs of the vector env."""
+def stability(sim_dt: float | None, steps: int, seeds: int = 1, n: int = 100) -> dict:
+    """Diverged steps in ``steps`` env steps of random and of bang-bang actions for each of
+    ``seeds`` seeds (none expected), run on ``n`` envs of the vector env."""
     import gymnasium as gym
 
     kwargs = {} if sim_dt is None else {"sim_dt": sim_dt}
-    n = 100
     out = {}
     for kind in ("random", "bang_bang"):
         env = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
-        env.reset(seed=seed)
-        rng = np.random.default_rng(seed)
-        diverged = 0
-        for _ in range(max(steps // n, 1)):
-            a = rng.uniform(-1.0, 1.0, (n, 4))
-            if kind == "bang_bang":
-                a = np.sign(a)
-            _, _, _, _, info = env.step(a.astype(np.float32))
-            if "diverged" in info:
-                diverged += int((info["diverged"] & info["_diverged"]).sum())
+        diverged = done = 0
+        for seed in range(seeds):
+            env.reset(seed=seed)
+            rng = np.random.default_rng(seed)
+            for _ in range(max(steps // n, 1)):
+                a = rng.uniform(-1.0, 1.0, (n, 4))
+                if kind == "bang_bang":
+                    a = np.sign(a)
+                _, _, _, _, info = env.step(a.astype(np.float32))
+                if "diverged" in info:
+                    diverged += int((info["diverged"] & info["_diverged"]).sum())
+                done += n
         out[f"{kind}_diverged_steps"] = diverged
-        out[f"{kind}_steps"] = max(steps // n, 1) * n
+        out[f"{kind}_steps"] = done
         env.close()
     return out
 
@@ -428,7 +429,8 @@ def run(args: argparse.Namespace) -> dict:
     if not args.no_accuracy:
         res["accuracy"] = accuracy(args.sim_dt)
         if args.stability_steps:
-            res["accuracy"].update(stability(args.sim_dt, args.stability_steps))
+            res["accuracy"].update(stability(args.sim_dt, args.stability_steps,
+                                             args.stability_seeds))
         if args.exploration_steps:
             res["exploration_accuracy"] = exploration_accuracy(args.sim_dt,
                                                                args.exploration_steps)
@@ -492,6 +494,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sim-dt", type=float, default=None, help="substep (s); default the parameter file's")
     ap.add_argument("--stability-steps", type=int, default=100000,
                     help="env steps of random and of bang-bang actions checked for divergence (0: skip)")
+    ap.add_argument("--stability-seeds", type=int, default=1,
+                    help="seeds of --stability-steps each (e.g. 20 seeds of 1.25e6 for 5e7 steps)")
     ap.add_argument("--exploration-steps", type=int, default=20000,
                     help="env steps of uniform and of bang-bang actions whose one-step energy is "
                          "compared with a 0.1 ms step from the same state (0: skip)")
