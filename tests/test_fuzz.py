@@ -300,7 +300,12 @@ def test_vector_env_seeds_and_actions(seed, actions):
 @functools.cache
 def _vector():
     import gymnasium as gym
-    return gym.make_vec("biped_env/FiveLinkBiped-v0", num_envs=3, vectorization_mode="vector_entry_point")
+    v = gym.make_vec("biped_env/FiveLinkBiped-v0", num_envs=3, vectorization_mode="vector_entry_point")
+    # the first step compiles the batch kernels (tens of seconds on a cold cache): done here,
+    # outside the examples' hang timer
+    v.reset(seed=0)
+    v.step(np.zeros((3, 4), np.float32))
+    return v
 
 
 # -- files --------------------------------------------------------------------------------------

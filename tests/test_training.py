@@ -89,7 +89,8 @@ def test_each_algorithm_trains_a_few_hundred_steps(algo, tmp_path):
     action, _ = pol.predict(obs, deterministic=True)
     assert action.shape == (4,) and np.all(np.abs(action) <= 1.0)
     actions, _ = pol.predict(np.stack([obs, obs]), deterministic=True)
-    np.testing.assert_array_equal(actions[0], actions[1])
+    # (torch may take another matrix kernel for a batch: a float32 ulp apart)
+    np.testing.assert_allclose(actions[0], actions[1], rtol=1e-6, atol=1e-7)
     with pytest.raises(ValueError, match="observation has 3 values"):
         pol.predict(np.zeros(3))
     # Checkpoints load with their own statistics.
