@@ -219,7 +219,18 @@ state_change = st.fixed_dictionaries({}, optional={
 
 @functools.cache
 def _default_env(backend: str) -> FiveLinkBipedEnv:
-    return FiveLinkBipedEnv(backend=backend)
+    env = FiveLinkBipedEnv(backend=backend)
+    env.reset(seed=0)
+    env.step(np.zeros(4))
+    return env
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _compiled_before_the_examples():
+    """Compile the kernels (tens of seconds on a cold cache) before any example runs, so
+    that neither the hang timer nor hypothesis's deadline counts the compile."""
+    _default_env("compiled")
+    _vector()
 
 
 def _check_step(env, a) -> None:
