@@ -213,9 +213,12 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
     | ``exclude_current_positions_from_observation`` | False | leave x0 out of the observation |
     | ``backend`` | "compiled" | simulator backend: "compiled" (numba) or "reference" (numpy), equal to 1e-12 per step (:class:`biped_env.simulator.Simulator`) |
     | ``render_mode`` | None | "rgb_array" or "human" |
-    | ``width``, ``height`` | 480, 360 | rendered image size (pixels) |
+    | ``width``, ``height`` | 480, 360 | rendered image size (pixels): whole numbers from 16 to 8192 |
 
-    Partial dicts override only the fields they name; bad values raise ``ValueError``.
+    Partial dicts override only the fields they name; bad values raise ``ValueError`` (the
+    rules: :func:`biped_env.params.make_params` for the model, :class:`EnvConfig` for the
+    settings). An env pickles and deep-copies at any time; a renderer is not copied but
+    made again on the copy's first ``render()``.
 
     ## Version History
     - v0: first release.
