@@ -4,10 +4,13 @@ The algorithm is that of :mod:`biped_env.integrator`, step for step: per substep
 ``sim_dt`` the penalty branches (knee limiter off / below / above, tip off the ground, in
 contact, normal force on, sticking or sliding) are decided at the start and frozen; the
 substep is Ralston's RK3 where no penalty force is active and the Rosenbrock-W method ROS2
-with the penalty Jacobian otherwise; a substep across which a branch switches is redone in
-pieces on a grid of ``sim_dt / 2**REFINE_DEPTH``, up to the cell where the switch is
-estimated to lie (``_shared.switch_fraction``) and after it; the contact memory is advanced at each
-accepted piece's end. The contact and knee laws are those of :mod:`biped_env.contact` and
+with the penalty Jacobian otherwise; the substep is advanced in pieces on a grid of
+``sim_dt / 2**REFINE_DEPTH``: a piece across which a branch switches is split at the cell
+where the switch is estimated to lie (``_shared.switch_fraction``), and a piece whose
+estimated energy error is above ``ENERGY_TOL`` is shortened by the step-size rule
+(``_shared.piece_after_rejection``); a touching tip that sticks with its anchor still to be
+set is anchored at the piece's start; the contact memory is advanced at each kept piece's
+end. The contact and knee laws are those of :mod:`biped_env.contact` and
 :mod:`biped_env.knees`. What differs is only how it is computed:
 
 - the generated A(q), b(q, qd, M, F) and tip kinematics are inlined into one function per
@@ -739,10 +742,11 @@ def make_work(rows: int | None = None) -> tuple[np.ndarray, np.ndarray]:
 @njit
 def _step(x, moments, p, cfg, ground):
     """Advance the state ``x`` (18,) = [q, qd, gcstate] in place by ``st``, ``moments`` (4,)
-    (N m) held: ``cfg[CFG_SUBSTEPS]`` substeps of ``cfg[CFG_SIM_DT]``, each redone in
-    pieces on a grid of ``2**cfg[CFG_DEPTH]`` cells where the branches at its ends differ
-    and the switch is not estimated to lie in its last cell, as
-    ``integrator.refined_substep`` (here with an explicit stack of pending pieces)."""
+    (N m) held: ``cfg[CFG_SUBSTEPS]`` substeps of ``cfg[CFG_SIM_DT]``, each advanced in
+    pieces on a grid of ``2**cfg[CFG_DEPTH]`` cells, split where a branch switches inside
+    a piece or its estimated energy error is above ``cfg[CFG_ENERGY_TOL]``, as
+    ``integrator.step`` (the same stack of pending pieces). Returns the numbers of substep
+    solves and of pieces rejected by the error control."""
     work = np.empty(_NWORK_STEP)
     iwork = np.zeros(_NIWORK_STEP, dtype=np.int64)
     _advance(x, moments, p, cfg, ground, work, iwork)

@@ -242,7 +242,8 @@ def _switch_cell(model: Model, q, qd, gcstate, moments, start, end, yq, yv, h: f
 
 
 def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
-         depth: int = REFINE_DEPTH, energy_tol: float = ENERGY_TOL, counts: dict | None = None):
+         depth: int | None = None, energy_tol: float | None = None,
+         counts: dict | None = None):
     """Advance by ``st`` with ``moments`` held; returns ``(q, qd, gcstate)``.
 
     ``st / sim_dt`` substeps, each cut into pieces on a grid of ``2**depth`` cells and
@@ -258,8 +259,12 @@ def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
     - a piece that is kept sets the next proposal (``piece_after_acceptance``); the
       proposal starts at a whole substep and is carried from substep to substep.
 
+    ``depth``, ``energy_tol``: default :data:`REFINE_DEPTH`, :data:`ENERGY_TOL` (read at
+    the call, as the compiled backend reads them when its simulator is made).
     ``counts``: a dict that receives the numbers of substep solves and rejections.
     """
+    depth = REFINE_DEPTH if depth is None else depth
+    energy_tol = ENERGY_TOL if energy_tol is None else energy_tol
     ncells = 2 ** depth
     cell = model.params.sim_dt / ncells
     pref = ncells
