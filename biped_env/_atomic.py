@@ -149,13 +149,23 @@ def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], Any]) -> P
             write(f)
             f.flush()
             os.fsync(f.fileno())
+    except BaseException:
+        _discard(tmp)
+        raise
+    _commit(tmp, path, folder)
+    return path
+
+
+def _commit(tmp: Path, path: Path, folder: Path) -> None:
+    """Rename the synced temporary file ``tmp`` over ``path`` (with ``path``'s mode), then
+    sync the folder; on a failure the temporary file is removed."""
+    try:
         _keep_mode(tmp, path)
         os.replace(tmp, path)
     except BaseException:
         _discard(tmp)
         raise
     _sync_folder(folder)
-    return path
 
 
 @contextlib.contextmanager
@@ -175,12 +185,10 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
             os.fsync(fd)
         finally:
             os.close(fd)
-        _keep_mode(tmp, path)
-        os.replace(tmp, path)
     except BaseException:
         _discard(tmp)
         raise
-    _sync_folder(folder)
+    _commit(tmp, path, folder)
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:

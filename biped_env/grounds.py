@@ -13,10 +13,11 @@ prompt ``ValueError`` naming the argument and the bound, not a long loop or a
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
+
+from ._checks import finite_number
 
 #: Most points of a ground.
 MAX_POINTS = 1_000_000
@@ -26,14 +27,7 @@ MAX_COORD = 1e6
 
 def _num(name: str, value: Any, bound: float | None = MAX_COORD) -> float:
     """``value`` as a finite float (within +-``bound`` when given); ``ValueError`` otherwise."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"ground {name} must be a number, got {value!r}")
-    try:
-        v = float(value)
-    except OverflowError:
-        raise ValueError(f"ground {name} must be finite, got a number too large for a float") from None
-    if not math.isfinite(v):
-        raise ValueError(f"ground {name} must be finite, got {v}")
+    v = finite_number(f"ground {name}", value)
     if bound is not None and abs(v) > bound:
         raise ValueError(f"ground {name} must lie within +-{bound:g} m, got {v}")
     return v

@@ -18,7 +18,6 @@ overflow (a float too large, a ratio that is not finite).
 
 from __future__ import annotations
 
-import math
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -27,6 +26,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from . import grounds
+from ._checks import finite_number
 
 DEFAULTS_FILE = Path(__file__).with_name("bipedparams.toml")
 
@@ -156,15 +156,7 @@ def _vector(name: str, value: Any, n: int) -> np.ndarray:
 
 
 def _scalar(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    try:
-        v = float(value)
-    except OverflowError:
-        raise ValueError(f"{name} must be finite, got a number too large for a float") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {v}")
-    return v
+    return finite_number(name, value)
 
 
 def _nonneg(name: str, value: Any) -> float:
