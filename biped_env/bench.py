@@ -222,7 +222,9 @@ def walker_run(steps: int, seed: int = 0):
     try:
         import gymnasium as gym
         env = gym.make(WALKER_ID)
-    except Exception:   # mujoco missing or broken: the comparison is optional
+    except Exception as exc:   # mujoco missing or broken: the comparison is optional
+        print(f"Walker2d-v5 left out ({type(exc).__name__}: {exc}); it needs mujoco: "
+              f'pip install "biped-env[bench]"', file=sys.stderr)
         return None, None
     return _env_loop(env, steps, seed), env
 
