@@ -1,20 +1,23 @@
-"""The reference simulator step, in plain numpy: moments held for ``st``, fixed substeps.
+"""The reference simulator step, in plain numpy: moments held for ``st``, error-controlled
+pieces of substeps.
 
 Stages, as a table of contents:
 
 1. ``penalty_forces``: the knee limiter and the ground contact at a state, as generalized
    forces with their derivatives K = df/dq and D = df/dqd;
 2. ``acceleration``: qdd = A(q)^-1 b(q, qd, M + knee moments, F);
-3. ``substep``: one linearly implicit (Rosenbrock-W) step of ``sim_dt``, the penalty forces
-   treated implicitly through K and D; the contact memory is carried from the start of the
-   substep and advanced at its end;
-4. ``step``: ``st / sim_dt`` substeps with the moments held (zero-order hold).
+3. ``substep``: one linearly implicit (Rosenbrock-W) step of a piece, the penalty forces
+   treated implicitly through K and D, with its local error estimate; the contact memory
+   is carried from the start of the piece (``anchor_at_start``) and advanced at its end;
+4. ``energy_error``: that estimate as an energy error (J);
+5. ``step``: ``st / sim_dt`` substeps with the moments held (zero-order hold), each
+   advanced piece by piece on a grid of ``sim_dt / 2**REFINE_DEPTH``, split where a
+   penalty branch switches inside a piece or its energy error is above ``ENERGY_TOL``.
 
 The model is stiff only through the penalty forces (contact damping on the light tip,
 knee-limiter damping on the near-singular knee mode), so only their Jacobian enters the
-implicit solve; where no penalty force acts the substep is Ralston's explicit third-order
-Runge-Kutta method. A substep across which a penalty branch switches is redone in pieces,
-and so is one whose estimated energy error is above a tolerance (``step``).
+implicit solve; where no penalty force acts the piece is Ralston's explicit third-order
+Runge-Kutta method.
 """
 
 from __future__ import annotations
