@@ -723,7 +723,8 @@ IW_REJECTS = _NIWORK_STEP - 1
 #: Work of one env step (:func:`_env_step`): the step's, then the state before the step
 #: (18), the clipped action (4), the moments (4), the sensors (6, with 22 of their own
 #: scratch: tip velocities 8, forces 4, knee moments 2, tangents 4, the energy's two terms
-#: 2, 2 spare), the link points (14) and the sensors' tip Jacobian (28); integers: branches and segment hints.
+#: 2, 2 spare), the link points (14) and the sensors' tip Jacobian (28); integers:
+#: branches and segment hints.
 NWORK = _NWORK_STEP + 18 + 4 + 4 + 6 + 22 + 14 + 28
 NIWORK = _NIWORK_STEP + NMODES + 2
 
