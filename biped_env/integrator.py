@@ -201,12 +201,12 @@ def _tip_states(model: Model, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     return np.concatenate([dynamics.tip_positions(q, robot), dynamics.tip_velocities(q, qd, robot)])
 
 
-def energy_error(model: Model, q, qd, gcstate, moments, eq, ev) -> float:
+def energy_error(model: Model, q, qd, knee, force, moments, eq, ev) -> float:
     """The first-order energy error (J) of a piece from (q, qd) whose local error estimate
     is ``eq``, ``ev`` (7,): the work that the held ``moments`` and the penalty forces at the
-    start (knee-limiter moments, tip forces) would do through the position error, plus the
+    start (knee-limiter moments ``knee`` (2,), tip forces ``force`` (4,), as
+    :func:`penalty_forces` gives them) would do through the position error, plus the
     momentum A(q) qd through the velocity error, each term taken in absolute value."""
-    knee, force, *_ = penalty_forces(model, q, qd, gcstate)
     J = dynamics.tip_jacobian(q, model.params.robot)
     A = dynamics.inertia_matrix(q, model.params.robot)
     work = abs(float(moments @ eq[3:7]))
@@ -281,10 +281,10 @@ def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
                 continue
             h = cells * cell
             gcstate = anchor_at_start(model, q, qd, gcstate)
-            start = penalty_forces(model, q, qd, gcstate)[6]
+            knee, force, *_, start = penalty_forces(model, q, qd, gcstate)
             yq, yv, gc, eq, ev = substep(model, q, qd, gcstate, moments, h, tableau)
             solves += 1
-            err = energy_error(model, q, qd, gcstate, moments, eq, ev) / energy_tol
+            err = energy_error(model, q, qd, knee, force, moments, eq, ev) / energy_tol
             k = cells - 1
             if cells > 1:
                 end = penalty_forces(model, yq, yv, gcstate)[6]
