@@ -242,6 +242,10 @@ class SimulatorWindow:
             self.fields[key] = TextBox(ax, label + " ", initial=str(value))
         ax = fig.add_axes((0.585, 0.775 - 0.015, 0.055, 0.03))
         self.fields["seconds"] = TextBox(ax, "Length (s) ", initial=f"{seconds:g}")
+        for box in self.fields.values():
+            # a long path stays inside its box instead of running over the widgets beside it
+            box.text_disp.set_clip_on(True)
+            box.text_disp.set_clip_box(box.ax.bbox)
         self.hint = fig.text(0.645, 0.855, "pd, cr, .npz/.mat, .zip",
                              fontsize=8, color="#555555", va="center")
         self.ax_choice = fig.add_axes((0.70, 0.885, 0.085, 0.075))

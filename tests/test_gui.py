@@ -93,6 +93,24 @@ def test_fields_start_with_the_defaults(window):
     assert window.data is None and window.viewer is None
 
 
+def test_a_long_path_stays_inside_its_field(window):
+    """A path longer than its field is cut at the field's edge: the Load and Save buttons and
+    the length field beside the data file look the same as with a short path."""
+    fig = window.figure
+
+    def beside_data_file() -> np.ndarray:
+        fig.canvas.draw()
+        image = np.asarray(fig.canvas.buffer_rgba())
+        h, w = image.shape[:2]
+        (x0, y0), (x1, y1) = window.buttons["load"].ax.bbox.get_points()
+        x1 = window.fields["seconds"].ax.bbox.get_points()[1][0]
+        return image[int(h - y1):int(h - y0), int(x0) - 2:int(x1)].copy()
+
+    short = beside_data_file()
+    window.set_field("data_file", "/" + "/".join(["a_rather_long_folder_name"] * 8) + "/run.npz")
+    assert np.array_equal(beside_data_file(), short)
+
+
 def test_controller_selector_sets_the_additional_parameters(window):
     from baselines.cr import DEFAULT_MODEL_FILE
     radio(window, "cr")
