@@ -1,0 +1,179 @@
+"""Symmetric learning: PPO with a mirror loss, and the equivariance residual of a policy.
+
+The biped's legs are alike (:mod:`biped_env.symmetry`), so a good walking policy is
+equivariant: in the mirrored state it gives the mirrored moments,
+``pi(mirror_obs(o)) = mirror_action(pi(o))``. Plain PPO has no reason to find such a policy,
+and usually finds a limp. :class:`MirrorPPO` adds the mirror loss
+
+    L_mirror = mean over the minibatch of sum_j (mu(mirror_obs(o)) - mirror_action(mu(o)))_j^2
+
+(``mu`` the policy's mean action, in the env's action units) times ``mirror_coef`` to PPO's
+loss, which pulls the policy towards equivariance without changing what it is rewarded for.
+
+Observations stored by a :class:`stable_baselines3.common.vec_env.VecNormalize` are
+normalized, ``(o - mean) / sqrt(var + eps)`` clipped, and the running ``mean``, ``var`` are not
+symmetric in general; the mirror is therefore taken in the env's own units (unnormalize,
+mirror, normalize again) so that the loss means the same thing with and without the
+normalizer; a value the normalizer clipped (beyond ``clip_obs`` standard deviations) comes
+back as its clipped value.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from gymnasium import spaces
+from stable_baselines3 import PPO
+from stable_baselines3.common.utils import explained_variance
+
+from biped_env.symmetry import MOMENT_MIRROR, mirror_action, mirror_observation, observation_mirror
+
+
+def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
+    if not isinstance(observation_space, spaces.Box) or observation_space.shape not in ((16,), (15,)):
+        raise ValueError(f"the mirror loss needs the biped's observation (16 values, or 15 without "
+                         f"x0), got {observation_space}")
+    if not isinstance(action_space, spaces.Box) or action_space.shape != (4,):
+        raise ValueError(f"the mirror loss needs the biped's 4-moment action, got {action_space}")
+    low, high = action_space.low, action_space.high
+    m = list(MOMENT_MIRROR)
+    if not (np.array_equal(low[m], low) and np.array_equal(high[m], high)):
+        raise ValueError("the mirror loss needs an action space whose bounds are the same for the "
+                         "left and the right joints")
+
+
+class MirrorPPO(PPO):
+    """:class:`stable_baselines3.PPO` with the mirror loss of the module docstring added to
+    its loss (``mirror_coef`` >= 0; 0 gives PPO's update). Every other argument is PPO's.
+    The update is PPO's clipped surrogate, value and entropy losses, written out here so that
+    the mirror term joins them before the gradient is clipped; ``train/mirror_loss`` is logged
+    beside PPO's figures."""
+
+    def __init__(self, policy: Any, env: Any, *args: Any, mirror_coef: float = 1.0, **kwargs: Any):
+        if isinstance(mirror_coef, bool) or not isinstance(mirror_coef, (int, float)) \
+                or not math.isfinite(mirror_coef) or mirror_coef < 0:
+            raise ValueError(f"mirror_coef must be a finite number >= 0, got {mirror_coef!r}")
+        self.mirror_coef = float(mirror_coef)
+        super().__init__(policy, env, *args, **kwargs)
+        if getattr(self, "observation_space", None) is not None:   # unset while PPO.load builds it
+            _check_spaces(self.observation_space, self.action_space)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_mirror_index"]
+
+    def _indices(self) -> tuple[th.Tensor, th.Tensor]:
+        cached = getattr(self, "_mirror_index", None)
+        if cached is None or cached[0].device != self.device:
+            obs = th.as_tensor(observation_mirror(self.observation_space.shape[0]), device=self.device)
+            act = th.as_tensor(MOMENT_MIRROR, device=self.device)
+            cached = self._mirror_index = (obs, act)
+        return cached
+
+    def mirrored_observations(self, obs: th.Tensor) -> th.Tensor:
+        """The observations as the policy sees them (normalized where the env is a
+        VecNormalize with ``norm_obs``) of the mirrored states."""
+        index = self._indices()[0]
+        venv = self.get_vec_normalize_env()
+        if venv is None or not venv.norm_obs:
+            return obs[:, index]
+        rms = venv.obs_rms
+        mean = th.as_tensor(rms.mean, dtype=obs.dtype, device=obs.device)
+        std = th.sqrt(th.as_tensor(rms.var, dtype=obs.dtype, device=obs.device) + venv.epsilon)
+        raw = obs * std + mean
+        return th.clamp((raw[:, index] - mean) / std, -venv.clip_obs, venv.clip_obs)
+
+    def mirror_loss(self, obs: th.Tensor) -> th.Tensor:
+        """The mirror loss of the module docstring on a batch of (stored) observations."""
+        act = self._indices()[1]
+        mean = self.policy.get_distribution(obs).mode()
+        mirrored = self.policy.get_distribution(self.mirrored_observations(obs)).mode()
+        return ((mirrored - mean[:, act]) ** 2).sum(dim=1).mean()
+
+    def train(self) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        clip_range = self.clip_range(self._current_progress_remaining)
+        clip_vf = None if self.clip_range_vf is None else self.clip_range_vf(self._current_progress_remaining)
+        logs: dict[str, list[float]] = {k: [] for k in (
+            "policy_gradient_loss", "value_loss", "entropy_loss", "mirror_loss", "clip_fraction",
+            "approx_kl")}
+        loss = th.zeros(())
+        stop = False
+        for epoch in range(self.n_epochs):
+            for batch in self.rollout_buffer.get(self.batch_size):
+                values, log_prob, entropy = self.policy.evaluate_actions(batch.observations, batch.actions)
+                values = values.flatten()
+                adv = batch.advantages
+                if self.normalize_advantage and len(adv) > 1:
+                    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                log_ratio = log_prob - batch.old_log_prob
+                ratio = th.exp(log_ratio)
+                surrogate = th.min(adv * ratio, adv * th.clamp(ratio, 1 - clip_range, 1 + clip_range))
+                policy_loss = -surrogate.mean()
+                if clip_vf is not None:
+                    values = batch.old_values + th.clamp(values - batch.old_values, -clip_vf, clip_vf)
+                value_loss = F.mse_loss(batch.returns, values)
+                entropy_loss = -th.mean(-log_prob) if entropy is None else -th.mean(entropy)
+                loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
+                if self.mirror_coef > 0:
+                    mirror = self.mirror_loss(batch.observations)
+                    loss = loss + self.mirror_coef * mirror
+                    logs["mirror_loss"].append(mirror.item())
+                with th.no_grad():
+                    kl = th.mean(ratio - 1 - log_ratio).item()
+                logs["policy_gradient_loss"].append(policy_loss.item())
+                logs["value_loss"].append(value_loss.item())
+                logs["entropy_loss"].append(entropy_loss.item())
+                logs["clip_fraction"].append(th.mean((th.abs(ratio - 1) > clip_range).float()).item())
+                logs["approx_kl"].append(kl)
+                if self.target_kl is not None and kl > 1.5 * self.target_kl:
+                    stop = True
+                    if self.verbose >= 1:
+                        print(f"Early stopping at epoch {epoch}: approximate KL {kl:.3f}")
+                    break
+                self.policy.optimizer.zero_grad()
+                loss.backward()
+                th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+                self.policy.optimizer.step()
+            self._n_updates += 1
+            if stop:
+                break
+        for key, v in logs.items():
+            if v:
+                self.logger.record(f"train/{key}", float(np.mean(v)))
+        self.logger.record("train/loss", loss.item())
+        self.logger.record("train/explained_variance", explained_variance(
+            self.rollout_buffer.values.flatten(), self.rollout_buffer.returns.flatten()))
+        if hasattr(self.policy, "log_std"):
+            self.logger.record("train/std", th.exp(self.policy.log_std).mean().item())
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/clip_range", clip_range)
+        if clip_vf is not None:
+            self.logger.record("train/clip_range_vf", clip_vf)
+
+
+def equivariance_residual(act: Callable[[np.ndarray], np.ndarray], observations: np.ndarray) -> float:
+    """Mean over ``observations`` (n, 16 or 15), in the env's raw units, and over the four
+    joints of ``|act(mirror_obs(o)) - mirror_action(act(o))|``, in action units; ``act`` maps
+    a batch of raw observations to actions (for an SB3 model with a normalizer:
+    normalize, then ``model.predict(..., deterministic=True)``; see :func:`sb3_actor`)."""
+    obs = np.asarray(observations, dtype=np.float64)
+    if obs.ndim != 2 or len(obs) == 0:
+        raise ValueError(f"observations must be a non-empty batch (n, 16 or 15), got shape {obs.shape}")
+    a = np.asarray(act(obs), dtype=np.float64)
+    b = np.asarray(act(mirror_observation(obs)), dtype=np.float64)
+    return float(np.mean(np.abs(b - mirror_action(a))))
+
+
+def sb3_actor(model: Any, vec_normalize: Any = None) -> Callable[[np.ndarray], np.ndarray]:
+    """The deterministic action of an SB3 ``model`` on a batch of raw observations, through
+    ``vec_normalize``'s observation normalization where given."""
+    def act(obs: np.ndarray) -> np.ndarray:
+        if vec_normalize is not None:
+            obs = vec_normalize.normalize_obs(obs)
+        return model.predict(obs, deterministic=True)[0]
+    return act
