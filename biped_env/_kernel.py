@@ -45,8 +45,13 @@ Data layout (float64 unless said otherwise):
 - ``x`` (18,): the state ``[q (7), qd (7), gcstate (4)]``; for N envs ``X`` (N, 18).
 - ``p`` (10,): the generated code's constants ``[l0, l1, l2, r0, r1, r2, m0, m1, m2, g]``.
 - ``cfg`` (:data:`NCFG`,): knee and ground parameters, ``sim_dt``, the substep count, the
-  refinement depth and the ROS2 tableau, at the ``CFG_*`` indices; see :func:`make_cfg`.
+  refinement depth and the ROS2 tableau, at the ``CFG_*`` indices; see :func:`make_cfg`;
+  ``CFG_PUSH_X``, ``CFG_PUSH_Y``: an external force on the torso's centre of mass (N), a
+  generalized force on x0, y0 added to b (zero unless the env pushes).
 - ``ground``: the (5, N) ground table of :func:`biped_env._shared.ground_table`.
+- The batch entry points take one row per env of ``P`` (N, 10), ``CFG`` (N, NCFG) and
+  ``ENVCFG`` (N, NENV), and the grounds as a stack ``GROUNDS`` (G, 5, L) of tables of one
+  length with ``GIDX`` (N,) int64, the table of each env (all 0 where the envs share one).
 """
 
 from __future__ import annotations
@@ -95,13 +100,14 @@ def _unmanaged(typingctx, arr):
 # -- parameters ---------------------------------------------------------------------------
 (CFG_KK, CFG_BK, CFG_KMIN, CFG_KMAX, CFG_KY, CFG_BY, CFG_KX, CFG_BX, CFG_MUS, CFG_MUK,
  CFG_SIM_DT, CFG_SUBSTEPS, CFG_DEPTH, CFG_GAMMA, CFG_A21, CFG_C21, CFG_M1, CFG_M2,
- CFG_ENERGY_TOL) = range(19)
-NCFG = 19
+ CFG_ENERGY_TOL, CFG_PUSH_X, CFG_PUSH_Y) = range(21)
+NCFG = 21
 
-#: Env-level settings of :func:`env_step` (``envcfg``).
+#: Env-level settings of :func:`env_step` (``envcfg``); ``ENV_MOTOR`` is the first of four
+#: motor strengths, the factors on the moments [ML1, MR1, ML2, MR2] (1 unless randomized).
 (ENV_MAX_TORQUE, ENV_FORWARD_W, ENV_CTRL_W, ENV_HEALTHY_REWARD, ENV_TERMINATE, ENV_Z_LOW,
- ENV_Z_HIGH, ENV_ANGLE_LOW, ENV_ANGLE_HIGH, ENV_EXCLUDE_X0, ENV_ST) = range(11)
-NENV = 11
+ ENV_Z_HIGH, ENV_ANGLE_LOW, ENV_ANGLE_HIGH, ENV_EXCLUDE_X0, ENV_ST, ENV_MOTOR) = range(12)
+NENV = ENV_MOTOR + 4
 
 #: Layout of :func:`env_step`'s result row (``res``, float64): reward and its terms, the
 #: torso's mean x speed, flags (0 or 1), touch sensors and tip forces.
@@ -127,12 +133,12 @@ def make_cfg(params: BipedParams) -> np.ndarray:
     cfg[CFG_GAMMA], cfg[CFG_A21], cfg[CFG_C21] = ros2.gamma, ros2.a[1][0], ros2.c[1][0]
     cfg[CFG_M1], cfg[CFG_M2] = ros2.m
     cfg[CFG_ENERGY_TOL] = integrator.ENERGY_TOL
-    return cfg
+    return cfg   # CFG_PUSH_X, CFG_PUSH_Y: no push (set per step by the env)
 
 
-def make_envcfg(config, st: float) -> np.ndarray:
-    """The ``envcfg`` vector of an env's settings (:class:`biped_env.env.EnvConfig`) and its
-    sample time ``st`` (s)."""
+def make_envcfg(config, st: float, motor_strength=(1.0, 1.0, 1.0, 1.0)) -> np.ndarray:
+    """The ``envcfg`` vector of an env's settings (:class:`biped_env.env.EnvConfig`), its
+    sample time ``st`` (s) and the motor strengths (4,)."""
     c = np.zeros(NENV)
     c[ENV_MAX_TORQUE] = config.max_torque
     c[ENV_FORWARD_W] = config.forward_reward_weight
@@ -143,6 +149,7 @@ def make_envcfg(config, st: float) -> np.ndarray:
     c[ENV_ANGLE_LOW], c[ENV_ANGLE_HIGH] = config.healthy_angle_range
     c[ENV_EXCLUDE_X0] = float(config.exclude_current_positions_from_observation)
     c[ENV_ST] = st
+    c[ENV_MOTOR:ENV_MOTOR + 4] = motor_strength
     return c
 
 
@@ -412,6 +419,12 @@ def _evaluate(V, iq, iqd, moments, modes, known, fk, gc, ground, cfg, pt, A, b, 
     _mass_matrix(qt, pt, A)
     _rhs(qt, qdt, (moments[0], moments[1], moments[2] + knee_l, moments[3] + knee_r),
          (f[0], f[1], f[2], f[3]), pt, b)
+    # an external force on the torso's centre of mass: x0, y0 are its coordinates, so its
+    # generalized force is the force itself on those two rows (integrator.acceleration)
+    push_x, push_y = cfg[CFG_PUSH_X], cfg[CFG_PUSH_Y]
+    if push_x != 0.0 or push_y != 0.0:
+        b[0] += push_x
+        b[1] += push_y
 
 
 # -- linear algebra ------------------------------------------------------------------------
@@ -978,7 +991,7 @@ def _env_step(x, action_in, p, cfg, ground, envcfg, obs, res, work_in, iwork_in)
             a = -1.0
             clipped = True
         action[i] = a
-        moments[i] = envcfg[ENV_MAX_TORQUE] * a
+        moments[i] = envcfg[ENV_MAX_TORQUE] * a * envcfg[ENV_MOTOR + i]
     for i in range(18):
         before[i] = x[i]
     known = _advance(x, moments, p, cfg, ground, work, iwork)
@@ -1039,14 +1052,16 @@ def _env_reset(x, p, cfg, ground, envcfg, obs, res, work_in, iwork_in):
 
 
 @njit(inline="always")
-def _batch_row(i, k, X, actions, active, p, cfg, ground, envcfg, obs, res, work, iwork, T,
-               elapsed):
-    """Row ``i`` of the batch entry points, on the work row ``k`` (the thread's). The rows
-    are taken from unmanaged views: with reference counts, the threads of the parallel loop
-    would update the same counters of the shared arrays atomically at every row."""
+def _batch_row(i, k, X, actions, active, P, CFG, GROUNDS, GIDX, ENVCFG, obs, res, work,
+               iwork, T, elapsed):
+    """Row ``i`` of the batch entry points, on the work row ``k`` (the thread's), with its
+    own parameters ``P[i]``, ``CFG[i]``, ``ENVCFG[i]`` and ground ``GROUNDS[GIDX[i]]``. The
+    rows are taken from unmanaged views: with reference counts, the threads of the parallel
+    loop would update the same counters of the shared arrays atomically at every row."""
+    envcfg = _unmanaged(ENVCFG)[i]
     if active[i]:
-        _env_step(_unmanaged(X)[i], _unmanaged(actions)[i], _unmanaged(p), _unmanaged(cfg),
-                  _unmanaged(ground), _unmanaged(envcfg), _unmanaged(obs)[i],
+        _env_step(_unmanaged(X)[i], _unmanaged(actions)[i], _unmanaged(P)[i], _unmanaged(CFG)[i],
+                  _unmanaged(GROUNDS)[GIDX[i]], envcfg, _unmanaged(obs)[i],
                   _unmanaged(res)[i], _unmanaged(work)[k], _unmanaged(iwork)[k])
         elapsed[i] += 1
         if res[i, RES_DIVERGED] == 0.0:
@@ -1104,35 +1119,38 @@ def _entry_points(key: str):
         _env_step(x, action, p, cfg, ground, envcfg, obs, res, work, iwork)
 
     @cached(njit)
-    def env_step_batch(X, actions, active, p, cfg, ground, envcfg, obs, res, work, iwork, T,
-                       elapsed):
+    def env_step_batch(X, actions, active, P, CFG, GROUNDS, GIDX, ENVCFG, obs, res, work,
+                       iwork, T, elapsed):
         """:func:`env_step` for each row i of ``X`` (N, 18) with ``active[i]``, in one thread
-        (``work``, ``iwork``: row 0 used); then its time ``T[i]`` advances by st unless
-        the step diverged, and its step count ``elapsed[i]`` by one. Rows not active get
-        reward 0 and are not terminated."""
+        (``work``, ``iwork``: row 0 used), with env i's parameters (``P[i]``, ``CFG[i]``,
+        ``ENVCFG[i]``) and ground ``GROUNDS[GIDX[i]]``; then its time ``T[i]`` advances by
+        st unless the step diverged, and its step count ``elapsed[i]`` by one. Rows not
+        active get reward 0 and are not terminated."""
         _key = key  # noqa: F841
         for i in range(X.shape[0]):
-            _batch_row(i, 0, X, actions, active, p, cfg, ground, envcfg, obs, res, work, iwork,
-                       T, elapsed)
+            _batch_row(i, 0, X, actions, active, P, CFG, GROUNDS, GIDX, ENVCFG, obs, res, work,
+                       iwork, T, elapsed)
 
     @cached(njit, parallel=True)
-    def env_step_batch_parallel(X, actions, active, p, cfg, ground, envcfg, obs, res, work,
-                                iwork, T, elapsed):
+    def env_step_batch_parallel(X, actions, active, P, CFG, GROUNDS, GIDX, ENVCFG, obs, res,
+                                work, iwork, T, elapsed):
         """:func:`env_step_batch` across numba's threads."""
         _key = key  # noqa: F841
         for i in prange(X.shape[0]):
             # one row of work per thread, which stays in its core's cache
-            _batch_row(i, get_thread_id(), X, actions, active, p, cfg, ground, envcfg, obs,
-                       res, work, iwork, T, elapsed)
+            _batch_row(i, get_thread_id(), X, actions, active, P, CFG, GROUNDS, GIDX, ENVCFG,
+                       obs, res, work, iwork, T, elapsed)
 
     @cached(njit)
-    def reset_batch(X, mask, p, cfg, ground, envcfg, obs, res, work, iwork):
+    def reset_batch(X, mask, P, CFG, GROUNDS, GIDX, ENVCFG, obs, res, work, iwork):
         """Sensors (into ``res``) and observations (into ``obs``) of the rows of ``X`` with
-        ``mask[i]``, after a reset (:func:`_env_reset`)."""
+        ``mask[i]``, after a reset (:func:`_env_reset`), each with its own parameters and
+        ground as in :func:`env_step_batch`."""
         _key = key  # noqa: F841
         for i in range(X.shape[0]):
             if mask[i]:
-                _env_reset(X[i], p, cfg, ground, envcfg, obs[i], res[i], work[0], iwork[0])
+                _env_reset(X[i], P[i], CFG[i], GROUNDS[GIDX[i]], ENVCFG[i], obs[i], res[i],
+                           work[0], iwork[0])
 
     return step, sensors, env_step, env_step_batch, env_step_batch_parallel, reset_batch
 

@@ -10,8 +10,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from . import _shared, dynamics
-from .params import BipedParams, load_toml, make_params, to_dict
+from dataclasses import replace
+
+from . import _shared, dynamics, terrain as _terrain, worlds
+from .params import BipedParams, _frozen, load_toml, make_params, to_dict
 from .simulator import SimState, Simulator
 
 DEFAULT_MAX_TORQUE = 50.0
@@ -242,13 +244,27 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
                  _D.exclude_current_positions_from_observation,
                  backend: str = "compiled",
                  render_mode: str | None = None,
-                 width: int = 480, height: int = 360):
+                 width: int = 480, height: int = 360,
+                 terrain: str | Mapping | None = None,
+                 randomize: Mapping | None = None,
+                 pushes: Mapping | None = None):
         base = load_toml(params_file) if params_file is not None else None
         self._base_params = make_params(robot, initstate, knees, groundp, g, st, sim_dt, base=base)
         self.config = EnvConfig(max_torque, forward_reward_weight, ctrl_cost_weight,
                                 healthy_reward, terminate_when_unhealthy, healthy_z_range,
                                 healthy_angle_range, reset_noise_scale,
                                 exclude_current_positions_from_observation)
+        # the per-episode worlds (biped_env.terrain, biped_env.worlds): specs checked here
+        self.terrain_spec = None if terrain is None else _terrain.parse_spec(terrain)
+        self.randomize_spec = worlds.parse_randomize(randomize, self.config.obs_size)
+        self.push_spec = worlds.parse_pushes(pushes, self._base_params.st)
+        self._world: dict[str, Any] = {}
+        self._motor = np.ones(4)
+        self._queue: list[np.ndarray] = []
+        self._latency = 0
+        self._noise: tuple[int, np.ndarray] | None = None
+        self._pusher: worlds.PushSchedule | None = None
+        self._k = 0   # steps since the reset
         for name, v in (("width", width), ("height", height)):
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) \
                     or not 16 <= v <= MAX_IMAGE_SIZE:
@@ -281,9 +297,12 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
         if self._backend == "compiled":
             from . import _kernel
             p, cfg, ground = self._sim.kernel_args
-            self._kargs = (p, cfg, ground, _kernel.make_envcfg(self.config, params.st))
+            self._kargs = (p, cfg, ground, _kernel.make_envcfg(self.config, params.st,
+                                                               self._motor))
             self._res = np.zeros(_kernel.NRES)
             self._work, self._iwork = _kernel.make_work()
+            self._batch_args = (p[None, :], cfg[None, :], ground[None, :, :],
+                                np.zeros(1, dtype=np.int64), self._kargs[3][None, :])
 
     @property
     def backend(self) -> str:
@@ -304,8 +323,9 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
             # the vector env's reset call on one row: the env compiles no entry point more
             from . import _kernel as K
             res = self._res[None, :]
-            K.reset_batch(x[None, :], _ONE, *self._kargs, np.empty((1, self.config.obs_size)),
-                          res, self._work[None, :], self._iwork[None, :])
+            K.reset_batch(x[None, :], _ONE, *self._batch_args,
+                          np.empty((1, self.config.obs_size)), res, self._work[None, :],
+                          self._iwork[None, :])
             self._sens[:] = self._res[K.RES_SL:K.RES_FRY + 1]
         else:
             touch, force = self._sim.sensors(self._state)
@@ -364,13 +384,39 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
         return clipped, bool(np.any(clipped != a))
 
     def step(self, action):
+        force = None
+        if self._latency or self._pusher is not None:
+            a = self._as_action(action)
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"action must be finite, got {a.tolist()}")
+            # the motors get the action of ``latency`` steps before (zero moments until then)
+            self._queue.append(a)
+            action = self._queue.pop(0) if len(self._queue) > self._latency else np.zeros(4)
+            if self._pusher is not None:
+                force = self._pusher.at(self._k)
+                self._sim.set_push(force, 0.0)
         if self._backend == "compiled":
             obs, reward, terminated, info = self._step_compiled(action)
         else:
             obs, reward, terminated, info = self._step_reference(action)
+        self._k += 1
+        if force is not None:
+            info["push"] = np.array([force, 0.0])
+        self._add_noise(obs)
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, False, info
+
+    def _add_noise(self, obs: np.ndarray) -> None:
+        """The observation noise of the episode's randomization, for the ``self._k``-th
+        observation since the reset (:func:`biped_env._worldgen.add_noise`)."""
+        if self._noise is None:
+            return
+        from . import _worldgen
+        seed, std = self._noise
+        _worldgen.add_noise(obs[None, :], np.zeros(1, dtype=np.int64),
+                            np.array([seed], dtype=np.uint64), np.array([self._k], dtype=np.int64),
+                            std[None, :])
 
     def _step_compiled(self, action):
         """The whole step in one compiled call (:func:`biped_env._kernel.env_step`): the
@@ -411,7 +457,7 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
         action, clipped = self._check_action(action)
         c = self.config
         before = self._state
-        moments = c.max_torque * action
+        moments = c.max_torque * action * self._motor
         counts: dict[str, int] = {}
         with np.errstate(all="ignore"):   # a diverging step is reported, not warned of
             new = self._sim.step(before, moments, counts)
@@ -460,15 +506,33 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
             raise ValueError(f"reset options must be a dict, got {type(options).__name__}")
         super().reset(seed=None if seed is None else int(seed))
         options = dict(options or {})
-        unknown = set(options) - {"initstate", "groundp"}
+        unknown = set(options) - {"initstate", "groundp", "terrain", "randomization", "pushes"}
         if unknown:
-            raise ValueError(f"reset options: unknown key(s) {sorted(unknown)}; use initstate, groundp")
+            raise ValueError(f"reset options: unknown key(s) {sorted(unknown)}; use initstate, "
+                             f"groundp, terrain, randomization, pushes")
+        if "groundp" in options and "terrain" in options:
+            raise ValueError("reset options: give either groundp or terrain, not both")
         params = self._base_params
         if "groundp" in options or "initstate" in options:
             base = to_dict(params)
             params = make_params(initstate=options.get("initstate"), groundp=options.get("groundp"),
                                  base=base)
-        if params is not self.params:
+        world = draw_world(self.np_random, self.terrain_spec, self.randomize_spec,
+                           self.push_spec, options, self.config.obs_size, params.st,
+                           skip_terrain="groundp" in options)
+        motor = np.ones(4)
+        if world:
+            params, motor, self._latency, self._noise = apply_world(params, world)
+        else:
+            self._latency, self._noise = 0, None
+        self._world = world
+        self._queue = []
+        self._k = 0
+        self._pusher = None
+        if "pushes" in world:
+            self._pusher = worlds.PushSchedule(world["pushes"], params.st)
+        if params is not self.params or not np.array_equal(motor, self._motor):
+            self._motor = motor
             self._set_params(params)
         init = params.initstate
         if "initstate" in options:
@@ -479,12 +543,14 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
             qd = init.speeds + self.np_random.uniform(-s, s, 7)
         self._set_x(q, qd, init.gcstate, 0.0)
         info = {"x_position": float(q[0]), "s_L": float(self._sens[0]),
-                "s_R": float(self._sens[1]), "gcstate": self._x[14:18].copy()}
+                "s_R": float(self._sens[1]), "gcstate": self._x[14:18].copy(), **world}
+        obs = self._get_obs()
+        self._add_noise(obs)
         if self._renderer is not None:
             self._renderer.reset(self.params)  # new ground, camera jumps to the new start
         if self.render_mode == "human":
             self.render()
-        return self._get_obs(), info
+        return obs, info
 
     def render(self):
         if self.render_mode is None:
@@ -507,3 +573,50 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def draw_world(rng: np.random.Generator, terrain_spec, randomize_spec, push_spec,
+               options: Mapping[str, Any], obs_size: int, st: float,
+               skip_terrain: bool = False) -> dict[str, Any]:
+    """The world of an episode as records ``{"terrain", "randomization", "pushes"}`` (the
+    keys that are on): each drawn from ``rng`` from its spec, in this order (terrain,
+    randomization, pushes), and replaced by the record of ``options`` where given there
+    (checked). The one function
+    by which the single and the vector env draw, so that they draw alike."""
+    world: dict[str, Any] = {}
+    # a spec draws also where an option replaces its draw, so that the generator advances
+    # alike: reset(seed=s, options=<the records of reset(seed=s)>) repeats that episode
+    if terrain_spec is not None and not skip_terrain:
+        world["terrain"] = _terrain.draw(terrain_spec, rng)
+    if "terrain" in options:
+        world["terrain"] = _terrain.check_record(options["terrain"])[0]
+    if randomize_spec is not None:
+        world["randomization"] = worlds.draw_randomization(randomize_spec, rng)
+    if "randomization" in options:
+        world["randomization"] = worlds.check_randomization(options["randomization"], obs_size)
+    if push_spec is not None:
+        world["pushes"] = worlds.draw_pushes(push_spec, rng)
+    if "pushes" in options:
+        world["pushes"] = worlds.check_pushes(options["pushes"], st)
+    return world
+
+
+def apply_world(params: BipedParams, world: Mapping[str, Any]):
+    """``(params, motor strengths (4,), latency, noise)`` of an episode's world: the
+    parameters with its terrain's ground and its randomized masses and ground constants;
+    ``noise`` is None or ``(seed, std (obs_size,))``."""
+    if "terrain" in world:
+        _, spec, seed = _terrain.check_record(world["terrain"])
+        ground = _frozen(_terrain.build_table(spec, seed)[0:2])
+        params = replace(params, groundp=replace(params.groundp, ground=ground))
+    motor = np.ones(4)
+    latency, noise = 0, None
+    rec = world.get("randomization")
+    if rec:
+        params = worlds.randomized_params(params, rec)
+        if "motor_strength" in rec:
+            motor = np.array(rec["motor_strength"], dtype=np.float64)
+        latency = rec.get("latency", 0)
+        if "obs_noise" in rec:
+            noise = (rec["noise_seed"], np.array(rec["obs_noise"], dtype=np.float64))
+    return params, motor, latency, noise

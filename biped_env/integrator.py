@@ -66,6 +66,9 @@ class Model:
         self.p = params.constants()
         self.geom = GroundGeometry.from_ground(params.groundp.ground)
         self.ground_table = self.geom.table()
+        #: An external force [Fx, Fy] (N) on the torso's centre of mass, a generalized force
+        #: on x0, y0 (the env's pushes; zero otherwise).
+        self.push = np.zeros(2)
 
 
 def penalty_forces(model: Model, q: np.ndarray, qd: np.ndarray, gcstate: np.ndarray,
@@ -117,6 +120,9 @@ def acceleration(model: Model, q, qd, moments, gcstate, modes=None):
     gen.mass_matrix(q, model.p, A)
     b = np.empty(7)
     gen.rhs(q, qd, M, force, model.p, b)
+    if model.push[0] != 0.0 or model.push[1] != 0.0:
+        b[0] += model.push[0]
+        b[1] += model.push[1]
     return np.linalg.solve(A, b)
 
 

@@ -141,6 +141,14 @@ class Simulator:
             raise ValueError("kernel_args: only the 'compiled' backend has them")
         return self._p, self._cfg, self._ground
 
+    def set_push(self, fx: float, fy: float) -> None:
+        """The external force (N) on the torso's centre of mass over the next steps, a
+        generalized force on x0, y0 that enters b exactly in either backend (0, 0: none)."""
+        if self.backend == "compiled":
+            from ._kernel import CFG_PUSH_X, CFG_PUSH_Y
+            self._cfg[CFG_PUSH_X], self._cfg[CFG_PUSH_Y] = fx, fy
+        self._model.push[0], self._model.push[1] = fx, fy
+
     @staticmethod
     def _moments(moments: np.ndarray) -> np.ndarray:
         m = np.ascontiguousarray(moments, dtype=np.float64)

@@ -10,8 +10,11 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from . import _kernel
-from .env import FiveLinkBipedEnv, ParamsView
+from . import _kernel, _worldgen, terrain as _terrain, worlds
+from .env import FiveLinkBipedEnv, ParamsView, apply_world, draw_world
+
+#: The per-episode world records a reset info and the reset options may hold.
+WORLD_KEYS = ("terrain", "randomization", "pushes")
 
 #: Below this many envs one thread steps them all (starting threads costs more).
 PARALLEL_FROM = 8
@@ -56,7 +59,19 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
     ``reset(options={"initstate": {...}})`` starts the envs that reset (all, or those of
     ``options["reset_mask"]``) from a given state without noise, for that episode, as the
     single env does; a different ground per episode (``"groundp"``) is not available here:
-    pass ``groundp`` when making the env.
+    pass ``groundp`` when making the env, or a ``terrain``.
+
+    ## Varied worlds
+    With ``terrain``, ``randomize`` or ``pushes`` (the single env's arguments) every env
+    draws its own world at each of its resets from its own generator, as a single env
+    would: its ground (one table per env, :func:`biped_env.terrain.build_tables`), its
+    parameters (one row per env of the kernel's parameter arrays), its latency, noise and
+    pushes. The reset info holds each env's records under ``"terrain"``,
+    ``"randomization"``, ``"pushes"`` in Gymnasium's vector layout (per-key arrays and
+    ``_key`` masks; :func:`biped_env.worlds.vector_records` turns them back into one dict
+    per env), and ``reset(options={"terrain": [...], "randomization": [...], "pushes":
+    [...], "reset_mask": ...})`` replays them: a list of one record (or None: drawn) per
+    env. :meth:`set_difficulty` sets each env's terrain difficulty from its next episode.
     """
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None,
@@ -106,6 +121,33 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         self._obs_size = self.single_observation_space.shape[0]
 
         n = self.num_envs
+        # per-env parameters (one row each) and grounds (a stack, GIDX the row of each env)
+        self._P = np.tile(self._p, (n, 1))
+        self._CFG = np.tile(self._cfg, (n, 1))
+        self._ENVCFG = np.tile(self._envcfg, (n, 1))
+        self._tspec = single.terrain_spec
+        if self._tspec is not None:
+            self._grounds = np.empty((n, 5, _terrain.point_count(self._tspec.length)))
+            self._gidx = np.arange(n, dtype=np.int64)
+        else:
+            self._grounds = self._ground[None, :, :]
+            self._gidx = np.zeros(n, dtype=np.int64)
+        self._tspecs = [self._tspec] * n
+        self._worlds: list[dict] = [{} for _ in range(n)]
+        self._varied = (self._tspec is not None or single.randomize_spec is not None
+                        or single.push_spec is not None)
+        self._latency = np.zeros(n, dtype=np.int64)
+        self._abuf: np.ndarray | None = None     # (n, MAX_LATENCY + 1, 4) ring of actions
+        self._noise_seed = np.zeros(n, dtype=np.uint64)
+        self._noise_std = np.zeros((n, self._obs_size))
+        self._noise_on = np.zeros(n, dtype=np.bool_)
+        self._pushers: list[worlds.PushSchedule | None] = [None] * n
+        self._push_on = np.zeros(n, dtype=np.bool_)
+        self._push_begin = np.zeros(n, dtype=np.int64)
+        self._push_end = np.zeros(n, dtype=np.int64)
+        self._push_force = np.zeros(n)
+        self._step_layout = _STEP_INFO + ((("push", 18, 20),) if single.push_spec is not None
+                                          else ())
         init = self.params.initstate
         self._X = np.tile(np.concatenate([init.coordinates, init.speeds, init.gcstate]), (n, 1))
         self._t = np.zeros(n)
@@ -141,8 +183,136 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         return {"coordinates": x[0:7].copy(), "speeds": x[7:14].copy(),
                 "gcstate": x[14:18].copy(), "t": float(self._t[i])}
 
+    def set_difficulty(self, values: Any) -> None:
+        """Each env's terrain difficulty (N values in [0, 1]), used from its next episode
+        (explicit ranges of the terrain spec stay as they are)."""
+        if self._tspec is None:
+            raise ValueError("set_difficulty: this env has no terrain (make it with terrain=...)")
+        try:
+            v = np.asarray(values, dtype=np.float64)
+            ok = np.asarray(values).dtype.kind in "iuf"
+        except (TypeError, ValueError):
+            ok = False
+        if not ok or v.shape != (self.num_envs,):
+            raise ValueError(f"set_difficulty: values must be {self.num_envs} numbers, one per env, "
+                             f"got {values!r}")
+        bad = np.flatnonzero(~(np.isfinite(v) & (v >= 0.0) & (v <= 1.0)))
+        if bad.size:
+            raise ValueError(f"terrain.difficulty must lie in [0, 1]; env {int(bad[0])} got "
+                             f"{v[bad[0]]}")
+        made: dict[float, Any] = {}
+        for i, d in enumerate(v.tolist()):
+            if d not in made:
+                made[d] = self._tspec.with_difficulty(d)
+            self._tspecs[i] = made[d]
+
+    @property
+    def difficulties(self) -> np.ndarray | None:
+        """Each env's terrain difficulty (None without a terrain)."""
+        if self._tspec is None:
+            return None
+        return np.array([s.difficulty for s in self._tspecs])
+
+    def _draw_worlds(self, idx: np.ndarray, options: dict[str, list]) -> list[tuple[int, dict]]:
+        """Draw (or take from ``options``, one list per key) the worlds of the envs ``idx``
+        and load them into the kernel's per-env arrays; returns (env, records) pairs."""
+        single = self._single
+        st = self.params.st
+        out = []
+        rows, specs, seeds = [], [], []
+        base_m = self.params.robot.m
+        gp = self.params.groundp
+        K = _kernel
+        for i in idx.tolist():
+            opts = {k: v[i] for k, v in options.items() if v[i] is not None}
+            world = draw_world(self.env_np_random(i), self._tspecs[i], single.randomize_spec,
+                               single.push_spec, opts, self._obs_size, st)
+            self._worlds[i] = world
+            out.append((i, world))
+            t = world.get("terrain")
+            if t is not None:
+                _, spec, seed = _terrain.check_record(t) if "terrain" in opts else \
+                    (None, self._tspecs[i], t["seed"])
+                rows.append(i)
+                specs.append(spec)
+                seeds.append(seed)
+            rec = world.get("randomization")
+            P, CFG, E = self._P[i], self._CFG[i], self._ENVCFG[i]
+            P[:] = self._p
+            CFG[:] = self._cfg
+            E[:] = self._envcfg
+            self._latency[i] = 0
+            self._noise_on[i] = False
+            if rec:
+                if "mass" in rec:
+                    P[6:9] = base_m * np.array(rec["mass"])
+                if "friction" in rec:
+                    f = rec["friction"]
+                    CFG[K.CFG_MUS], CFG[K.CFG_MUK] = gp.mus * f, gp.muk * f
+                if "ground_stiffness" in rec:
+                    k = rec["ground_stiffness"]
+                    CFG[K.CFG_KY], CFG[K.CFG_BY] = gp.ky * k, gp.by * k
+                    CFG[K.CFG_KX], CFG[K.CFG_BX] = gp.kx * k, gp.bx * k
+                if "motor_strength" in rec:
+                    E[K.ENV_MOTOR:K.ENV_MOTOR + 4] = rec["motor_strength"]
+                lat = rec.get("latency", 0)
+                self._latency[i] = lat
+                if lat and self._abuf is None:
+                    self._abuf = np.zeros((self.num_envs, worlds.MAX_LATENCY + 1, 4))
+                if "obs_noise" in rec:
+                    self._noise_on[i] = True
+                    self._noise_seed[i] = rec["noise_seed"]
+                    self._noise_std[i] = rec["obs_noise"]
+            push = world.get("pushes")
+            self._push_on[i] = push is not None
+            self._pushers[i] = None
+            if push is not None:
+                sched = worlds.PushSchedule(push, st)
+                self._pushers[i] = sched
+                self._push_begin[i], self._push_end[i] = sched.begin, sched.end
+                self._push_force[i] = sched.force
+        if rows:
+            _terrain.build_tables(self._grounds, np.array(rows, dtype=np.int64), specs, seeds)
+        return out
+
+    def _check_world_options(self, options: dict[str, Any]) -> dict[str, list]:
+        """The world records of the reset options, one list (N entries) per key."""
+        n = self.num_envs
+        out = {}
+        for key in WORLD_KEYS:
+            if key not in options:
+                continue
+            v = options[key]
+            if isinstance(v, (str, bytes, dict)) or not hasattr(v, "__len__") or len(v) != n:
+                raise ValueError(f"reset option {key!r}: give a list of one record (or None) per "
+                                 f"env ({n})")
+            v = list(v)
+            for i, r in enumerate(v):
+                if r is None:
+                    continue
+                if key == "terrain":
+                    if self._tspec is None:
+                        raise ValueError("reset option 'terrain': this vector env has no terrain "
+                                         "tables (make it with terrain=...)")
+                    length = _terrain.check_record(r)[0]["length"]
+                    if _terrain.point_count(length) != self._grounds.shape[2]:
+                        raise ValueError(f"terrain record.length of env {i} ({length} m) must be "
+                                         f"that of the env's terrain ({self._tspec.length} m)")
+                elif key == "randomization":
+                    worlds.check_randomization(r, self._obs_size)
+                else:
+                    worlds.check_pushes(r, self.params.st)
+            out[key] = v
+        return out
+
+    def _params_of(self, i: int):
+        """Env ``i``'s parameters this episode (its ground and randomized values)."""
+        world = self._worlds[i]
+        return apply_world(self.params, world)[0] if world else self.params
+
     def _reset_many(self, mask: np.ndarray, seeds: Sequence[int | None] | None,
-                    initstate: Any | None) -> dict[str, Any]:
+                    initstate: Any | None, world_options: dict[str, list] | None = None
+                    ) -> dict[str, Any]:
         """Reset the envs of ``mask`` (bool (N,)) as ``FiveLinkBipedEnv.reset`` does: each
         draws its noise from its own generator (``seeds[i]`` reseeds it), then one compiled
         call computes their sensors and observations. Returns their reset infos in the
@@ -153,6 +323,9 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
             for i in idx.tolist():
                 if seeds[i] is not None:
                     self._rngs[i], _ = seeding.np_random(seeds[i])
+        new_worlds = ()
+        if self._varied or world_options:
+            new_worlds = self._draw_worlds(idx, world_options or {})
         if initstate is not None:
             init = initstate
             X[idx, 0:7], X[idx, 7:14] = init.coordinates, init.speeds
@@ -173,16 +346,37 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         self._autoreset[idx] = False
         self._ended[idx] = False
         res = self._res
-        _kernel.reset_batch(X, mask, self._p, self._cfg, self._ground, self._envcfg, self._obs,
-                            res, self._work, self._iwork)
+        _kernel.reset_batch(X, mask, self._P, self._CFG, self._grounds, self._gidx, self._ENVCFG,
+                            self._obs, res, self._work, self._iwork)
+        if self._noise_on[idx].any():
+            self._add_noise(idx)
         for i in idx.tolist():
             if self._renderers[i] is not None:
-                self._renderers[i].reset(self.params)
+                self._renderers[i].reset(self._params_of(i))
         B = np.empty((self.num_envs, 7))
         B[:, 0] = X[:, 0]
         B[:, 1:3] = res[:, _kernel.RES_SL:_kernel.RES_SR + 1]
         B[:, 3:7] = X[:, 14:18]
-        return _masked_block(B, _RESET_INFO, {}, mask)
+        out = _masked_block(B, _RESET_INFO, {}, mask)
+        if new_worlds:
+            out[_WORLDS] = new_worlds
+        return out
+
+    def _add_noise(self, idx: np.ndarray) -> None:
+        """The observation noise of the envs ``idx`` that have it, for their observation
+        number ``elapsed`` of the episode (as the single env)."""
+        rows = idx[self._noise_on[idx]].astype(np.int64)
+        if rows.size:
+            _worldgen.add_noise(self._obs, rows, self._noise_seed, self._elapsed, self._noise_std)
+
+    def _merge(self, infos: dict[str, Any], more: dict[str, Any]) -> None:
+        """:func:`_merge_info`, and the world records of ``more`` added as Gymnasium's
+        vector envs add a dict info of one env."""
+        new_worlds = more.pop(_WORLDS, ())
+        _merge_info(infos, more)
+        for i, world in new_worlds:
+            if world:
+                self._add_info(infos, world, i)
 
     # -- gym API ------------------------------------------------------------------------
     def reset(self, *, seed: int | Sequence[int | None] | None = None,
@@ -225,9 +419,10 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
                 raise ValueError(f"options['reset_mask'] must be a bool numpy array of shape ({n},)")
             if not mask.any():
                 raise ValueError("options['reset_mask'] must select at least one env")
-        unknown = set(options) - {"initstate", "groundp"}
+        unknown = set(options) - {"initstate", "groundp", *WORLD_KEYS}
         if unknown:
-            raise ValueError(f"reset options: unknown key(s) {sorted(unknown)}; use initstate, reset_mask")
+            raise ValueError(f"reset options: unknown key(s) {sorted(unknown)}; use initstate, "
+                             f"reset_mask, terrain, randomization, pushes")
         if "groundp" in options:
             raise ValueError("reset option 'groundp' is not available in the vector env (one ground "
                              "for all envs): pass groundp when making it")
@@ -235,7 +430,10 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         if "initstate" in options:
             from .params import make_params, to_dict
             initstate = make_params(initstate=options["initstate"], base=to_dict(self.params)).initstate
-        infos = self._reset_many(mask, seeds, initstate)
+        world_options = self._check_world_options(options)
+        more = self._reset_many(mask, seeds, initstate, world_options)
+        infos: dict[str, Any] = {}
+        self._merge(infos, more)
         return self._obs.copy(), infos
 
     def _check_actions(self, actions: Any) -> np.ndarray:
@@ -263,8 +461,12 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         reset_infos = self._reset_many(resetting, None, None) if resetting.any() else {}
         obs = self._obs
         res = self._res
-        args = (self._X, actions, active, self._p, self._cfg, self._ground, self._envcfg, obs, res,
-                self._work, self._iwork, self._t, self._elapsed)
+        if self._abuf is not None and self._latency.any():
+            actions = self._delayed(actions, active)
+        if self._push_on.any():
+            self._set_pushes(active)
+        args = (self._X, actions, active, self._P, self._CFG, self._grounds, self._gidx,
+                self._ENVCFG, obs, res, self._work, self._iwork, self._t, self._elapsed)
         if not self._parallel:
             _kernel.env_step_batch(*args)
         else:
@@ -289,6 +491,8 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         if self.max_episode_steps is not None:
             truncated = active & (self._elapsed >= self.max_episode_steps)
 
+        if self._noise_on.any():
+            self._add_noise(np.flatnonzero(active))
         step_info = self._step_info()
         ended = terminated | truncated
         infos: dict[str, Any] = {}
@@ -304,18 +508,45 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         else:
             stepped = active
         infos.update(_masked_block(*step_info, stepped))
-        _merge_info(infos, reset_infos)
+        self._merge(infos, reset_infos)
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             self._autoreset = ended
         elif self.autoreset_mode == AutoresetMode.DISABLED:
             self._ended = ended
         return obs.copy(), rewards, terminated, truncated, infos
 
+    def _delayed(self, actions: np.ndarray, active: np.ndarray) -> np.ndarray:
+        """The actions that reach the motors: each env's of ``latency`` steps before
+        (zero before its first), as the single env's queue."""
+        buf = self._abuf
+        size = buf.shape[1]
+        k = self._elapsed
+        rows = np.arange(self.num_envs)
+        buf[rows, k % size] = actions
+        out = buf[rows, (k - self._latency) % size]
+        out[(k < self._latency) | ~active] = 0.0
+        return np.where(active[:, None], out, actions)
+
+    def _set_pushes(self, active: np.ndarray) -> None:
+        """The push force of each env during this step (its step ``elapsed`` of the
+        episode), into its ``CFG`` row."""
+        k = self._elapsed
+        on = active & self._push_on
+        for i in np.flatnonzero(on & (k >= self._push_end)).tolist():
+            sched = self._pushers[i]
+            sched.at(int(k[i]))
+            self._push_begin[i], self._push_end[i] = sched.begin, sched.end
+            self._push_force[i] = sched.force
+        force = np.where(on & (k >= self._push_begin), self._push_force, 0.0)
+        self._CFG[:, _kernel.CFG_PUSH_X] = force
+
     def _step_info(self) -> tuple[np.ndarray, tuple, dict[str, np.ndarray]]:
         """The single env's step info as a float block, its layout (:data:`_STEP_INFO`) and
         its bool flags, values of inactive envs unused (see :func:`_masked_block`)."""
         X, res, K = self._X, self._res, _kernel
         B = np.empty((self.num_envs, _INFO_COLUMNS))
+        B[:, 18] = self._CFG[:, _kernel.CFG_PUSH_X]
+        B[:, 19] = self._CFG[:, _kernel.CFG_PUSH_Y]
         B[:, 0] = X[:, 0]
         B[:, 1] = X[:, 1] - self._y_start
         B[:, 2] = res[:, K.RES_X_VELOCITY]
@@ -328,7 +559,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         flags = {"action_clipped": res[:, K.RES_CLIPPED] != 0.0,
                  "diverged": res[:, K.RES_DIVERGED] != 0.0,
                  "substeps": res[:, K.RES_SOLVES].astype(np.int64)}
-        return B, _STEP_INFO, flags
+        return B, self._step_layout, flags
 
     def render(self):
         """One rgb frame (uint8 H x W x 3) per env, in ``"rgb_array"`` mode; else None."""
@@ -340,7 +571,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         for i in range(self.num_envs):
             if self._renderers[i] is None:
                 self._renderers[i] = rendering.Renderer(
-                    self.params, self._single.width, self._single.height, self.render_mode,
+                    self._params_of(i), self._single.width, self._single.height, self.render_mode,
                     fps=self.metadata["render_fps"])
             frames.append(self._renderers[i].render(
                 self._X[i, 0:7], self._res[i, _kernel.RES_SL:_kernel.RES_SR + 1].copy(), t=self._t[i]))
@@ -372,7 +603,9 @@ _STEP_INFO = (("x_position", 0, None), ("z_distance_from_origin", 1, None),
               ("s_R", 11, None), ("gcstate", 12, 16), ("energy", 16, None),
               ("work_moments", 17, None))
 _RESET_INFO = (("x_position", 0, None), ("s_L", 1, None), ("s_R", 2, None), ("gcstate", 3, 7))
-_INFO_COLUMNS = 18
+_INFO_COLUMNS = 20   # and the push force [Fx, Fy] in columns 18, 19
+#: The key under which :meth:`FiveLinkBipedVectorEnv._reset_many` hands on the new worlds.
+_WORLDS = "__worlds__"
 
 
 def _masked_block(B: np.ndarray, layout: tuple, flags: dict[str, np.ndarray],
