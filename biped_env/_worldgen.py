@@ -194,20 +194,42 @@ def build_tables(tables, rows, families, cells, seeds, prms, start_cells, tail_c
 
 @cached(njit)
 def add_noise(obs, rows, seeds, counters, std):
-    """``obs[i] += std[i] * N(0, 1)`` for the rows ``i`` of ``rows`` (int64): component j
-    of the noise of the step with counter ``counters[i]`` is Box-Muller of the two uniforms
-    of counters ``2 m``, ``2 m + 1``, m = counters[i] * obs.shape[1] + j, under
-    ``seeds[i]`` (uint64)."""
+    """``obs[i] += std[i] * z`` for the rows ``i`` of ``rows`` (int64), z standard normal:
+    components 2p and 2p + 1 of the noise of the observation with counter ``counters[i]``
+    are the Box-Muller pair (cosine, sine) of the uniforms of counters 2 m, 2 m + 1,
+    m = counters[i] * ceil(obs.shape[1] / 2) + p, under ``seeds[i]`` (uint64)."""
     ncol = obs.shape[1]
+    npair = (ncol + 1) // 2
     for r in range(rows.shape[0]):
         i = rows[r]
         seed = seeds[i]
-        base = np.uint64(counters[i]) * np.uint64(ncol)
-        for j in range(ncol):
-            s = std[i, j]
-            if s == 0.0:
-                continue
-            m = (base + np.uint64(j)) * np.uint64(2)
+        base = np.uint64(counters[i]) * np.uint64(npair)
+        for p in range(npair):
+            j = 2 * p
+            m = (base + np.uint64(p)) * np.uint64(2)
             u1 = u01(seed, m)
             u2 = u01(seed, m + np.uint64(1))
-            obs[i, j] += s * (math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(2.0 * math.pi * u2))
+            rad = math.sqrt(-2.0 * math.log(1.0 - u1))
+            ang = 2.0 * math.pi * u2
+            obs[i, j] += std[i, j] * (rad * math.cos(ang))
+            if j + 1 < ncol:
+                obs[i, j + 1] += std[i, j + 1] * (rad * math.sin(ang))
+
+
+@cached(njit)
+def delay_actions(buf, actions, active, elapsed, latency, out):
+    """The actions that reach the motors, into ``out`` (N, 4): env i's action of
+    ``latency[i]`` steps before (zero before its first), its actions kept in the ring
+    ``buf[i]`` (N, R, 4) at ``elapsed[i] % R``; inactive envs pass theirs unchanged."""
+    size = buf.shape[1]
+    for i in range(actions.shape[0]):
+        if not active[i]:
+            for c in range(4):
+                out[i, c] = actions[i, c]
+            continue
+        k = elapsed[i]
+        for c in range(4):
+            buf[i, k % size, c] = actions[i, c]
+        lag = latency[i]
+        for c in range(4):
+            out[i, c] = buf[i, (k - lag) % size, c] if k >= lag else 0.0

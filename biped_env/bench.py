@@ -22,6 +22,10 @@ action box, episodes reset when they end.
   random and of bang-bang actions, the energy after the default step against that after
   the same step at ``sim_dt = 1e-4`` (share of steps off by more than 1 J, the worst step;
   :func:`exploration_accuracy`);
+- varied worlds (:data:`WORLDS`): the vector env at ``--worlds-size`` N with the mixed
+  terrain at difficulty 1, every randomization and pushes on, beside the plain vector env
+  of that N in the same rounds (the ratio of their rates, per round), and the time of a
+  single-env reset that builds a new terrain;
 - start-up: a fresh process to its first env step, with an empty numba cache (cold: the
   first-ever compile) and again with that cache (warm).
 
@@ -217,6 +221,59 @@ def vector_env_runs(sizes: list[int], env_steps: int, sim_dt: float | None, seed
     return runs, envs
 
 
+#: The varied worlds of the bench: the mixed terrain at difficulty 1, every randomization
+#: and pushes.
+WORLDS = {"terrain": {"family": "mixed", "difficulty": 1.0},
+          "randomize": {"mass": 0.15, "friction": (0.5, 1.5), "ground_stiffness": (0.5, 2.0),
+                        "motor_strength": (0.7, 1.0), "latency": (0, 2), "obs_noise": 0.01},
+          "pushes": {"interval": (3.0, 5.0), "impulse": (0.0, 30.0), "duration": 0.1,
+                     "direction": "both"}}
+
+
+def worlds_runs(n: int, env_steps: int, sim_dt: float | None, seed: int = 0) -> tuple[dict, list]:
+    """Runs of the vector env at N = ``n``, plain and with :data:`WORLDS`."""
+    import gymnasium as gym
+
+    kwargs = {} if sim_dt is None else {"sim_dt": sim_dt}
+    runs, envs = {}, []
+    for name, extra in (("plain", {}), ("varied", WORLDS)):
+        env = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
+                           **kwargs, **extra)
+        env.reset(seed=seed)
+        steps = max(env_steps // n, 10)
+        actions = np.random.default_rng(seed).uniform(-1, 1, (steps, n, 4)).astype(np.float32)
+        env.step(actions[0])
+
+        def run(env=env, actions=actions, n=n) -> int:
+            for a in actions:
+                env.step(a)
+            return len(actions) * n
+        runs[name] = run
+        envs.append(env)
+    return runs, envs
+
+
+def terrain_reset_time(resets: int = 2000, seed: int = 0) -> dict:
+    """Median and worst time (ms, over 20 blocks) of a single-env reset that builds a new
+    mixed terrain at difficulty 1 (the env through ``.unwrapped``), and of a plain reset."""
+    import gymnasium as gym
+
+    out = {}
+    for name, extra in (("terrain_reset_ms", {"terrain": WORLDS["terrain"]}),
+                        ("plain_reset_ms", {})):
+        env = gym.make(ENV_ID, **extra).unwrapped
+        env.reset(seed=seed)
+        blocks = []
+        for _ in range(20):
+            t = time.perf_counter()
+            for _ in range(resets // 20):
+                env.reset()
+            blocks.append((time.perf_counter() - t) / (resets // 20) * 1e3)
+        out[name] = {"median": statistics.median(blocks), "worst": max(blocks)}
+        env.close()
+    return out
+
+
 def walker_run(steps: int, seed: int = 0):
     """A run of Walker2d-v5 through gym.make and the env, or (None, None) without mujoco."""
     try:
@@ -405,6 +462,10 @@ def run(args: argparse.Namespace) -> dict:
     runs = {**{f"single/{k}": v for k, v in single.items()},
             **{f"vector/{k}": v for k, v in vector.items()},
             **{f"one_thread/{k}": v for k, v in one.items()}}
+    if args.worlds_size:
+        wr, more = worlds_runs(args.worlds_size, args.vector_env_steps, args.sim_dt)
+        envs += more
+        runs.update({f"worlds/{k}": v for k, v in wr.items()})
     walker, wenv = (None, None) if args.no_walker else walker_run(args.steps)
     if walker is not None:
         runs["walker"] = walker
@@ -415,6 +476,14 @@ def run(args: argparse.Namespace) -> dict:
     res["single_env_steps_per_s"] = {k: _medians(rounds[f"single/{k}"]) for k in single}
     res["vector_env_steps_per_s"] = {k: _medians(rounds[f"vector/{k}"]) for k in vector}
     res["vector_env_one_thread_steps_per_s"] = {k: _medians(rounds[f"one_thread/{k}"]) for k in one}
+    if args.worlds_size:
+        plain, varied = rounds["worlds/plain"], rounds["worlds/varied"]
+        res["worlds"] = {
+            "num_envs": args.worlds_size, "spec": WORLDS,
+            "plain_steps_per_s": _medians(plain), "varied_steps_per_s": _medians(varied),
+            "ratio": {kind: float(statistics.median(v[j] / p[j] for v, p in zip(varied, plain)))
+                      for j, kind in enumerate(("wall", "cpu"))},
+            **terrain_reset_time()}
     if walker is not None:
         res["walker2d_v5_steps_per_s"] = _medians(rounds["walker"])
         compared = {"single_env_gym_make": "single/gym_make",
@@ -456,6 +525,16 @@ def print_table(res: dict) -> None:
     for n, v in res["vector_env_one_thread_steps_per_s"].items():
         rate(f"vector env, N = {n}, one thread (env steps/s)", v)
     rate("Walker2d-v5, gym.make (steps/s)", res["walker2d_v5_steps_per_s"])
+    w = res.get("worlds")
+    if w:
+        n = w["num_envs"]
+        rate(f"vector env, N = {n}, plain (env steps/s)", w["plain_steps_per_s"])
+        rate(f"vector env, N = {n}, varied worlds (env steps/s)", w["varied_steps_per_s"])
+        rows.append(("varied worlds / plain", round(w["ratio"]["wall"], 3),
+                     round(w["ratio"]["cpu"], 3)))
+        rows.append(("single-env reset with a new terrain, median / worst (ms)",
+                     round(w["terrain_reset_ms"]["median"], 3),
+                     round(w["terrain_reset_ms"]["worst"], 3)))
     ratios = res.get("ratio_to_walker2d", {})
     for k in ratios.get("wall", {}):
         rows.append((f"ratio to Walker2d-v5: {k.replace('_', ' ')}", round(ratios["wall"][k], 2),
@@ -502,6 +581,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="env steps of uniform and of bang-bang actions whose one-step energy is "
                          "compared with a 0.1 ms step from the same state (0: skip)")
     ap.add_argument("--json", default="runs/bench.json", help="where to write the figures")
+    ap.add_argument("--worlds-size", type=int, default=256,
+                    help="N of the varied-worlds vector env against the plain one (0: skip)")
     ap.add_argument("--no-walker", action="store_true", help="skip Walker2d-v5")
     ap.add_argument("--no-accuracy", action="store_true", help="skip the accuracy runs")
     ap.add_argument("--no-startup", action="store_true", help="skip the start-up subprocesses")

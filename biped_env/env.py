@@ -579,23 +579,22 @@ def draw_world(rng: np.random.Generator, terrain_spec, randomize_spec, push_spec
                options: Mapping[str, Any], obs_size: int, st: float,
                skip_terrain: bool = False) -> dict[str, Any]:
     """The world of an episode as records ``{"terrain", "randomization", "pushes"}`` (the
-    keys that are on): each drawn from ``rng`` from its spec, in this order (terrain,
-    randomization, pushes), and replaced by the record of ``options`` where given there
-    (checked). The one function
+    keys that are on): drawn from ``rng`` in one call (:func:`biped_env.worlds.world_columns`),
+    each replaced by the record of ``options`` where given there (checked). The one function
     by which the single and the vector env draw, so that they draw alike."""
+    k = worlds.world_draws(terrain_spec, randomize_spec, push_spec)
     world: dict[str, Any] = {}
-    # a spec draws also where an option replaces its draw, so that the generator advances
-    # alike: reset(seed=s, options=<the records of reset(seed=s)>) repeats that episode
-    if terrain_spec is not None and not skip_terrain:
-        world["terrain"] = _terrain.draw(terrain_spec, rng)
+    if k:
+        # a spec draws also where an option replaces its draw, so that the generator
+        # advances alike: reset(seed=s, options=<the records of reset(seed=s)>) repeats it
+        world = worlds.record_of(worlds.world_columns(rng.random(k)[None, :], [terrain_spec],
+                                                      randomize_spec, push_spec), 0)
+    if skip_terrain:
+        world.pop("terrain", None)
     if "terrain" in options:
         world["terrain"] = _terrain.check_record(options["terrain"])[0]
-    if randomize_spec is not None:
-        world["randomization"] = worlds.draw_randomization(randomize_spec, rng)
     if "randomization" in options:
         world["randomization"] = worlds.check_randomization(options["randomization"], obs_size)
-    if push_spec is not None:
-        world["pushes"] = worlds.draw_pushes(push_spec, rng)
     if "pushes" in options:
         world["pushes"] = worlds.check_pushes(options["pushes"], st)
     return world

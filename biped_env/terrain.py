@@ -6,7 +6,8 @@ A terrain goes through three forms:
    difficulty=0.5)`` or ``dict(family="slope", degrees=(-4, 4))``; :func:`parse_spec`
    checks it and resolves its ranges (:class:`TerrainSpec`);
 2. a **record**, one world drawn from the spec (:func:`draw`: a seed from the env's
-   ``np_random``): a plain dict ``{"family", "difficulty", "length", "seed", ranges...}``,
+   ``np_random``): a plain dict ``{"family", "difficulty", "length", "seed"}`` and the
+   ranges the spec gave explicitly (the others follow from the difficulty),
    the ``info["terrain"]`` of a reset, which ``reset(options={"terrain": record})``
    replays (:func:`check_record` checks one given by hand);
 3. the **ground**, the ``groundp["ground"]`` (2, N) array the simulator reads, a pure
@@ -52,6 +53,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, Mapping
 
 import numpy as np
@@ -153,6 +155,22 @@ class TerrainSpec:
         return parse_spec({"family": self.family, "length": self.length, **self.explicit},
                           difficulty=difficulty)
 
+    @cached_property
+    def code(self) -> int:
+        """The family's code in the compiled builder."""
+        return FAMILIES.index(self.family)
+
+    @cached_property
+    def cells(self) -> int:
+        """Grid cells of the terrain."""
+        return _cells(self.length)
+
+    @cached_property
+    def points(self) -> int:
+        """Points of its ground (:func:`point_count`)."""
+        return point_count(self.length)
+
+    @cached_property
     def prm(self) -> np.ndarray:
         """The parameter vector of the compiled builder (:mod:`biped_env._worldgen`)."""
         from . import _worldgen as W
@@ -251,56 +269,58 @@ def parse_spec(spec: Any, difficulty: float | None = None) -> TerrainSpec:
 
 
 # -- records -------------------------------------------------------------------------------
-def draw(spec: TerrainSpec, rng: np.random.Generator) -> dict[str, Any]:
-    """One terrain record drawn from ``spec``: its seed from ``rng`` (the env's
-    ``np_random``), one call."""
+def record(spec: TerrainSpec, seed: int) -> dict[str, Any]:
+    """The record of the terrain of ``spec`` with ``seed``: family, difficulty, length, seed
+    and the ranges given explicitly (as (2,) arrays; the others follow from the
+    difficulty, :func:`knob_ranges`)."""
     rec: dict[str, Any] = {"family": spec.family, "difficulty": spec.difficulty,
-                           "length": spec.length, "seed": int(rng.integers(0, 2**63 - 1))}
-    for key in FAMILY_KEYS[spec.family]:
-        rec[key] = spec.flight if key == "flight" else list(spec.ranges[key])
+                           "length": spec.length, "seed": seed}
+    for key, v in spec.explicit.items():
+        rec[key] = v if key == "flight" else np.array(v)
     return rec
 
 
-def check_record(record: Any) -> tuple[dict[str, Any], TerrainSpec, int]:
-    """Check a terrain record (as :func:`draw` makes them, e.g. from ``info["terrain"]``):
-    returns it normalized (plain lists, floats and ints), its spec (every range explicit)
-    and its seed; ``ValueError`` naming the field."""
-    if not isinstance(record, Mapping):
-        raise ValueError(f"terrain record must be a dict, got {type(record).__name__}")
-    family = record.get("family")
+def seed_of(u: float) -> int:
+    """A terrain (or push, or noise) seed from a uniform number in [0, 1) of the env's
+    generator: its 53 bits as a whole number."""
+    return int(u * 9007199254740992.0)
+
+
+def draw(spec: TerrainSpec, rng: np.random.Generator) -> dict[str, Any]:
+    """One terrain record drawn from ``spec``: its seed from one uniform number of ``rng``
+    (the env's ``np_random``)."""
+    return record(spec, seed_of(rng.random()))
+
+
+def check_record(rec: Any) -> tuple[dict[str, Any], TerrainSpec, int]:
+    """Check a terrain record (as :func:`record` makes them, e.g. from ``info["terrain"]``):
+    returns it normalized, its spec and its seed; ``ValueError`` naming the field."""
+    if not isinstance(rec, Mapping):
+        raise ValueError(f"terrain record must be a dict, got {type(rec).__name__}")
+    family = rec.get("family")
     if not isinstance(family, str) or family not in FAMILIES:
         raise ValueError(f"terrain record.family: unknown family {family!r}; choose one of "
                          f"{list(FAMILIES)}")
-    keys = {"family", "difficulty", "length", "seed", *FAMILY_KEYS[family]}
-    unknown = set(record) - keys
-    missing = keys - set(record)
+    base = {"family", "difficulty", "length", "seed"}
+    missing = base - set(rec)
+    unknown = set(rec) - base - set(FAMILY_KEYS[family])
     if unknown or missing:
         raise ValueError(f"terrain record: unknown key(s) {sorted(map(str, unknown))}, missing "
                          f"key(s) {sorted(missing)}")
-    seed = record["seed"]
+    seed = rec["seed"]
     if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) \
             or not 0 <= seed < 2**63:
         raise ValueError(f"terrain record.seed must be a whole number in [0, 2**63), got {seed!r}")
-    rec: dict[str, Any] = {"family": family,
-                           "difficulty": _difficulty("terrain record.difficulty", record["difficulty"]),
-                           "length": _length("terrain record.length", record["length"]),
-                           "seed": int(seed)}
-    ranges = {}
-    flight = 4
-    for key in FAMILY_KEYS[family]:
-        if key == "flight":
-            flight = rec[key] = _flight("terrain record.flight", record[key])
-        else:
-            bounds = _BOUNDS["stair_tread" if (key == "tread" and family == "stairs") else key]
-            ranges[key] = _range(f"terrain record.{key}", record[key], bounds)
-            rec[key] = list(ranges[key])
-    spec = TerrainSpec(family, rec["difficulty"], rec["length"], ranges, flight,
-                       {**ranges, **({"flight": flight} if "flight" in FAMILY_KEYS[family] else {})})
-    return rec, spec, rec["seed"]
+    explicit = {k: rec[k] for k in FAMILY_KEYS[family] if k in rec}
+    try:
+        spec = parse_spec({"family": family, "length": rec["length"], **explicit},
+                          difficulty=rec["difficulty"])
+    except ValueError as exc:
+        raise ValueError(str(exc).replace("terrain.", "terrain record.", 1)) from None
+    return record(spec, int(seed)), spec, int(seed)
 
 
-def _build_args():
-    return (_START_CELLS, _TAIL_CELLS, _MIN_TREAD_CELLS, _LANDING_CELLS, X_START, DX, RAMP)
+_BUILD_ARGS = (_START_CELLS, _TAIL_CELLS, _MIN_TREAD_CELLS, _LANDING_CELLS, X_START, DX, RAMP)
 
 
 def build_tables(tables: np.ndarray, rows: np.ndarray, specs: list, seeds: list) -> None:
@@ -308,19 +328,15 @@ def build_tables(tables: np.ndarray, rows: np.ndarray, specs: list, seeds: list)
     ``tables[rows[j]]`` ((G, 5, L), L = :func:`point_count` of their length): the compiled
     builder, for many at once."""
     from . import _worldgen as W
-    m = len(specs)
-    fam = np.array([FAMILIES.index(s.family) for s in specs], dtype=np.int64)
-    cells = np.array([_cells(s.length) for s in specs], dtype=np.int64)
-    sd = np.array(seeds, dtype=np.uint64)
-    prms = np.empty((m, W.NPRM))
-    for j, s in enumerate(specs):
-        prms[j] = s.prm()
     for s in specs:
-        if point_count(s.length) != tables.shape[2]:
+        if s.points != tables.shape[2]:
             raise ValueError(f"terrain.length: a table of {tables.shape[2]} points holds a "
-                             f"terrain of {s.length} m, which has {point_count(s.length)}")
-    W.build_tables(tables, np.asarray(rows, dtype=np.int64), fam, cells, sd, prms,
-                   *_build_args())
+                             f"terrain of {s.length} m, which has {s.points}")
+    fam = np.array([s.code for s in specs], dtype=np.int64)
+    cells = np.array([s.cells for s in specs], dtype=np.int64)
+    prms = np.array([s.prm for s in specs])
+    W.build_tables(tables, np.asarray(rows, dtype=np.int64), fam, cells,
+                   np.array(seeds, dtype=np.uint64), prms, *_BUILD_ARGS)
 
 
 def build_table(spec: TerrainSpec, seed: int) -> np.ndarray:
@@ -352,7 +368,7 @@ def u01(seed: int, counter: int) -> float:
 
 def build_reference(record: Mapping[str, Any]) -> np.ndarray:
     """:func:`build` in plain Python, point by point (the slow, obvious version)."""
-    rec, spec, seed = check_record(record)
+    _, spec, seed = check_record(record)
     r = {**knob_ranges(0.0), **spec.ranges}
     if spec.family == "stairs":
         r["stair_tread"] = spec.ranges["tread"]
@@ -438,6 +454,6 @@ def build_reference(record: Mapping[str, Any]) -> np.ndarray:
     return np.array([xs, ys], dtype=np.float64)
 
 
-__all__ = ["FAMILIES", "TerrainSpec", "parse_spec", "draw", "check_record", "build",
+__all__ = ["FAMILIES", "TerrainSpec", "parse_spec", "draw", "record", "check_record", "build",
            "build_reference", "build_table", "build_tables", "point_count", "knob_ranges",
            "DX", "X_START", "FLAT_UNTIL"]

@@ -133,7 +133,8 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
             self._grounds = self._ground[None, :, :]
             self._gidx = np.zeros(n, dtype=np.int64)
         self._tspecs = [self._tspec] * n
-        self._worlds: list[dict] = [{} for _ in range(n)]
+        # each env's records: a dict, or (columns, row) of worlds.world_columns until asked
+        self._worlds: list[Any] = [{} for _ in range(n)]
         self._varied = (self._tspec is not None or single.randomize_spec is not None
                         or single.push_spec is not None)
         self._latency = np.zeros(n, dtype=np.int64)
@@ -141,7 +142,8 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         self._noise_seed = np.zeros(n, dtype=np.uint64)
         self._noise_std = np.zeros((n, self._obs_size))
         self._noise_on = np.zeros(n, dtype=np.bool_)
-        self._pushers: list[worlds.PushSchedule | None] = [None] * n
+        # each env's PushSchedule, or (columns, row) until its first push has ended
+        self._pushers: list[Any] = [None] * n
         self._push_on = np.zeros(n, dtype=np.bool_)
         self._push_begin = np.zeros(n, dtype=np.int64)
         self._push_end = np.zeros(n, dtype=np.int64)
@@ -213,67 +215,108 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
             return None
         return np.array([s.difficulty for s in self._tspecs])
 
-    def _draw_worlds(self, idx: np.ndarray, options: dict[str, list]) -> list[tuple[int, dict]]:
-        """Draw (or take from ``options``, one list per key) the worlds of the envs ``idx``
-        and load them into the kernel's per-env arrays; returns (env, records) pairs."""
+    def _draw_worlds(self, idx: np.ndarray, options: dict[str, list]):
+        """Draw the worlds of the envs ``idx`` (each from its own generator, in one call, as
+        the single env; :func:`biped_env.worlds.world_columns` for all of them at once), or
+        take them from ``options`` (one list per key), and load them into the kernel's
+        per-env arrays. Returns what :meth:`_merge` puts into the infos."""
         single = self._single
-        st = self.params.st
-        out = []
-        rows, specs, seeds = [], [], []
-        base_m = self.params.robot.m
-        gp = self.params.groundp
-        K = _kernel
-        for i in idx.tolist():
-            opts = {k: v[i] for k, v in options.items() if v[i] is not None}
-            world = draw_world(self.env_np_random(i), self._tspecs[i], single.randomize_spec,
-                               single.push_spec, opts, self._obs_size, st)
+        rspec, pspec = single.randomize_spec, single.push_spec
+        k = worlds.world_draws(self._tspec, rspec, pspec)
+        m = idx.shape[0]
+        U = np.empty((m, k))
+        if k:
+            for j, i in enumerate(idx.tolist()):
+                self.env_np_random(i).random(out=U[j])
+        tspecs = [self._tspecs[i] for i in idx.tolist()] if self._tspec is not None else [None]
+        cols = worlds.world_columns(U, tspecs, rspec, pspec) if k else {}
+        for j, i in enumerate(idx.tolist()):
+            self._worlds[i] = (cols, j)
+        self._P[idx] = self._p
+        self._CFG[idx] = self._cfg
+        self._ENVCFG[idx] = self._envcfg
+        self._latency[idx] = 0
+        self._noise_on[idx] = False
+        self._push_on[idx] = False
+        self._load_randomization(idx, cols.get("randomization"))
+        if "terrain" in cols:
+            _terrain.build_tables(self._grounds, idx, tspecs, cols["terrain"]["seed"].tolist())
+        if "pushes" in cols:
+            self._load_pushes(idx, cols["pushes"])
+        # envs whose records come from the options: one by one
+        special = [i for i in idx.tolist() if any(v[i] is not None for v in options.values())]
+        items = []
+        for i in special:
+            world = self.world(i)
+            for key, v in options.items():
+                if v[i] is not None:
+                    world[key] = draw_world(None, None, None, None, {key: v[i]},
+                                            self._obs_size, self.params.st)[key]
             self._worlds[i] = world
-            out.append((i, world))
-            t = world.get("terrain")
-            if t is not None:
-                _, spec, seed = _terrain.check_record(t) if "terrain" in opts else \
-                    (None, self._tspecs[i], t["seed"])
-                rows.append(i)
-                specs.append(spec)
-                seeds.append(seed)
-            rec = world.get("randomization")
-            P, CFG, E = self._P[i], self._CFG[i], self._ENVCFG[i]
-            P[:] = self._p
-            CFG[:] = self._cfg
-            E[:] = self._envcfg
-            self._latency[i] = 0
-            self._noise_on[i] = False
-            if rec:
-                if "mass" in rec:
-                    P[6:9] = base_m * np.array(rec["mass"])
-                if "friction" in rec:
-                    f = rec["friction"]
-                    CFG[K.CFG_MUS], CFG[K.CFG_MUK] = gp.mus * f, gp.muk * f
-                if "ground_stiffness" in rec:
-                    k = rec["ground_stiffness"]
-                    CFG[K.CFG_KY], CFG[K.CFG_BY] = gp.ky * k, gp.by * k
-                    CFG[K.CFG_KX], CFG[K.CFG_BX] = gp.kx * k, gp.bx * k
-                if "motor_strength" in rec:
-                    E[K.ENV_MOTOR:K.ENV_MOTOR + 4] = rec["motor_strength"]
-                lat = rec.get("latency", 0)
-                self._latency[i] = lat
-                if lat and self._abuf is None:
-                    self._abuf = np.zeros((self.num_envs, worlds.MAX_LATENCY + 1, 4))
-                if "obs_noise" in rec:
-                    self._noise_on[i] = True
-                    self._noise_seed[i] = rec["noise_seed"]
-                    self._noise_std[i] = rec["obs_noise"]
-            push = world.get("pushes")
-            self._push_on[i] = push is not None
-            self._pushers[i] = None
-            if push is not None:
-                sched = worlds.PushSchedule(push, st)
-                self._pushers[i] = sched
-                self._push_begin[i], self._push_end[i] = sched.begin, sched.end
-                self._push_force[i] = sched.force
-        if rows:
-            _terrain.build_tables(self._grounds, np.array(rows, dtype=np.int64), specs, seeds)
-        return out
+            one = np.array([i], dtype=np.int64)
+            self._P[i], self._CFG[i], self._ENVCFG[i] = self._p, self._cfg, self._envcfg
+            self._latency[i], self._noise_on[i], self._push_on[i] = 0, False, False
+            w = {key: {f: (np.asarray(v)[None] if isinstance(v, np.ndarray) else
+                           (np.array([v]) if not isinstance(v, str) else [v]))
+                       for f, v in rec.items()} for key, rec in world.items()}
+            self._load_randomization(one, w.get("randomization"))
+            if "terrain" in world:
+                _, spec, seed = _terrain.check_record(world["terrain"])
+                _terrain.build_tables(self._grounds, one, [spec], [seed])
+            if "pushes" in world:
+                self._load_pushes(one, w["pushes"])
+            items.append((i, world))
+        keep = np.array([i not in set(special) for i in idx.tolist()], dtype=np.bool_) \
+            if special else np.ones(m, dtype=np.bool_)
+        return cols, idx, keep, items
+
+    def world(self, i: int) -> dict[str, Any]:
+        """Env ``i``'s records of its episode (``{"terrain", "randomization", "pushes"}``, the
+        keys that are on), as a single env's reset info holds them."""
+        w = self._worlds[i]
+        if isinstance(w, tuple):
+            w = worlds.record_of(*w)
+            self._worlds[i] = w
+        return {key: dict(rec) for key, rec in w.items()}
+
+    def _load_randomization(self, idx: np.ndarray, rc: dict | None) -> None:
+        """The randomized parameters of the envs ``idx`` (columns of one row each) into
+        their rows of P, CFG and ENVCFG, their latency and noise."""
+        if not rc:
+            return
+        K = _kernel
+        gp = self.params.groundp
+        if "mass" in rc:
+            self._P[idx, 6:9] = self.params.robot.m * rc["mass"]
+        if "friction" in rc:
+            f = rc["friction"]
+            self._CFG[idx, K.CFG_MUS] = gp.mus * f
+            self._CFG[idx, K.CFG_MUK] = gp.muk * f
+        if "ground_stiffness" in rc:
+            g = rc["ground_stiffness"]
+            self._CFG[idx, K.CFG_KY] = gp.ky * g
+            self._CFG[idx, K.CFG_BY] = gp.by * g
+            self._CFG[idx, K.CFG_KX] = gp.kx * g
+            self._CFG[idx, K.CFG_BX] = gp.bx * g
+        if "motor_strength" in rc:
+            self._ENVCFG[idx, K.ENV_MOTOR:K.ENV_MOTOR + 4] = rc["motor_strength"]
+        if "latency" in rc:
+            self._latency[idx] = rc["latency"]
+            if self._abuf is None and np.any(rc["latency"]):
+                self._abuf = np.zeros((self.num_envs, worlds.MAX_LATENCY + 1, 4))
+        if "obs_noise" in rc:
+            self._noise_on[idx] = True
+            self._noise_seed[idx] = rc["noise_seed"]
+            self._noise_std[idx] = rc["obs_noise"]
+
+    def _load_pushes(self, idx: np.ndarray, pc: dict) -> None:
+        """The first pushes of the envs ``idx`` (columns of one row each); each env's
+        :class:`biped_env.worlds.PushSchedule` is made when its first push has ended."""
+        begin, end, force = worlds.first_pushes(pc, self.params.st)
+        self._push_begin[idx], self._push_end[idx], self._push_force[idx] = begin, end, force
+        for j, i in enumerate(idx.tolist()):
+            self._pushers[i] = (pc, j)
+        self._push_on[idx] = True
 
     def _check_world_options(self, options: dict[str, Any]) -> dict[str, list]:
         """The world records of the reset options, one list (N entries) per key."""
@@ -307,7 +350,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
 
     def _params_of(self, i: int):
         """Env ``i``'s parameters this episode (its ground and randomized values)."""
-        world = self._worlds[i]
+        world = self.world(i)
         return apply_world(self.params, world)[0] if world else self.params
 
     def _reset_many(self, mask: np.ndarray, seeds: Sequence[int | None] | None,
@@ -323,7 +366,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
             for i in idx.tolist():
                 if seeds[i] is not None:
                     self._rngs[i], _ = seeding.np_random(seeds[i])
-        new_worlds = ()
+        new_worlds = None
         if self._varied or world_options:
             new_worlds = self._draw_worlds(idx, world_options or {})
         if initstate is not None:
@@ -358,7 +401,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         B[:, 1:3] = res[:, _kernel.RES_SL:_kernel.RES_SR + 1]
         B[:, 3:7] = X[:, 14:18]
         out = _masked_block(B, _RESET_INFO, {}, mask)
-        if new_worlds:
+        if new_worlds is not None:
             out[_WORLDS] = new_worlds
         return out
 
@@ -372,11 +415,14 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
     def _merge(self, infos: dict[str, Any], more: dict[str, Any]) -> None:
         """:func:`_merge_info`, and the world records of ``more`` added as Gymnasium's
         vector envs add a dict info of one env."""
-        new_worlds = more.pop(_WORLDS, ())
+        new = more.pop(_WORLDS, None)
         _merge_info(infos, more)
-        for i, world in new_worlds:
-            if world:
-                self._add_info(infos, world, i)
+        if new is not None:
+            cols, idx, keep, items = new
+            if cols and keep.any():
+                worlds.add_columns(infos, cols if keep.all() else _rows(cols, keep),
+                                   idx[keep], self.num_envs)
+            _add_records(infos, [(i, w) for i, w in items if w], self.num_envs)
 
     # -- gym API ------------------------------------------------------------------------
     def reset(self, *, seed: int | Sequence[int | None] | None = None,
@@ -517,15 +563,11 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
 
     def _delayed(self, actions: np.ndarray, active: np.ndarray) -> np.ndarray:
         """The actions that reach the motors: each env's of ``latency`` steps before
-        (zero before its first), as the single env's queue."""
-        buf = self._abuf
-        size = buf.shape[1]
-        k = self._elapsed
-        rows = np.arange(self.num_envs)
-        buf[rows, k % size] = actions
-        out = buf[rows, (k - self._latency) % size]
-        out[(k < self._latency) | ~active] = 0.0
-        return np.where(active[:, None], out, actions)
+        (zero before its first), as the single env's queue
+        (:func:`biped_env._worldgen.delay_actions`)."""
+        out = np.empty_like(actions)
+        _worldgen.delay_actions(self._abuf, actions, active, self._elapsed, self._latency, out)
+        return out
 
     def _set_pushes(self, active: np.ndarray) -> None:
         """The push force of each env during this step (its step ``elapsed`` of the
@@ -534,6 +576,13 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         on = active & self._push_on
         for i in np.flatnonzero(on & (k >= self._push_end)).tolist():
             sched = self._pushers[i]
+            if isinstance(sched, tuple):
+                pc, j = sched
+                sched = worlds.PushSchedule(
+                    {"interval": pc["interval"][j], "impulse": pc["impulse"][j],
+                     "duration": float(pc["duration"][j]), "direction": pc["direction"][j],
+                     "seed": int(pc["seed"][j])}, self.params.st)
+                self._pushers[i] = sched
             sched.at(int(k[i]))
             self._push_begin[i], self._push_end[i] = sched.begin, sched.end
             self._push_force[i] = sched.force
@@ -641,3 +690,44 @@ def _merge_info(infos: dict[str, Any], more: dict[str, Any]) -> None:
         else:
             infos[key][mask] = value[mask]
             infos[f"_{key}"] = infos[f"_{key}"] | mask
+
+
+def _add_records(infos: dict[str, Any], items: list, n: int) -> None:
+    """Add the dicts ``items`` = [(env, dict), ...] (at most one per env, keys not yet in
+    ``infos``) to ``infos`` as Gymnasium's ``VectorEnv._add_info`` adds one env's dict info
+    (the same arrays, dtypes and ``_key`` masks, nested dicts recursively), all at once."""
+    if not items:
+        return
+    keys: dict[str, list] = {}
+    for i, d in items:
+        for key, value in d.items():
+            keys.setdefault(key, []).append((i, value))
+    for key, values in keys.items():
+        mask = infos.get(f"_{key}")
+        if mask is None:
+            mask = np.zeros(n, dtype=np.bool_)
+        first = values[0][1]
+        if isinstance(first, dict):
+            sub = infos.get(key, {})
+            _add_records(sub, values, n)
+            array = sub
+        else:
+            array = infos.get(key)
+            if array is None:
+                if type(first) in (int, float, bool) or issubclass(type(first), np.number):
+                    array = np.zeros(n, dtype=type(first))
+                elif isinstance(first, np.ndarray):
+                    array = np.zeros((n, *first.shape), dtype=first.dtype)
+                else:
+                    array = np.full(n, fill_value=None, dtype=object)
+            for i, value in values:
+                array[i] = value
+        for i, _ in values:
+            mask[i] = True
+        infos[key], infos[f"_{key}"] = array, mask
+
+
+def _rows(cols: dict, keep: np.ndarray) -> dict:
+    """The rows ``keep`` (bool) of world columns."""
+    return {key: {f: ([v for v, k in zip(c, keep) if k] if isinstance(c, list) else c[keep])
+                  for f, c in fields.items()} for key, fields in cols.items()}

@@ -145,32 +145,6 @@ def parse_randomize(spec: Any, obs_size: int) -> RandomizeSpec | None:
     return RandomizeSpec(**out)
 
 
-def draw_randomization(spec: RandomizeSpec, rng: np.random.Generator) -> dict[str, Any]:
-    """One randomization record from ``spec``: :data:`_NDRAW` uniform numbers from ``rng``
-    in one call (whatever keys the spec has), and a noise seed where it has ``obs_noise``."""
-    u = rng.random(_NDRAW).tolist()
-    rec: dict[str, Any] = {}
-
-    def scale(r, x):
-        return r[0] + (r[1] - r[0]) * x
-
-    if spec.mass is not None:
-        rec["mass"] = [scale(spec.mass, x) for x in u[0:3]]
-    if spec.friction is not None:
-        rec["friction"] = scale(spec.friction, u[3])
-    if spec.ground_stiffness is not None:
-        rec["ground_stiffness"] = scale(spec.ground_stiffness, u[4])
-    if spec.motor_strength is not None:
-        rec["motor_strength"] = [scale(spec.motor_strength, x) for x in u[5:9]]
-    if spec.latency is not None:
-        lo, hi = spec.latency
-        rec["latency"] = lo + min(int(u[9] * (hi - lo + 1)), hi - lo)
-    if spec.obs_noise is not None:
-        rec["obs_noise"] = list(spec.obs_noise)
-        rec["noise_seed"] = int(rng.integers(0, 2**63 - 1))
-    return rec
-
-
 def check_randomization(record: Any, obs_size: int) -> dict[str, Any]:
     """Check a randomization record (``info["randomization"]``); returns it normalized."""
     if not isinstance(record, Mapping):
@@ -190,7 +164,7 @@ def check_randomization(record: Any, obs_size: int) -> dict[str, Any]:
             if (x < 0 if allow_zero else x <= 0) or x > MAX_SCALE:
                 raise ValueError(f"randomization record.{key} must lie in "
                                  f"{'[' if allow_zero else '('}0, {MAX_SCALE:g}], got {x}")
-        return out if n > 1 else out[0]
+        return np.array(out) if n > 1 else out[0]
 
     if "mass" in record:
         rec["mass"] = factors("mass", 3, False)
@@ -210,8 +184,8 @@ def check_randomization(record: Any, obs_size: int) -> dict[str, Any]:
     if ("obs_noise" in record) != ("noise_seed" in record):
         raise ValueError("randomization record: obs_noise and noise_seed go together")
     if "obs_noise" in record:
-        rec["obs_noise"] = list(parse_randomize({"obs_noise": record["obs_noise"]},
-                                                obs_size).obs_noise)
+        rec["obs_noise"] = np.array(parse_randomize({"obs_noise": record["obs_noise"]},
+                                                    obs_size).obs_noise)
         seed = record["noise_seed"]
         if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) \
                 or not 0 <= seed < 2**63:
@@ -244,7 +218,7 @@ def randomized_params(params, record: Mapping[str, Any]):
 
 # -- pushes -----------------------------------------------------------------------------------
 def _steps_of(field: str, seconds: float, st: float) -> int:
-    n = int(round(seconds / st))
+    n = math.floor(seconds / st + 0.5)
     if n < 1 or abs(n * st - seconds) > 1e-9 * max(seconds, st):
         raise ValueError(f"{field} must be a whole number (>= 1) of sample times st = {st}, "
                          f"got {seconds}")
@@ -283,7 +257,7 @@ def parse_pushes(spec: Any, st: float) -> dict[str, Any] | None:
     if s["direction"] not in PUSH_DIRECTIONS:
         raise ValueError(f"pushes.direction must be one of {list(PUSH_DIRECTIONS)}, got "
                          f"{s['direction']!r}")
-    out = {"interval": list(interval), "impulse": list(impulse), "duration": duration,
+    out = {"interval": np.array(interval), "impulse": np.array(impulse), "duration": duration,
            "direction": s["direction"]}
     if "seed" in spec:
         seed = spec["seed"]
@@ -292,12 +266,6 @@ def parse_pushes(spec: Any, st: float) -> dict[str, Any] | None:
             raise ValueError(f"pushes.seed must be a whole number in [0, 2**63), got {seed!r}")
         out["seed"] = int(seed)
     return out
-
-
-def draw_pushes(spec: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
-    """One push record: the spec and a seed from ``rng`` (one call)."""
-    return {**{k: (list(v) if isinstance(v, list) else v) for k, v in spec.items()},
-            "seed": int(rng.integers(0, 2**63 - 1))}
 
 
 def check_pushes(record: Any, st: float) -> dict[str, Any]:
@@ -331,7 +299,7 @@ class PushSchedule:
         """The wait (steps from the previous start, or from the reset) and the force (N)
         of push m (numbers 3m, 3m + 1, 3m + 2 of the record's seed)."""
         lo, hi = self.record["interval"]
-        wait = int(round((lo + (hi - lo) * u01(self.seed, 3 * m)) / self.st))
+        wait = math.floor((lo + (hi - lo) * u01(self.seed, 3 * m)) / self.st + 0.5)
         lo, hi = self.record["impulse"]
         impulse = lo + (hi - lo) * u01(self.seed, 3 * m + 1)
         sign = 1.0
@@ -355,13 +323,166 @@ class PushSchedule:
         return self.force if k >= self.begin else 0.0
 
 
-# -- observation noise --------------------------------------------------------------------------
+# -- drawing: one call of the env's generator per reset -------------------------------------
+def world_draws(terrain_spec, randomize_spec, push_spec) -> int:
+    """How many uniform numbers the world of an episode takes from the env's generator (in
+    one call): 1 for the terrain's seed; :data:`_NDRAW` for the randomization and 1 for its
+    noise seed with ``obs_noise``; 1 for the pushes' seed."""
+    k = 0 if terrain_spec is None else 1
+    if randomize_spec is not None:
+        k += _NDRAW + (randomize_spec.obs_noise is not None)
+    return k + (push_spec is not None)
+
+
+def _seeds(u: np.ndarray) -> np.ndarray:
+    """Seeds (int64) of uniform numbers in [0, 1): their 53 bits as whole numbers
+    (:func:`biped_env.terrain.seed_of`)."""
+    return (u * 9007199254740992.0).astype(np.int64)
+
+
+def world_columns(U: np.ndarray, terrain_specs: list, randomize_spec, push_spec
+                  ) -> dict[str, dict[str, Any]]:
+    """The worlds of M episodes from their uniform numbers ``U`` (M, :func:`world_draws`)
+    as columns: ``{record key: {field: column}}``, a column an (M,) int64 or float64 array,
+    an (M, k) float64 array, or a list of M strings. One computation for the single env
+    (M = 1) and for the envs of the vector env that reset together, so that both draw
+    alike; :func:`record_of` takes one episode's records out of them."""
+    m = U.shape[0]
+    cols: dict[str, dict[str, Any]] = {}
+    j = 0
+    if terrain_specs[0] is not None:
+        t: dict[str, Any] = {"family": [s.family for s in terrain_specs],
+                             "difficulty": np.array([s.difficulty for s in terrain_specs]),
+                             "length": np.array([s.length for s in terrain_specs]),
+                             "seed": _seeds(U[:, 0])}
+        for key in terrain_specs[0].explicit:
+            if key == "flight":
+                t[key] = np.array([s.flight for s in terrain_specs], dtype=np.int64)
+            else:
+                t[key] = np.array([s.explicit[key] for s in terrain_specs], dtype=np.float64)
+        cols["terrain"] = t
+        j = 1
+    r = randomize_spec
+    if r is not None:
+        V = U[:, j:j + _NDRAW]
+        rc: dict[str, Any] = {}
+        if r.mass is not None:
+            rc["mass"] = r.mass[0] + (r.mass[1] - r.mass[0]) * V[:, 0:3]
+        if r.friction is not None:
+            rc["friction"] = r.friction[0] + (r.friction[1] - r.friction[0]) * V[:, 3]
+        if r.ground_stiffness is not None:
+            g = r.ground_stiffness
+            rc["ground_stiffness"] = g[0] + (g[1] - g[0]) * V[:, 4]
+        if r.motor_strength is not None:
+            ms = r.motor_strength
+            rc["motor_strength"] = ms[0] + (ms[1] - ms[0]) * V[:, 5:9]
+        if r.latency is not None:
+            lo, hi = r.latency
+            rc["latency"] = lo + np.minimum((V[:, 9] * (hi - lo + 1)).astype(np.int64), hi - lo)
+        j += _NDRAW
+        if r.obs_noise is not None:
+            rc["obs_noise"] = np.tile(np.array(r.obs_noise), (m, 1))
+            rc["noise_seed"] = _seeds(U[:, j])
+            j += 1
+        cols["randomization"] = rc
+    if push_spec is not None:
+        p = push_spec
+        cols["pushes"] = {"interval": np.tile(p["interval"], (m, 1)),
+                          "impulse": np.tile(p["impulse"], (m, 1)),
+                          "duration": np.full(m, p["duration"]),
+                          "direction": [p["direction"]] * m, "seed": _seeds(U[:, j])}
+    return cols
+
+
+def record_of(cols: Mapping[str, Mapping[str, Any]], j: int) -> dict[str, Any]:
+    """Episode ``j``'s records of :func:`world_columns`: Python ints, floats and strings,
+    and (k,) arrays."""
+    out = {}
+    for key, fields in cols.items():
+        rec = {}
+        for name, col in fields.items():
+            if isinstance(col, list):
+                rec[name] = col[j]
+            elif col.ndim == 2:
+                rec[name] = col[j].copy()
+            elif col.dtype == np.int64:
+                rec[name] = int(col[j])
+            else:
+                rec[name] = float(col[j])
+        out[key] = rec
+    return out
+
+
+def add_columns(infos: dict[str, Any], cols: Mapping[str, Mapping[str, Any]], idx: np.ndarray,
+                n: int) -> None:
+    """Put the columns of the envs ``idx`` into a vector env's ``infos`` as Gymnasium's
+    vector envs add each env's dict records (``VectorEnv._add_info``: int and float fields
+    as int64 and float64 arrays, arrays as (N, k) arrays, strings in object arrays, each
+    with its ``_field`` mask, and a ``_key`` mask per record)."""
+    for key, fields in cols.items():
+        block = infos.get(key, {})
+        for name, col in fields.items():
+            arr = block.get(name)
+            if arr is None:
+                if isinstance(col, list):
+                    arr = np.full(n, fill_value=None, dtype=object)
+                elif col.ndim == 2:
+                    arr = np.zeros((n, col.shape[1]), dtype=col.dtype)
+                else:
+                    arr = np.zeros(n, dtype=col.dtype)
+            if isinstance(col, list):
+                for j, i in enumerate(idx.tolist()):
+                    arr[i] = col[j]
+            else:
+                arr[idx] = col
+            mask = block.get(f"_{name}")
+            if mask is None:
+                mask = np.zeros(n, dtype=np.bool_)
+            mask[idx] = True
+            block[name], block[f"_{name}"] = arr, mask
+        mask = infos.get(f"_{key}")
+        if mask is None:
+            mask = np.zeros(n, dtype=np.bool_)
+        mask[idx] = True
+        infos[key], infos[f"_{key}"] = block, mask
+
+
 def normal_reference(seed: int, counter: int, j: int, ncol: int) -> float:
-    """The standard normal number of component ``j`` of the noise of step ``counter``
-    (:func:`biped_env._worldgen.add_noise`), in plain Python."""
-    m = (counter * ncol + j) * 2
+    """The standard normal number of component ``j`` of the noise of observation
+    ``counter`` (:func:`biped_env._worldgen.add_noise`), in plain Python."""
+    p = j // 2
+    m = (counter * ((ncol + 1) // 2) + p) * 2
     u1, u2 = u01(seed, m), u01(seed, m + 1)
-    return math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(2.0 * math.pi * u2)
+    rad = math.sqrt(-2.0 * math.log(1.0 - u1))
+    ang = 2.0 * math.pi * u2
+    return rad * math.cos(ang) if j % 2 == 0 else rad * math.sin(ang)
+
+
+def u01_array(seeds: np.ndarray, counter: int) -> np.ndarray:
+    """:func:`biped_env.terrain.u01` of many seeds (uint64) at one counter, with numpy."""
+    z = seeds.astype(np.uint64)
+    z = z + np.full(z.shape, counter + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z = z ^ (z >> np.uint64(31))
+    return (z >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
+
+
+def first_pushes(cols: Mapping[str, Any], st: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The first push of each episode of push columns (:func:`world_columns`): its start
+    and end steps and its force, as :class:`PushSchedule` has them after its construction,
+    computed for all at once."""
+    seeds = cols["seed"]
+    steps = np.floor(cols["duration"] / st + 0.5).astype(np.int64)
+    lo, hi = cols["interval"][:, 0], cols["interval"][:, 1]
+    wait = np.floor((lo + (hi - lo) * u01_array(seeds, 0)) / st + 0.5).astype(np.int64)
+    lo, hi = cols["impulse"][:, 0], cols["impulse"][:, 1]
+    impulse = lo + (hi - lo) * u01_array(seeds, 1)
+    back = np.array([d == "backward" for d in cols["direction"]])
+    both = np.array([d == "both" for d in cols["direction"]])
+    sign = np.where(back | (both & (u01_array(seeds, 2) < 0.5)), -1.0, 1.0)
+    begin = np.maximum(wait, steps)
+    return begin, begin + steps, sign * impulse / (steps * st)
 
 
 def vector_records(info: Mapping[str, Any], key: str, n: int) -> list:
@@ -386,6 +507,7 @@ def vector_records(info: Mapping[str, Any], key: str, n: int) -> list:
     return [one(block, i) if mask[i] else None for i in range(n)]
 
 
-__all__ = ["RandomizeSpec", "parse_randomize", "draw_randomization", "check_randomization",
-           "randomized_params", "parse_pushes", "draw_pushes", "check_pushes", "PushSchedule",
+__all__ = ["RandomizeSpec", "parse_randomize", "check_randomization", "world_draws",
+           "world_columns", "record_of", "add_columns",
+           "randomized_params", "parse_pushes", "check_pushes", "PushSchedule",
            "normal_reference", "vector_records", "PUSH_DEFAULTS", "RANDOMIZE_KEYS"]

@@ -1,0 +1,350 @@
+"""Varied worlds: terrain families, domain randomization and pushes, per episode and per env."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import biped_env
+from biped_env import _worldgen, dynamics, terrain, worlds
+from biped_env.contact import GroundGeometry
+from test_vector import _assert_same, _pair, _run
+
+ENV_ID = biped_env.ENV_ID
+RANDOMIZE = dict(mass=0.15, friction=(0.5, 1.5), ground_stiffness=(0.5, 2.0),
+                 motor_strength=(0.7, 1.1), latency=(0, 2), obs_noise=0.01)
+PUSHES = dict(interval=(0.1, 0.3), impulse=(5.0, 15.0), duration=0.05, direction="both")
+ALL = dict(terrain="mixed", randomize=RANDOMIZE, pushes=PUSHES)
+
+
+def _specs():
+    yield from (terrain.parse_spec(f) for f in terrain.FAMILIES)
+    yield terrain.parse_spec({"family": "slope", "degrees": (-4, 4), "length": 12.3})
+    yield terrain.parse_spec({"family": "steps", "height": 0.04, "tread": (0.3, 0.6)})
+    yield terrain.parse_spec({"family": "stairs", "riser": -0.03, "flight": 2, "difficulty": 0.3})
+    yield terrain.parse_spec({"family": "mixed", "difficulty": 0.5, "segment": (0.5, 1.0)})
+
+
+# -- terrain ---------------------------------------------------------------------------------
+def test_compiled_terrain_equals_the_plain_python_builder():
+    rng = np.random.default_rng(0)
+    for spec in _specs():
+        for _ in range(4):
+            rec = terrain.draw(spec, rng)
+            ground = terrain.build(rec)
+            np.testing.assert_array_equal(ground, terrain.build_reference(rec), err_msg=spec.family)
+            assert ground.shape == (2, terrain.point_count(spec.length))
+            assert np.all(np.diff(ground[0]) > 0)
+            # the table the vector env builds is the one the single env's simulator makes
+            table = terrain.build_table(spec, rec["seed"])
+            np.testing.assert_array_equal(table, GroundGeometry.from_ground(ground).table())
+
+
+def test_start_patch_is_level_and_difficulty_zero_is_flat():
+    rng = np.random.default_rng(1)
+    for family in terrain.FAMILIES:
+        g = terrain.build(terrain.draw(terrain.parse_spec(family), rng))
+        assert np.all(g[1][g[0] <= terrain.FLAT_UNTIL + 1e-9] == 0.0), family
+        g0 = terrain.build(terrain.draw(terrain.parse_spec({"family": family, "difficulty": 0}), rng))
+        assert np.all(g0[1] == 0.0), family
+
+
+def test_difficulty_one_reaches_the_documented_ranges():
+    rng = np.random.default_rng(2)
+
+    def heights(spec, n=40):
+        return [terrain.build(terrain.draw(terrain.parse_spec(spec), rng))[1] for _ in range(n)]
+
+    slopes = [math.degrees(math.atan(np.diff(y)[70] / terrain.DX))
+              for y in heights("slope")]
+    assert max(map(abs, slopes)) <= 10.0 + 1e-9 and max(slopes) > 7 and min(slopes) < -7
+    rough = heights("rough")
+    assert max(np.abs(y).max() for y in rough) <= 0.03 and max(np.abs(y).max() for y in rough) > 0.025
+    rises = np.concatenate([np.diff(y)[np.abs(np.diff(y)) > 1e-12] for y in heights("steps")])
+    assert np.abs(rises).max() <= 0.05 + 1e-12 and np.abs(rises).max() > 0.045
+    risers = np.concatenate([np.diff(y)[np.abs(np.diff(y)) > 1e-12] for y in heights("stairs")])
+    assert np.abs(risers).max() <= 0.05 + 1e-12 and np.abs(risers).max() > 0.045
+    # an explicit range replaces the knob
+    y = heights({"family": "slope", "degrees": (3, 3)}, 1)[0]
+    assert abs(np.diff(y)[70] / terrain.DX - math.tan(math.radians(3))) < 1e-12
+
+
+def test_terrain_record_round_trip_and_set_difficulty():
+    spec = terrain.parse_spec({"family": "stairs", "riser": (0.01, 0.02)})
+    rec = terrain.draw(spec, np.random.default_rng(3))
+    again, spec2, seed = terrain.check_record(rec)
+    assert seed == rec["seed"] and spec2.ranges == spec.ranges
+    np.testing.assert_array_equal(terrain.build(again), terrain.build(rec))
+    assert spec.with_difficulty(0.2).ranges["riser"] == (0.01, 0.02)   # explicit stays
+    assert spec.with_difficulty(0.2).ranges["tread"] == spec.ranges["tread"]
+
+
+@pytest.mark.parametrize("spec, field", [
+    ("hills", "terrain.family"), ({"family": "slope", "amplitude": 0.1}, "amplitude"),
+    ({"family": "rough", "difficulty": 1.5}, "terrain.difficulty"),
+    ({"family": "rough", "difficulty": -0.1}, "terrain.difficulty"),
+    ({"family": "slope", "degrees": (5, -5)}, "terrain.degrees"),
+    ({"family": "slope", "degrees": (0, float("nan"))}, "terrain.degrees"),
+    ({"family": "rough", "amplitude": (0, float("inf"))}, "terrain.amplitude"),
+    ({"family": "stairs", "flight": 0}, "terrain.flight"),
+    ({"family": "steps", "tread": (0.1, 0.2)}, "terrain.tread"),
+    ({"family": "flat", "length": 0.0}, "terrain.length"),
+    (5, "terrain"),
+])
+def test_bad_terrain_specs_raise_naming_the_field(spec, field):
+    with pytest.raises(ValueError, match=field.replace(".", r"\.")):
+        gym.make(ENV_ID, terrain=spec)
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"randomize": {"gravity": 1}}, "randomize"), ({"randomize": {"mass": 1.2}}, "randomize.mass"),
+    ({"randomize": {"friction": (2, 1)}}, "randomize.friction"),
+    ({"randomize": {"ground_stiffness": (0.5, float("nan"))}}, "randomize.ground_stiffness"),
+    ({"randomize": {"motor_strength": (-1, 1)}}, "randomize.motor_strength"),
+    ({"randomize": {"latency": (-1, 2)}}, "randomize.latency"),
+    ({"randomize": {"latency": (0.5, 2)}}, "randomize.latency"),
+    ({"randomize": {"obs_noise": [0.1] * 3}}, "randomize.obs_noise"),
+    ({"randomize": {"obs_noise": -0.1}}, "randomize.obs_noise"),
+    ({"pushes": {"impulse": -5}}, "pushes.impulse"), ({"pushes": {"impulse": (-5, 5)}}, "pushes.impulse"),
+    ({"pushes": {"impulse": (10, 5)}}, "pushes.impulse"), ({"pushes": {"every": 3}}, "pushes"),
+    ({"pushes": {"direction": "up"}}, "pushes.direction"),
+    ({"pushes": {"duration": 0.015}}, "pushes.duration"),
+    ({"pushes": {"interval": (0.05, 1.0)}}, "pushes.interval"),
+    ({"pushes": {"interval": (1.0, float("inf"))}}, "pushes.interval"),
+])
+def test_bad_randomize_and_push_specs_raise_naming_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field.replace(".", r"\.")):
+        gym.make(ENV_ID, **kwargs)
+
+
+def test_bad_records_raise_naming_the_field():
+    env = gym.make(ENV_ID, **ALL)
+    _, info = env.reset(seed=0)
+    for key, change, field in [("terrain", {"family": "dunes"}, "terrain record.family"),
+                               ("terrain", {"seed": -1}, "terrain record.seed"),
+                               ("terrain", {"difficulty": 2.0}, "terrain record.difficulty"),
+                               ("randomization", {"friction": float("nan")}, "randomization record.friction"),
+                               ("randomization", {"latency": -1}, "randomization record.latency"),
+                               ("pushes", {"impulse": [3.0, 1.0]}, "pushes.impulse")]:
+        with pytest.raises(ValueError, match=field.replace(".", r"\.")):
+            env.reset(options={key: {**info[key], **change}})
+
+
+# -- the single env ------------------------------------------------------------------------
+def _episode(env, seed, options=None, steps=40):
+    obs, info = env.reset(seed=seed, options=options)
+    out = [obs]
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        obs, _, term, trunc, step_info = env.step(rng.uniform(-0.3, 0.3, 4))
+        out.append(obs)
+        if term or trunc:
+            break
+    return info, out, env.unwrapped.params
+
+
+@pytest.mark.parametrize("kwargs", [{"terrain": f} for f in terrain.FAMILIES]
+                         + [{"randomize": {k: v}} for k, v in RANDOMIZE.items()]
+                         + [{"pushes": PUSHES}, ALL])
+def test_single_env_replays_its_world_bit_for_bit(kwargs):
+    env = gym.make(ENV_ID, **kwargs)
+    info, out, params = _episode(env, 5)
+    records = {k: info[k] for k in ("terrain", "randomization", "pushes") if k in info}
+    assert records and set(records) == {"terrain" if "terrain" in kwargs else None,
+                                        "randomization" if "randomize" in kwargs else None,
+                                        "pushes" if "pushes" in kwargs else None} - {None}
+    _episode(env, 99)                                  # another world in between
+    info2, out2, params2 = _episode(env, 5, options=records)
+    np.testing.assert_array_equal(params2.groundp.ground, params.groundp.ground)
+    np.testing.assert_array_equal(params2.robot.m, params.robot.m)
+    assert len(out) == len(out2)
+    for a, b in zip(out, out2):
+        np.testing.assert_array_equal(a, b)
+    # the records alone rebuild the world, whatever the generator
+    fresh = gym.make(ENV_ID)
+    fresh.reset(seed=123, options=records)
+    np.testing.assert_array_equal(fresh.unwrapped.params.groundp.ground, params.groundp.ground)
+    assert fresh.unwrapped.params.groundp.mus == params.groundp.mus
+
+
+def test_randomized_parameters_are_the_base_times_the_factors():
+    env = gym.make(ENV_ID, randomize=RANDOMIZE).unwrapped
+    base = env.params
+    _, info = env.reset(seed=1)
+    rec = info["randomization"]
+    p = env.params
+    np.testing.assert_array_equal(p.robot.m, base.robot.m * rec["mass"])
+    assert p.groundp.mus == base.groundp.mus * rec["friction"]
+    assert p.groundp.muk == base.groundp.muk * rec["friction"]
+    assert p.groundp.ky == base.groundp.ky * rec["ground_stiffness"]
+    assert p.groundp.bx == base.groundp.bx * rec["ground_stiffness"]
+    assert 0 <= rec["latency"] <= 2 and rec["mass"].shape == (3,)
+    assert np.all((0.85 <= rec["mass"]) & (rec["mass"] <= 1.15))
+
+
+def test_latency_and_motor_strength_act_as_defined():
+    """Latency 2 is the plain env driven by the actions two steps late (zeros first);
+    motor strength 0.5 the plain env at half the action (exact: a power of two)."""
+    # the randomized envs draw their worlds before the reset noise: no noise here
+    plain = gym.make(ENV_ID, reset_noise_scale=0.0)
+    late = gym.make(ENV_ID, randomize={"latency": 2}, reset_noise_scale=0.0)
+    weak = gym.make(ENV_ID, randomize={"motor_strength": 0.5}, reset_noise_scale=0.0)
+    acts = np.random.default_rng(4).uniform(-0.5, 0.5, (30, 4))
+    for env in (plain, late, weak):
+        env.reset(seed=8)
+    delayed = np.vstack([np.zeros((2, 4)), acts[:-2]])
+    for a, d in zip(acts, delayed):
+        o1 = plain.step(d)[0]
+        o2 = late.step(a)[0]
+        np.testing.assert_array_equal(o1, o2)
+    plain.reset(seed=8)
+    for a in acts:
+        np.testing.assert_array_equal(plain.step(a * 0.5)[0], weak.step(a)[0])
+
+
+def test_observation_noise_is_the_documented_normal():
+    seeds = np.array([7, 2**62 + 3], dtype=np.uint64)
+    obs = np.zeros((2, 15))
+    _worldgen.add_noise(obs, np.array([0, 1]), seeds, np.array([4, 9]), np.ones((2, 15)))
+    for r, (seed, counter) in enumerate(((7, 4), (2**62 + 3, 9))):
+        for j in range(15):
+            assert obs[r, j] == worlds.normal_reference(seed, counter, j, 15)
+    big = np.zeros((1, 16))
+    draws = []
+    for k in range(4000):
+        big[:] = 0
+        _worldgen.add_noise(big, np.array([0]), seeds[:1], np.array([k]), np.full((1, 16), 0.05))
+        draws.append(big[0].copy())
+    d = np.array(draws)
+    assert abs(d.std() - 0.05) < 0.002 and abs(d.mean()) < 0.002
+    env = gym.make(ENV_ID, randomize={"obs_noise": [0.0] * 7 + [0.1] * 9}, reset_noise_scale=0.0)
+    clean = gym.make(ENV_ID, reset_noise_scale=0.0)
+    o, _ = env.reset(seed=3)
+    c, _ = clean.reset(seed=3)
+    assert np.array_equal(o[:7], c[:7]) and not np.array_equal(o[7:], c[7:])
+
+
+def test_push_is_a_generalized_force_on_x0_y0_in_both_backends():
+    """In flight the body's x momentum, (A(q) qd)[0], changes by exactly the push's
+    impulse; and the compiled and the reference backends agree with the push on."""
+    start = {"coordinates": [0.0, 3.0, 0.0, -0.2, 0.2, 0.3, 0.3], "speeds": [0.0] * 7,
+             "gcstate": [0.0, 1.0, 0.0, 1.0]}
+    push = {**worlds.PUSH_DEFAULTS, "interval": (0.1, 0.1), "impulse": (12.0, 12.0),
+            "duration": 0.1, "direction": "forward", "seed": 0}
+    runs = {}
+    for backend in ("compiled", "reference"):
+        env = gym.make(ENV_ID, backend=backend, terminate_when_unhealthy=False).unwrapped
+        env.reset(options={"initstate": start, "pushes": push})
+        robot = env.params.robot
+        momenta, forces = [], []
+        for _ in range(20):
+            q, qd = env._x[0:7], env._x[7:14]
+            A = dynamics.inertia_matrix(q, robot)
+            momenta.append((A @ qd)[0])
+            forces.append(env.step(np.zeros(4))[4]["push"][0])
+        q, qd = env._x[0:7], env._x[7:14]
+        momenta.append((dynamics.inertia_matrix(q, robot) @ qd)[0])
+        runs[backend] = (np.array(momenta), np.array(forces), env._x.copy())
+    m, f, x = runs["compiled"]
+    assert f[:10].tolist() == [0.0] * 10 and f[10:20].tolist() == [120.0] * 10
+    assert abs((m[-1] - m[0]) - 12.0) < 1e-6   # the integrator's error, 2e-7 here
+    np.testing.assert_allclose(x, runs["reference"][2], rtol=0, atol=1e-11)
+
+
+def test_pushed_run_equals_itself_replayed_and_pushes_follow_the_spec():
+    env = gym.make(ENV_ID, pushes=dict(interval=(0.3, 0.5), impulse=(10.0, 20.0), duration=0.1),
+                   terminate_when_unhealthy=False)
+    info, out, _ = _episode(env, 11, steps=200)
+    forces = []
+    env.reset(seed=11, options={"pushes": info["pushes"]})
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        forces.append(env.step(rng.uniform(-0.3, 0.3, 4))[4]["push"][0])
+    f = np.array(forces)
+    starts = np.flatnonzero((f != 0) & (np.concatenate([[0.0], f[:-1]]) == 0))
+    assert len(starts) >= 3
+    assert np.all(np.diff(starts) >= 30) and np.all(np.diff(starts) <= 50)
+    assert np.all((np.abs(f[f != 0]) >= 100 - 1e-9) & (np.abs(f[f != 0]) <= 200 + 1e-9))
+    assert (f > 0).any() and (f < 0).any()
+    info2, out2, _ = _episode(env, 11, options={"pushes": info["pushes"]}, steps=200)
+    for a, b in zip(out, out2):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("checker", ["gymnasium", "sb3"])
+def test_env_checkers_stay_silent_with_every_world_on(checker):
+    env = gym.make(ENV_ID, **ALL).unwrapped
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        if checker == "gymnasium":
+            from gymnasium.utils.env_checker import check_env
+            check_env(env, skip_render_check=True)
+        else:
+            from stable_baselines3.common.env_checker import check_env
+            check_env(env)
+    allowed = ("minimum value is -infinity", "maximum value is infinity")
+    assert [str(w.message) for w in caught if not any(a in str(w.message) for a in allowed)] == []
+
+
+# -- the vector env ------------------------------------------------------------------------
+@pytest.mark.parametrize("mode", list(AutoresetMode))
+def test_vector_env_equals_single_envs_in_varied_worlds(mode):
+    native, oracle = _pair(4, mode, **ALL)
+    ends = _run(native, oracle, 100, seed=11, mask_resets=mode == AutoresetMode.DISABLED)
+    assert ends.sum() > 4
+
+
+def test_parallel_vector_env_equals_single_envs_in_varied_worlds():
+    native, oracle = _pair(16, **ALL)
+    assert native.unwrapped._parallel
+    _run(native, oracle, 40, seed=5)
+
+
+def test_vector_env_replays_each_envs_world_and_sets_difficulty():
+    env = gym.make_vec(ENV_ID, num_envs=5, vectorization_mode="vector_entry_point", **ALL).unwrapped
+    _, info = env.reset(seed=2)
+    grounds, P, CFG = env._grounds.copy(), env._P.copy(), env._CFG.copy()
+    recs = {k: worlds.vector_records(info, k, 5) for k in ("terrain", "randomization", "pushes")}
+    for i in range(5):
+        assert recs["terrain"][i] == {k: v for k, v in env.world(i)["terrain"].items()}
+    obs0 = [env.step(np.zeros((5, 4)))[0] for _ in range(3)]
+    env.reset(seed=40)
+    assert not np.array_equal(env._grounds, grounds)
+    env.reset(seed=2, options=recs)
+    np.testing.assert_array_equal(env._grounds, grounds)
+    np.testing.assert_array_equal(env._P, P)
+    np.testing.assert_array_equal(env._CFG, CFG)
+    for o in obs0:
+        np.testing.assert_array_equal(env.step(np.zeros((5, 4)))[0], o)
+    # replay a masked subset; the others keep their worlds
+    mask = np.array([False, True, False, True, False])
+    before = env._grounds.copy()
+    env.reset(options={"terrain": [None, recs["terrain"][0], None, None, None], "reset_mask": mask})
+    np.testing.assert_array_equal(env._grounds[1], grounds[0])
+    np.testing.assert_array_equal(env._grounds[[0, 2, 4]], before[[0, 2, 4]])
+    env.set_difficulty([0.0, 0.0, 0.5, 1.0, 0.0])
+    _, info = env.reset(seed=3)
+    assert info["terrain"]["difficulty"].tolist() == [0.0, 0.0, 0.5, 1.0, 0.0]
+    assert np.all(env._grounds[0][1] == 0.0) and not np.all(env._grounds[3][1] == 0.0)
+    for bad in ([0.0] * 4, [0.0, 0.0, 0.0, 0.0, 1.5], [0.0, 0.0, 0.0, 0.0, float("nan")]):
+        with pytest.raises(ValueError, match="difficult|values"):
+            env.set_difficulty(bad)
+    with pytest.raises(ValueError, match="one record"):
+        env.reset(options={"terrain": recs["terrain"][0]})
+
+
+def test_vector_frames_show_each_envs_ground():
+    pytest.importorskip("PIL")
+    env = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point",
+                       render_mode="rgb_array", terrain={"family": "slope", "degrees": (-10, 10)})
+    env.reset(seed=0)
+    frames = env.render()
+    u = env.unwrapped
+    for i in range(2):
+        np.testing.assert_array_equal(u._renderers[i].params.groundp.ground, u._grounds[i][0:2])
+    assert not np.array_equal(frames[0], frames[1])
