@@ -18,6 +18,15 @@ Command line (the metrics of each policy are printed as a table and written to -
     python -m baselines.evaluate --policy pd [--seconds 20 --episodes 10 --seed 0
         --groundp FILE --noise 0.005 --sim-dt 0.001 --healthy-z-range LOW HIGH --json out.json]
 
+The standard robustness suite (:mod:`baselines.suite`): a fixed list of varied worlds
+(slopes, rough ground, steps, pushes, friction, mass, motors, latency, noise), each
+``--episodes`` episodes of 20 s through the vector env, scored by success rate, distance
+and cost of transport; a Markdown table on stdout, ``--json`` the figures, ``--out DIR``
+the table, the JSON and a heat map (``suite.md``, ``suite.json``, ``suite.png``):
+
+    python -m baselines.evaluate --suite standard --policy pd --policy cr [--episodes 20
+        --json out.json --out DIR]
+
 ``--groundp FILE`` is a TOML file with the ground's fields (as bipedparams.toml's [groundp]
 table, at the top level or under [groundp]), e.g. ``ground = {builder = "slope", degrees = 2}``.
 """
@@ -320,7 +329,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "slope widen them (e.g. -100 100): falls still end an episode through "
                          "the hip/knee and torso-angle rules")
     ap.add_argument("--json", type=str, default=None, help="write the results here")
+    ap.add_argument("--suite", type=str, default=None,
+                    help="run a robustness suite (standard) instead of one world")
+    ap.add_argument("--out", type=str, default=None,
+                    help="with --suite: write suite.md, suite.json and suite.png here")
     args = ap.parse_args(argv)
+    if args.suite is not None:
+        return _main_suite(args, ap)
     try:
         from biped_env.warmup import warm_up
         warm_up(resolve_backend(args.backend))  # a cold compile said, and done first
@@ -340,6 +355,43 @@ def main(argv: Sequence[str] | None = None) -> int:
         out = {"config": {**vars(args), "command": "python -m baselines.evaluate " + " ".join(
             sys.argv[1:] if argv is None else argv)}, "results": results}
         atomic_write_text(args.json, json.dumps(_jsonable(out), indent=2, allow_nan=False))
+    return 0
+
+
+def _main_suite(args: argparse.Namespace, ap: argparse.ArgumentParser) -> int:
+    from . import suite as S
+    if args.suite not in S.SUITES:
+        ap.error(f"--suite: unknown suite {args.suite!r}; one of {sorted(S.SUITES)}")
+    if args.episodes == ap.get_default("episodes"):
+        args.episodes = 20
+    try:
+        from biped_env.warmup import warm_up
+        warm_up("compiled")
+        env = make_env(S.SECONDS)
+        policies = {spec: load_policy(spec, env) for spec in args.policy}
+
+        def progress(name, scen, r):
+            print(f"{name:>8} {scen:<18} success {100 * r['success_rate']:5.1f} %  distance "
+                  f"{r['distance']:6.2f} m", file=sys.stderr, flush=True)
+        out = S.run_suite(policies, args.suite, args.episodes, progress)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    wall = out.pop("wall_s")
+    table = S.markdown_table(out)
+    print(table)
+    for name, w in wall.items():
+        print(f"{name}: {w:.1f} s", file=sys.stderr)
+    text = json.dumps(_jsonable(out), indent=2, allow_nan=False)
+    if args.json:
+        atomic_write_text(args.json, text)
+    if args.out:
+        d = Path(args.out)
+        d.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(str(d / "suite.json"), text)
+        atomic_write_text(str(d / "suite.md"), table + "\n\n" + "".join(
+            f"{name}: {w:.1f} s wall\n" for name, w in wall.items()))
+        S.heat_map(out, str(d / "suite.png"))
     return 0
 
 

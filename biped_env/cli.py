@@ -294,8 +294,21 @@ def run_simulation(args: argparse.Namespace, out: str | None) -> Any:
     t0 = 0.0 if initstate is None else initstate["t"]
     print(f"simulating {args.seconds:g} s with {args.controller}"
           + (f" from {args.initstate} (t = {t0:g} s)" if initstate else "") + " ...", flush=True)
+    world = None
     try:
-        data = simulate(policy, args.seconds, seed=args.seed, progress=not args.no_progress, **kw)
+        for name in ("terrain", "randomize", "pushes"):
+            value = getattr(args, name, None)
+            if value is not None:
+                kw[name] = value if (name == "terrain" and not value.lstrip().startswith("{")) \
+                    else json.loads(value)
+        if getattr(args, "world", None):
+            world = _load_data(args.world).meta.get("world")
+            if not world:
+                raise CommandError(f"{args.world}: the run has no world records to replay")
+        data = simulate(policy, args.seconds, seed=args.seed, progress=not args.no_progress,
+                        world=world, **kw)
+    except json.JSONDecodeError as exc:
+        raise CommandError(f"--terrain, --randomize, --pushes: not valid JSON: {exc}") from None
     except ValueError as exc:
         raise CommandError(str(exc)) from None
     wall = float(data.meta.get("wall_time_s", 0.0))  # the stepping only: no setup, no compile
@@ -595,6 +608,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None,
                    help="start with the env's reset noise drawn from this seed (default: exactly initstate)")
     p.add_argument("--out", default="run.npz", help="data file, .npz or .mat (default run.npz)")
+    p.add_argument("--terrain", default=None, metavar="SPEC",
+                   help='a terrain family (flat, slope, rough, steps, stairs, mixed) or a JSON '
+                        'spec, e.g. \'{"family": "slope", "degrees": 3}\'')
+    p.add_argument("--randomize", default=None, metavar="JSON",
+                   help='domain randomization, e.g. \'{"mass": 0.15, "latency": [0, 2]}\'')
+    p.add_argument("--pushes", default=None, metavar="JSON",
+                   help='pushes, e.g. \'{"interval": [3, 5], "impulse": [10, 20]}\'')
+    p.add_argument("--world", default=None, metavar="DATA",
+                   help="replay the world (terrain, randomization, pushes) of a saved run")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("view", help="the interactive viewer of a run")

@@ -491,7 +491,7 @@ def _moments_of(policy: Policy, obs: np.ndarray, rnn_state: Any, first: bool,
 
 
 def simulate(policy: Policy, seconds: float, *, seed: int | None = None, progress: bool = False,
-             **env_kwargs: Any) -> SimulationData:
+             world: Mapping[str, Any] | None = None, **env_kwargs: Any) -> SimulationData:
     """Simulate ``policy`` on ``biped_env/FiveLinkBiped-v0`` for ``seconds`` (s) and record it.
 
     ``policy``: anything with SB3's ``predict(observation, state, episode_start,
@@ -506,6 +506,11 @@ def simulate(policy: Policy, seconds: float, *, seed: int | None = None, progres
     its ``reset_noise_scale``. It stops after ``round(seconds / st)`` steps, or where the env
     terminates (a fall, unless ``terminate_when_unhealthy=False``; a diverging state always).
     ``progress`` shows a tqdm progress bar when tqdm is installed and stderr is a terminal.
+
+    Varied worlds: ``terrain``, ``randomize`` and ``pushes`` (the env's arguments) draw the
+    run's world; ``world`` (the records ``{"terrain", "randomization", "pushes"}``, any of
+    them, as a run's ``meta["world"]`` holds them) replays one bit for bit. The run's
+    records are in ``meta["world"]``; ``groundp`` and ``robot`` hold its ground and masses.
 
     Returns T = steps + 1 rows (fewer after a fall); row 0 is the initial state.
     """
@@ -526,10 +531,16 @@ def simulate(policy: Policy, seconds: float, *, seed: int | None = None, progres
     try:
         base = env.unwrapped
         st, max_torque = base.st, base.max_torque
+        world = dict(world or {})
+        unknown = set(world) - {"terrain", "randomization", "pushes"}
+        if unknown:
+            raise ValueError(f"world: unknown record(s) {sorted(unknown)}; known: terrain, "
+                             f"randomization, pushes")
         if seed is None:
-            obs, _ = env.reset(options={"initstate": {}})
+            obs, info = env.reset(options={"initstate": {}, **world})
         else:
-            obs, _ = env.reset(seed=seed)
+            obs, info = env.reset(seed=seed, options=world or None)
+        records = {k: info[k] for k in ("terrain", "randomization", "pushes") if k in info}
         base.set_state({**base.get_state(), "t": t0})
         n_steps = int(round(seconds / st))
         s0 = base.get_state()
@@ -572,6 +583,8 @@ def simulate(policy: Policy, seconds: float, *, seed: int | None = None, progres
         meta = {"controller": _describe(policy), "max_torque": max_torque, "seconds": seconds,
                 "terminated": bool(terminated), "diverged": diverged, "seed": seed,
                 "backend": base.backend, "wall_time_s": wall}
+        if records:
+            meta["world"] = records
         p = base.params
         return SimulationData(
             state=np.array(states), controls=np.array(controls), gcstate=np.array(gcs),

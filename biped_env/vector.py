@@ -511,6 +511,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
             actions = self._delayed(actions, active)
         if self._push_on.any():
             self._set_pushes(active)
+        self._applied = actions   # what reaches the motors (the kernel clips it)
         args = (self._X, actions, active, self._P, self._CFG, self._grounds, self._gidx,
                 self._ENVCFG, obs, res, self._work, self._iwork, self._t, self._elapsed)
         if not self._parallel:

@@ -348,3 +348,52 @@ def test_vector_frames_show_each_envs_ground():
     for i in range(2):
         np.testing.assert_array_equal(u._renderers[i].params.groundp.ground, u._grounds[i][0:2])
     assert not np.array_equal(frames[0], frames[1])
+
+
+# -- the tool and the suite ------------------------------------------------------------------
+def test_simulate_records_the_world_and_a_saved_run_replays(tmp_path):
+    from baselines.pd import PDController
+    from biped_env.simdata import load, simulate
+    policy = PDController.from_env(gym.make(ENV_ID).unwrapped)
+    data = simulate(policy, 1.0, terrain="steps", randomize={"mass": 0.1, "latency": (0, 1)},
+                    pushes={"interval": (0.3, 0.5), "impulse": (5.0, 10.0)})
+    assert set(data.meta["world"]) == {"terrain", "randomization", "pushes"}
+    data.save(tmp_path / "run.npz")
+    again = simulate(policy, 1.0, world=load(tmp_path / "run.npz").meta["world"])
+    np.testing.assert_array_equal(again.state, data.state)
+    np.testing.assert_array_equal(again.groundp["ground"], data.groundp["ground"])
+    np.testing.assert_array_equal(again.robot["m"], data.robot["m"])
+    with pytest.raises(ValueError, match="world"):
+        simulate(policy, 0.1, world={"weather": {}})
+
+
+class _Still:
+    """A policy that holds every joint limp: the robot falls."""
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return np.zeros((np.asarray(obs).shape[0], 4), dtype=np.float32), None
+
+
+def test_suite_scores_success_distance_and_cost_of_transport(tmp_path):
+    from baselines import suite
+    from baselines.pd import PDController
+    pd = PDController.from_env(gym.make(ENV_ID).unwrapped)
+    walk = suite.run_scenario(pd, {}, 2, seconds=5.0)
+    fall = suite.run_scenario(_Still(), {}, 2, seconds=5.0)
+    assert walk["success"] == [True, True] and 2.0 < walk["distance"] < 3.0
+    assert 0.3 < walk["cost_of_transport"] < 0.8
+    assert fall["fell"] == [True, True] and fall["success_rate"] == 0.0
+    assert math.isnan(fall["cost_of_transport"])
+    short = suite.run_scenario(pd, {}, 1, seconds=3.0)   # walks, but less than 2 m
+    assert short["fell"] == [False] and short["success"] == [False]
+    out = {"suite": "standard", "version": suite.VERSION, "episodes": 2,
+           "results": {"pd": {"flat": {k: walk[k] for k in ("success_rate", "distance",
+                                                              "cost_of_transport")},
+                              "rough_3cm": {"success_rate": 0.5, "distance": 1.0,
+                                            "cost_of_transport": math.nan}}}}
+    table = suite.markdown_table(out)
+    assert "| flat | 100 % |" in table and "| rough_3cm | 50 % | 1.00 | - |" in table
+    pytest.importorskip("matplotlib")
+    suite.heat_map(out, str(tmp_path / "map.png"))
+    assert (tmp_path / "map.png").stat().st_size > 1000
+    assert len(suite.STANDARD) == 24 and set(suite.STANDARD) >= {"flat", "latency_2", "obs_noise"}
