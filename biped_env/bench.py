@@ -483,6 +483,7 @@ def run(args: argparse.Namespace) -> dict:
             "plain_steps_per_s": _medians(plain), "varied_steps_per_s": _medians(varied),
             "ratio": {kind: float(statistics.median(v[j] / p[j] for v, p in zip(varied, plain)))
                       for j, kind in enumerate(("wall", "cpu"))},
+            "rounds": {"plain": [list(r) for r in plain], "varied": [list(r) for r in varied]},
             **terrain_reset_time()}
     if walker is not None:
         res["walker2d_v5_steps_per_s"] = _medians(rounds["walker"])

@@ -184,6 +184,24 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
     ``initstate.gcstate``. ``reset(options={"initstate": {...}, "groundp": {...}})`` starts
     from a given state (without noise) and/or on a given ground, for that episode.
 
+    ## Varied worlds
+    With ``terrain`` (:mod:`biped_env.terrain`: a family ``flat``, ``slope``, ``rough``,
+    ``steps``, ``stairs`` or ``mixed`` with a ``difficulty`` in [0, 1] or explicit ranges),
+    ``randomize`` (:mod:`biped_env.worlds`: ``mass``, ``friction``, ``ground_stiffness``,
+    ``motor_strength``, ``latency``, ``obs_noise``) and ``pushes`` (``interval``,
+    ``impulse``, ``duration``, ``direction``) each reset draws a new world from
+    ``self.np_random`` (one call, before the reset noise) and returns its records in
+    ``info["terrain"]``, ``info["randomization"]``, ``info["pushes"]``: plain dicts that
+    ``reset(options={"terrain": ..., "randomization": ..., "pushes": ...})`` replays bit
+    for bit (any of them; the generator advances as it would have, so that
+    ``reset(seed=s, options=<the records of reset(seed=s)>)`` repeats that episode). The
+    robot starts on a level patch up to x = 1 m; the terrain follows. A latency of k steps
+    gives the motors the action of k steps before (zero moments before the first), a motor
+    strength scales each moment, the observation noise is added to the returned
+    observation only (the health check and the reward see the true state), and a push is a
+    horizontal force on the torso's centre of mass (a generalized force on x0, y0, a term
+    of b in either backend); ``info["push"]`` is that force [Fx, Fy] (N) during the step.
+
     ## Episode End
     Termination (when ``terminate_when_unhealthy``) once the robot is unhealthy: the torso's
     height above the ground under it (``y0 - ground(x0)``; y0 itself on the default flat
@@ -216,6 +234,9 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
     | ``backend`` | "compiled" | simulator backend: "compiled" (numba) or "reference" (numpy), equal to 1e-12 per step (:class:`biped_env.simulator.Simulator`) |
     | ``render_mode`` | None | "rgb_array" or "human" |
     | ``width``, ``height`` | 480, 360 | rendered image size (pixels): whole numbers from 16 to 8192 |
+    | ``terrain`` | None | a terrain family or spec drawn per episode (None: the ``groundp`` ground) |
+    | ``randomize`` | None | domain randomization drawn per episode |
+    | ``pushes`` | None | random pushes on the torso |
 
     Partial dicts override only the fields they name; bad values raise ``ValueError`` (the
     rules: :func:`biped_env.params.make_params` for the model, :class:`EnvConfig` for the

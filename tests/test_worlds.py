@@ -397,3 +397,20 @@ def test_suite_scores_success_distance_and_cost_of_transport(tmp_path):
     suite.heat_map(out, str(tmp_path / "map.png"))
     assert (tmp_path / "map.png").stat().st_size > 1000
     assert len(suite.STANDARD) == 24 and set(suite.STANDARD) >= {"flat", "latency_2", "obs_noise"}
+
+
+@pytest.mark.parametrize("family", terrain.FAMILIES)
+def test_vector_env_rebuilds_every_family_from_its_records(family):
+    env = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point",
+                       terrain=family, randomize=RANDOMIZE).unwrapped
+    _, info = env.reset(seed=4)
+    grounds, P, CFG, E = env._grounds.copy(), env._P.copy(), env._CFG.copy(), env._ENVCFG.copy()
+    single = gym.make(ENV_ID, terrain=family, randomize=RANDOMIZE).unwrapped
+    for i in range(3):
+        single.reset(seed=4 + i)
+        np.testing.assert_array_equal(single.params.groundp.ground, grounds[i][0:2])
+    recs = {k: worlds.vector_records(info, k, 3) for k in ("terrain", "randomization")}
+    env.reset(seed=50)
+    env.reset(options=recs)
+    for a, b in ((env._grounds, grounds), (env._P, P), (env._CFG, CFG), (env._ENVCFG, E)):
+        np.testing.assert_array_equal(a, b)
