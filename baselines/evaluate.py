@@ -316,7 +316,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--policy", action="append", required=True,
                     help="pd, cr, module:Class or path/to/model.zip; repeat to compare")
     ap.add_argument("--seconds", type=float, default=20.0, help="episode length (s)")
-    ap.add_argument("--episodes", type=int, default=10)
+    ap.add_argument("--episodes", type=int, default=None,
+                    help="episodes per policy (default 10), or per scenario with --suite (default 20)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the first episode's reset noise")
     ap.add_argument("--groundp", type=str, default=None, help="TOML file with the ground's fields")
     ap.add_argument("--noise", type=float, default=None,
@@ -336,6 +337,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.suite is not None:
         return _main_suite(args, ap)
+    if args.episodes is None:
+        args.episodes = 10
     try:
         from biped_env.warmup import warm_up
         warm_up(resolve_backend(args.backend))  # a cold compile said, and done first
@@ -362,7 +365,7 @@ def _main_suite(args: argparse.Namespace, ap: argparse.ArgumentParser) -> int:
     from . import suite as S
     if args.suite not in S.SUITES:
         ap.error(f"--suite: unknown suite {args.suite!r}; one of {sorted(S.SUITES)}")
-    if args.episodes == ap.get_default("episodes"):
+    if args.episodes is None:
         args.episodes = 20
     try:
         from biped_env.warmup import warm_up

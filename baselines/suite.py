@@ -129,7 +129,8 @@ def run_scenario(policy: Any, kwargs: Mapping[str, Any], episodes: int,
 
 
 def run_suite(policies: Mapping[str, Any], suite: str = "standard", episodes: int = 20,
-              progress=None, num_threads: int | None = NUM_THREADS) -> dict[str, Any]:
+              progress=None, num_threads: int | None = NUM_THREADS,
+              seconds: float | None = None) -> dict[str, Any]:
     """The suite for each policy (name -> policy): the JSON layout
     ``{"suite", "version", "episodes", "results": {policy: {scenario: {"success_rate",
     "distance", "cost_of_transport"}}}}``, and ``wall_s`` per policy beside it."""
@@ -143,7 +144,8 @@ def run_suite(policies: Mapping[str, Any], suite: str = "standard", episodes: in
         t0 = time.perf_counter()
         results[name] = {}
         for scen, kwargs in SUITES[suite].items():
-            r = run_scenario(policy, kwargs, episodes, num_threads=num_threads)
+            r = run_scenario(policy, kwargs, episodes, SECONDS if seconds is None else seconds,
+                             num_threads=num_threads)
             results[name][scen] = {k: r[k] for k in ("success_rate", "distance",
                                                      "cost_of_transport")}
             if progress is not None:

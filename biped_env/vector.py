@@ -129,6 +129,9 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         if self._tspec is not None:
             self._grounds = np.empty((n, 5, _terrain.point_count(self._tspec.length)))
             self._gidx = np.arange(n, dtype=np.int64)
+            # level ground of the terrain's length until each env's first reset draws its own
+            level = _terrain.parse_spec({"family": "flat", "length": self._tspec.length})
+            _terrain.build_tables(self._grounds, self._gidx, [level] * n, [0] * n)
         else:
             self._grounds = self._ground[None, :, :]
             self._gidx = np.zeros(n, dtype=np.int64)

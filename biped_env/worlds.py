@@ -238,12 +238,7 @@ def parse_pushes(spec: Any, st: float) -> dict[str, Any] | None:
         raise ValueError(f"pushes: unknown key(s) {sorted(map(str, unknown))}; known: "
                          f"{list(PUSH_DEFAULTS)}")
     s = {**PUSH_DEFAULTS, **spec}
-    imp = s["impulse"]
-    if not hasattr(imp, "__len__"):
-        v = finite_number("pushes.impulse", imp)
-        if v < 0:
-            raise ValueError(f"pushes.impulse must not be negative, got {v}")
-    impulse = _pair("pushes.impulse", imp, -math.inf, MAX_IMPULSE)
+    impulse = _pair("pushes.impulse", s["impulse"], -math.inf, MAX_IMPULSE)
     if impulse[0] < 0:
         raise ValueError(f"pushes.impulse must not be negative, got {impulse}")
     duration = finite_number("pushes.duration", s["duration"])

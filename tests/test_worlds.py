@@ -414,3 +414,27 @@ def test_vector_env_rebuilds_every_family_from_its_records(family):
     env.reset(options=recs)
     for a, b in ((env._grounds, grounds), (env._P, P), (env._CFG, CFG), (env._ENVCFG, E)):
         np.testing.assert_array_equal(a, b)
+
+
+def test_suite_command_writes_the_table_the_json_and_the_heat_map(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("matplotlib")
+    import json
+
+    from baselines import evaluate, suite
+    small = {"flat": {}, "latency_2": suite.STANDARD["latency_2"]}
+    monkeypatch.setitem(suite.SUITES, "standard", small)
+    monkeypatch.setattr(suite, "SECONDS", 2.0)
+    rc = evaluate.main(["--suite", "standard", "--policy", "pd", "--episodes", "2",
+                        "--json", str(tmp_path / "out.json"), "--out", str(tmp_path / "d")])
+    assert rc == 0
+    out = json.loads((tmp_path / "out.json").read_text())
+    assert set(out) == {"suite", "version", "episodes", "results"}
+    assert out["suite"] == "standard" and out["version"] == suite.VERSION and out["episodes"] == 2
+    assert set(out["results"]["pd"]) == set(small)
+    for r in out["results"]["pd"].values():
+        assert set(r) == {"success_rate", "distance", "cost_of_transport"}
+    assert out["results"]["pd"]["flat"]["success_rate"] == 0.0   # 2 s: less than 2 m
+    assert "| flat |" in capsys.readouterr().out
+    assert {p.name for p in (tmp_path / "d").iterdir()} == {"suite.md", "suite.json", "suite.png"}
+    with pytest.raises(SystemExit):
+        evaluate.main(["--suite", "hard", "--policy", "pd"])
