@@ -219,3 +219,19 @@ def test_the_policy_names_agree_with_evaluate(work):
     from baselines.evaluate import load_policy
     policy = load_policy(str(DEFAULT_MODEL_FILE), gym.make("biped_env/FiveLinkBiped-v0"))
     assert type(policy).__name__ == "ClusteredRegressionController"
+
+
+def test_simulate_a_varied_world_and_replay_it(work):
+    biped_sim("simulate", "--controller", "pd", "--seconds", "0.5", "--terrain", "stairs",
+              "--randomize", '{"mass": 0.1, "latency": [0, 1]}', "--pushes",
+              '{"interval": [0.2, 0.3], "impulse": [5, 10]}', "--out", "world.npz", cwd=work)
+    first = load(work / "world.npz")
+    assert set(first.meta["world"]) == {"terrain", "randomization", "pushes"}
+    biped_sim("simulate", "--controller", "pd", "--seconds", "0.5", "--world", "world.npz",
+              "--out", "again.npz", cwd=work)
+    again = load(work / "again.npz")
+    np.testing.assert_array_equal(again.state, first.state)
+    np.testing.assert_array_equal(again.groundp["ground"], first.groundp["ground"])
+    bad = biped_sim("simulate", "--controller", "pd", "--seconds", "0.1", "--terrain", "dunes",
+                    "--out", "bad.npz", cwd=work, ok=False)
+    assert bad.returncode == 2 and "terrain.family" in bad.stderr
