@@ -543,7 +543,8 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
                            skip_terrain="groundp" in options)
         motor = np.ones(4)
         if world:
-            params, motor, self._latency, self._noise = apply_world(params, world)
+            drawn = None if "terrain" in options else self.terrain_spec
+            params, motor, self._latency, self._noise = apply_world(params, world, drawn)
         else:
             self._latency, self._noise = 0, None
         self._world = world
@@ -621,12 +622,16 @@ def draw_world(rng: np.random.Generator, terrain_spec, randomize_spec, push_spec
     return world
 
 
-def apply_world(params: BipedParams, world: Mapping[str, Any]):
+def apply_world(params: BipedParams, world: Mapping[str, Any], terrain_spec=None):
     """``(params, motor strengths (4,), latency, noise)`` of an episode's world: the
     parameters with its terrain's ground and its randomized masses and ground constants;
-    ``noise`` is None or ``(seed, std (obs_size,))``."""
+    ``noise`` is None or ``(seed, std (obs_size,))``. ``terrain_spec``: the spec the
+    terrain record was drawn from, where it was (else the record is read)."""
     if "terrain" in world:
-        _, spec, seed = _terrain.check_record(world["terrain"])
+        if terrain_spec is not None:
+            spec, seed = terrain_spec, world["terrain"]["seed"]
+        else:
+            _, spec, seed = _terrain.check_record(world["terrain"])
         ground = _frozen(_terrain.build_table(spec, seed)[0:2])
         params = replace(params, groundp=replace(params.groundp, ground=ground))
     motor = np.ones(4)
