@@ -151,8 +151,6 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         self._push_begin = np.zeros(n, dtype=np.int64)
         self._push_end = np.zeros(n, dtype=np.int64)
         self._push_force = np.zeros(n)
-        self._step_layout = _STEP_INFO + ((("push", 18, 20),) if single.push_spec is not None
-                                          else ())
         init = self.params.initstate
         self._X = np.tile(np.concatenate([init.coordinates, init.speeds, init.gcstate]), (n, 1))
         self._t = np.zeros(n)
@@ -544,6 +542,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         if self._noise_on.any():
             self._add_noise(np.flatnonzero(active))
         step_info = self._step_info()
+        pushed = self._push_on & active     # the envs whose episodes have pushes: info["push"]
         ended = terminated | truncated
         infos: dict[str, Any] = {}
         if self.autoreset_mode == AutoresetMode.SAME_STEP and ended.any():
@@ -552,12 +551,14 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
                 final_obs[i] = obs[i].copy()
             infos["final_obs"], infos["_final_obs"] = final_obs, ended.copy()
             infos["final_info"] = _masked_block(*step_info, ended)
+            _add_push(infos["final_info"], step_info[0], ended & pushed)
             infos["_final_info"] = ended.copy()
             reset_infos = self._reset_many(ended, None, None)
             stepped = active & ~ended
         else:
             stepped = active
         infos.update(_masked_block(*step_info, stepped))
+        _add_push(infos, step_info[0], stepped & pushed)
         self._merge(infos, reset_infos)
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             self._autoreset = ended
@@ -612,7 +613,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         flags = {"action_clipped": res[:, K.RES_CLIPPED] != 0.0,
                  "diverged": res[:, K.RES_DIVERGED] != 0.0,
                  "substeps": res[:, K.RES_SOLVES].astype(np.int64)}
-        return B, self._step_layout, flags
+        return B, _STEP_INFO, flags
 
     def render(self):
         """One rgb frame (uint8 H x W x 3) per env, in ``"rgb_array"`` mode; else None."""
@@ -735,3 +736,11 @@ def _rows(cols: dict, keep: np.ndarray) -> dict:
     """The rows ``keep`` (bool) of world columns."""
     return {key: {f: ([v for v, k in zip(c, keep) if k] if isinstance(c, list) else c[keep])
                   for f, c in fields.items()} for key, fields in cols.items()}
+
+
+def _add_push(infos: dict[str, Any], B: np.ndarray, mask: np.ndarray) -> None:
+    """``info["push"]``, the push force [Fx, Fy] (N) of the step (columns 18, 19 of the step
+    block ``B``), for the envs of ``mask``: those whose episodes have pushes."""
+    if mask.any():
+        infos["push"] = np.where(mask[:, None], B[:, 18:20], 0.0)
+        infos["_push"] = mask.copy()

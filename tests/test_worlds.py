@@ -438,3 +438,33 @@ def test_suite_command_writes_the_table_the_json_and_the_heat_map(tmp_path, monk
     assert {p.name for p in (tmp_path / "d").iterdir()} == {"suite.md", "suite.json", "suite.png"}
     with pytest.raises(SystemExit):
         evaluate.main(["--suite", "hard", "--policy", "pd"])
+
+
+def test_vector_env_without_specs_replays_records_given_as_options():
+    """A plain vector env takes randomization and push records per env, as single envs do
+    (info["push"] only for the envs whose episodes have pushes)."""
+    donor = gym.make(ENV_ID, randomize=RANDOMIZE, pushes=PUSHES)
+    _, info = donor.reset(seed=1)
+    native, oracle = _pair(3)
+    opts = {"randomization": [None, info["randomization"], None],
+            "pushes": [info["pushes"], None, info["pushes"]]}
+    _assert_same(native.reset(seed=2, options=opts), oracle_reset(oracle, 2, opts), "reset")
+    acts = np.random.default_rng(0).uniform(-0.2, 0.2, (15, 3, 4)).astype(np.float32)
+    for k, a in enumerate(acts):
+        out = native.step(a)
+        _assert_same(out, oracle.step(a), f"step {k}")
+    assert out[4]["_push"].tolist() == [True, False, True]
+
+
+def oracle_reset(oracle, seed, opts):
+    """Gymnasium's SyncVectorEnv takes one options dict for all envs: reset each env with
+    its own records, then gather the infos as it does."""
+    obs, infos = [], {}
+    for i, env in enumerate(oracle.envs):
+        o, info = env.reset(seed=seed + i, options={k: v[i] for k, v in opts.items()
+                                                   if v[i] is not None})
+        obs.append(o)
+        infos = oracle._add_info(infos, info, i)
+    oracle._observations = np.stack(obs)
+    oracle._autoreset_envs = np.zeros(oracle.num_envs, dtype=np.bool_)
+    return np.stack(obs), infos
