@@ -468,3 +468,19 @@ def oracle_reset(oracle, seed, opts):
     oracle._observations = np.stack(obs)
     oracle._autoreset_envs = np.zeros(oracle.num_envs, dtype=np.bool_)
     return np.stack(obs), infos
+
+
+def test_vectorized_first_pushes_equal_the_push_schedule():
+    rng = np.random.default_rng(6)
+    seeds = rng.integers(0, 2**63 - 1, 50)
+    u = worlds.u01_array(seeds, 7)
+    assert u.tolist() == [terrain.u01(int(s), 7) for s in seeds]
+    cols = {"seed": seeds, "duration": np.full(50, 0.05),
+            "interval": np.tile([0.2, 1.7], (50, 1)), "impulse": np.tile([1.0, 30.0], (50, 1)),
+            "direction": ["both", "forward", "backward", "both", "both"] * 10}
+    begin, end, force = worlds.first_pushes(cols, 0.01)
+    for j in range(50):
+        sched = worlds.PushSchedule({"interval": cols["interval"][j], "impulse": cols["impulse"][j],
+                                     "duration": 0.05, "direction": cols["direction"][j],
+                                     "seed": int(seeds[j])}, 0.01)
+        assert (sched.begin, sched.end, sched.force) == (begin[j], end[j], force[j])
