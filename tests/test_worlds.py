@@ -484,3 +484,18 @@ def test_vectorized_first_pushes_equal_the_push_schedule():
                                      "duration": 0.05, "direction": cols["direction"][j],
                                      "seed": int(seeds[j])}, 0.01)
         assert (sched.begin, sched.end, sched.force) == (begin[j], end[j], force[j])
+
+
+def test_envs_with_worlds_pickle_and_continue_identically():
+    import pickle
+    acts = np.random.default_rng(2).uniform(-0.2, 0.2, (20, 2, 4))
+    for env in (gym.make(ENV_ID, **ALL).unwrapped,
+                gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", **ALL)):
+        env.reset(seed=3)
+        single = not hasattr(env, "num_envs")
+        for a in acts[:5]:
+            env.step(a[0] if single else a)
+        copy = pickle.loads(pickle.dumps(env))
+        for a in acts[5:]:
+            x, y = env.step(a[0] if single else a), copy.step(a[0] if single else a)
+            np.testing.assert_array_equal(x[0], y[0])
