@@ -647,15 +647,17 @@ def _substep(q, qd, gc, moments, modes, no_penalty, fk, retry, K, D, h, ground, 
 
 
 @njit(inline="always")
-def _energy_error(qd, moments, fk, J, A0, eq, ev):
+def _energy_error(qd, moments, push_x, push_y, fk, J, A0, eq, ev):
     """The first-order energy error (J) of a piece whose local error is ``eq``, ``ev`` (7,)
     (``integrator.energy_error``): the work of the held moments and of the penalty forces at
     the start, ``fk`` = [tip forces (4), knee moments (2)], through the position error,
     and the momentum A0 qd through the velocity error; ``J`` is the tip Jacobian and ``A0``
-    the mass matrix at the start."""
+    the mass matrix at the start; a push (``push_x``, ``push_y``, N) works through the error
+    of x0, y0."""
     w = 0.0
     for i in range(4):
         w += moments[i] * eq[3 + i]
+    w += push_x * eq[0] + push_y * eq[1]
     wp = fk[4] * eq[5] + fk[5] * eq[6]
     for r in range(4):
         s = 0.0
@@ -869,7 +871,8 @@ def _advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
             iw[IW_SOLVES] += 1
             _substep(q, qd, gc, moments, m_start, no_penalty, fk, retry, K, D, hh, ground, cfg,
                      pt, A, A0, W, Js, KQ, KV, V, bvec, b0, tvs, fs, piv, hints, yq, yv)
-            err = _energy_error(qd, moments, fk, J, A0, KQ[3], KV[3]) / cfg[CFG_ENERGY_TOL]
+            err = _energy_error(qd, moments, cfg[CFG_PUSH_X], cfg[CFG_PUSH_Y], fk, J, A0, KQ[3],
+                                KV[3]) / cfg[CFG_ENERGY_TOL]
             retry = True
             # branches at the end, with the memory of the start; the memory carried on
             _tips(yq, yv, pt, Jy, tvy)

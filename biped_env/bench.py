@@ -222,11 +222,12 @@ def vector_env_runs(sizes: list[int], env_steps: int, sim_dt: float | None, seed
 
 
 #: The varied worlds of the bench: the mixed terrain at difficulty 1, every randomization
-#: and pushes.
+#: and pushes. The pushes come every 0.2-0.5 s: under the bench's random actions most
+#: episodes end within a second, and pushes 3-5 s apart would never act.
 WORLDS = {"terrain": {"family": "mixed", "difficulty": 1.0},
           "randomize": {"mass": 0.15, "friction": (0.5, 1.5), "ground_stiffness": (0.5, 2.0),
                         "motor_strength": (0.7, 1.0), "latency": (0, 2), "obs_noise": 0.01},
-          "pushes": {"interval": (3.0, 5.0), "impulse": (0.0, 30.0), "duration": 0.1,
+          "pushes": {"interval": (0.2, 0.5), "impulse": (0.0, 30.0), "duration": 0.1,
                      "direction": "both"}}
 
 

@@ -411,7 +411,7 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
             if not np.all(np.isfinite(a)):
                 raise ValueError(f"action must be finite, got {a.tolist()}")
             # the motors get the action of ``latency`` steps before (zero moments until then)
-            self._queue.append(a)
+            self._queue.append(a.copy())   # the caller may reuse its array
             action = self._queue.pop(0) if len(self._queue) > self._latency else np.zeros(4)
             if self._pusher is not None:
                 force = self._pusher.at(self._k)
@@ -538,6 +538,15 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
             base = to_dict(params)
             params = make_params(initstate=options.get("initstate"), groundp=options.get("groundp"),
                                  base=base)
+        # the reset noise first, then the world: the same seed gives the same start in every
+        # world (and whether the world is drawn or replayed from records)
+        init = params.initstate
+        if "initstate" in options:
+            q, qd = init.coordinates.copy(), init.speeds.copy()
+        else:
+            s = self.config.reset_noise_scale
+            q = init.coordinates + self.np_random.uniform(-s, s, 7)
+            qd = init.speeds + self.np_random.uniform(-s, s, 7)
         world = draw_world(self.np_random, self.terrain_spec, self.randomize_spec,
                            self.push_spec, options, self.config.obs_size, params.st,
                            skip_terrain="groundp" in options)
@@ -556,13 +565,7 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
         if params is not self.params or not np.array_equal(motor, self._motor):
             self._motor = motor
             self._set_params(params)
-        init = params.initstate
-        if "initstate" in options:
-            q, qd = init.coordinates.copy(), init.speeds.copy()
-        else:
-            s = self.config.reset_noise_scale
-            q = init.coordinates + self.np_random.uniform(-s, s, 7)
-            qd = init.speeds + self.np_random.uniform(-s, s, 7)
+        self._sim.set_push(0.0, 0.0)   # a push of the last episode ends with it
         self._set_x(q, qd, init.gcstate, 0.0)
         info = {"x_position": float(q[0]), "s_L": float(self._sens[0]),
                 "s_R": float(self._sens[1]), "gcstate": self._x[14:18].copy(), **world}

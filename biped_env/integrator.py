@@ -212,10 +212,11 @@ def energy_error(model: Model, q, qd, knee, force, moments, eq, ev) -> float:
     is ``eq``, ``ev`` (7,): the work that the held ``moments`` and the penalty forces at the
     start (knee-limiter moments ``knee`` (2,), tip forces ``force`` (4,), as
     :func:`penalty_forces` gives them) would do through the position error, plus the
-    momentum A(q) qd through the velocity error, each term taken in absolute value."""
+    momentum A(q) qd through the velocity error, each term taken in absolute value. A push
+    (``model.push``, held like the moments) works through the error of x0, y0."""
     J = dynamics.tip_jacobian(q, model.params.robot)
     A = dynamics.inertia_matrix(q, model.params.robot)
-    work = abs(float(moments @ eq[3:7]))
+    work = abs(float(moments @ eq[3:7]) + float(model.push @ eq[0:2]))
     penalty = abs(float(knee @ eq[5:7] + force @ (J @ eq)))
     return work + penalty + abs(float((A @ qd) @ ev))
 

@@ -239,6 +239,20 @@ class SimulationData:
         The result's rows match this data's rows from ``start`` to ``stop``: the resume check.
         ``backend``: the simulator backend; default the one the run used (``meta["backend"]``).
         """
+        world = self.meta.get("world") or {}
+        rc = world.get("randomization") or {}
+        open_loop_worlds = set()
+        if "motor_strength" in rc and np.any(np.asarray(rc["motor_strength"]) != 1.0):
+            open_loop_worlds.add("motor_strength")
+        if rc.get("latency", 0):
+            open_loop_worlds.add("latency")
+        if "pushes" in world:
+            open_loop_worlds.add("pushes")
+        if open_loop_worlds:
+            raise ValueError(f"replay: this run's world has {sorted(open_loop_worlds)}, which act "
+                             f"between the recorded controls and the robot, so an open-loop "
+                             f"replay of the controls would not match; re-simulate it with "
+                             f"simulate(policy, seconds, seed=..., world=meta['world'])")
         if backend is None:
             backend = str(self.meta.get("backend", "reference"))
         i, j = self.index_at(start), self.index_at(stop)

@@ -233,12 +233,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         cols = worlds.world_columns(U, tspecs, rspec, pspec) if k else {}
         for j, i in enumerate(idx.tolist()):
             self._worlds[i] = (cols, j)
-        self._P[idx] = self._p
-        self._CFG[idx] = self._cfg
-        self._ENVCFG[idx] = self._envcfg
-        self._latency[idx] = 0
-        self._noise_on[idx] = False
-        self._push_on[idx] = False
+        self._base_rows(idx)
         self._load_randomization(idx, cols.get("randomization"))
         if "terrain" in cols:
             _terrain.build_tables(self._grounds, idx, tspecs, cols["terrain"]["seed"].tolist())
@@ -255,8 +250,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
                                             self._obs_size, self.params.st)[key]
             self._worlds[i] = world
             one = np.array([i], dtype=np.int64)
-            self._P[i], self._CFG[i], self._ENVCFG[i] = self._p, self._cfg, self._envcfg
-            self._latency[i], self._noise_on[i], self._push_on[i] = 0, False, False
+            self._base_rows(one)
             w = {key: {f: (np.asarray(v)[None] if isinstance(v, np.ndarray) else
                            (np.array([v]) if not isinstance(v, str) else [v]))
                        for f, v in rec.items()} for key, rec in world.items()}
@@ -270,6 +264,16 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         keep = np.array([i not in set(special) for i in idx.tolist()], dtype=np.bool_) \
             if special else np.ones(m, dtype=np.bool_)
         return cols, idx, keep, items
+
+    def _base_rows(self, idx: np.ndarray) -> None:
+        """The envs ``idx`` back to the parameters they were made with: no randomization,
+        latency, noise or push (their grounds are the drawers' business)."""
+        self._P[idx] = self._p
+        self._CFG[idx] = self._cfg
+        self._ENVCFG[idx] = self._envcfg
+        self._latency[idx] = 0
+        self._noise_on[idx] = False
+        self._push_on[idx] = False
 
     def world(self, i: int) -> dict[str, Any]:
         """Env ``i``'s records of its episode (``{"terrain", "randomization", "pushes"}``, the
@@ -367,9 +371,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
             for i in idx.tolist():
                 if seeds[i] is not None:
                     self._rngs[i], _ = seeding.np_random(seeds[i])
-        new_worlds = None
-        if self._varied or world_options:
-            new_worlds = self._draw_worlds(idx, world_options or {})
+        # the reset noise first, then the worlds, as the single env draws them
         if initstate is not None:
             init = initstate
             X[idx, 0:7], X[idx, 7:14] = init.coordinates, init.speeds
@@ -383,6 +385,14 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
             for j, i in enumerate(idx.tolist()):
                 self.env_np_random(i).random(out=u[j])
             X[idx, 0:14] = start + (-s + (s - -s) * u)
+        new_worlds = None
+        if self._varied or world_options:
+            new_worlds = self._draw_worlds(idx, world_options or {})
+        else:
+            # no world this episode: a record given in an earlier reset's options ends
+            self._base_rows(idx)
+            for i in idx.tolist():
+                self._worlds[i] = {}
         X[idx, 14:18] = init.gcstate
         self._t[idx] = 0.0
         self._y_start[idx] = float(init.coordinates[1])
@@ -478,6 +488,11 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
             from .params import make_params, to_dict
             initstate = make_params(initstate=options["initstate"], base=to_dict(self.params)).initstate
         world_options = self._check_world_options(options)
+        for key, records in world_options.items():
+            outside = [i for i, r in enumerate(records) if r is not None and not mask[i]]
+            if outside:
+                raise ValueError(f"reset option {key!r}: env {outside[0]} has a record but is not "
+                                 f"in reset_mask (give None for the envs that do not reset)")
         more = self._reset_many(mask, seeds, initstate, world_options)
         infos: dict[str, Any] = {}
         self._merge(infos, more)

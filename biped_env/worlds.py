@@ -225,15 +225,16 @@ def _steps_of(field: str, seconds: float, st: float) -> int:
     return n
 
 
-def parse_pushes(spec: Any, st: float) -> dict[str, Any] | None:
+def parse_pushes(spec: Any, st: float, record: bool = False) -> dict[str, Any] | None:
     """Check ``pushes=`` (None: no pushes; a dict, missing keys from
     :data:`PUSH_DEFAULTS`); returns the full spec as a plain dict. ValueError naming the
-    field."""
+    field. ``record``: a record (:func:`check_pushes`), which also holds the ``seed`` that
+    each episode draws (a spec has none: it would be ignored)."""
     if spec is None:
         return None
     if not isinstance(spec, Mapping):
         raise ValueError(f"pushes must be a dict or None, got {type(spec).__name__}")
-    unknown = set(spec) - set(PUSH_DEFAULTS) - {"seed"}
+    unknown = set(spec) - set(PUSH_DEFAULTS) - ({"seed"} if record else set())
     if unknown:
         raise ValueError(f"pushes: unknown key(s) {sorted(map(str, unknown))}; known: "
                          f"{list(PUSH_DEFAULTS)}")
@@ -271,7 +272,7 @@ def check_pushes(record: Any, st: float) -> dict[str, Any]:
     missing = set(PUSH_DEFAULTS) - set(record)
     if missing:
         raise ValueError(f"pushes record: missing key(s) {sorted(missing)}")
-    return parse_pushes(record, st)
+    return parse_pushes(record, st, record=True)
 
 
 class PushSchedule:

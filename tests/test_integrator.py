@@ -235,3 +235,15 @@ def test_anchor_is_set_at_the_start_of_a_sticking_piece():
     tips = dynamics.tip_positions(q, p.robot)
     assert gc[1] == 1.0 and gc[3] == 1.0   # the input is not changed
     assert out[1] == 0.0 and out[0] == pytest.approx(tips[0], abs=1e-12)
+
+
+def test_energy_error_counts_a_pushs_work_through_the_error_of_x0_y0(rng):
+    model = integrator.Model(make_params())
+    q, qd = model.params.initstate.coordinates, model.params.initstate.speeds
+    eq, ev = np.zeros(7), np.zeros(7)
+    eq[0], eq[1] = 1e-3, -2e-3
+    none = integrator.energy_error(model, q, qd, np.zeros(2), np.zeros(4), np.zeros(4), eq, ev)
+    model.push[:] = [300.0, 50.0]
+    pushed = integrator.energy_error(model, q, qd, np.zeros(2), np.zeros(4), np.zeros(4), eq, ev)
+    assert none == 0.0
+    assert pushed == pytest.approx(abs(300.0 * 1e-3 - 50.0 * 2e-3), rel=1e-12)

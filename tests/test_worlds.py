@@ -499,3 +499,100 @@ def test_envs_with_worlds_pickle_and_continue_identically():
         for a in acts[5:]:
             x, y = env.step(a[0] if single else a), copy.step(a[0] if single else a)
             np.testing.assert_array_equal(x[0], y[0])
+
+
+# -- worlds end with their episode, and starts do not depend on the world ------------------------
+def test_vector_env_world_from_options_ends_with_its_episode():
+    """A record given in one reset's options acts for that episode only: the next reset
+    without options is a plain episode again, as in single envs."""
+    donor = gym.make(ENV_ID, randomize={"motor_strength": (0.0, 0.0), "latency": 3}, pushes=PUSHES)
+    _, info = donor.reset(seed=1)
+    native, oracle = _pair(2)
+    opts = {"randomization": [info["randomization"], None], "pushes": [info["pushes"], None]}
+    _assert_same(native.reset(seed=0, options=opts), oracle_reset(oracle, 0, opts), "reset")
+    _assert_same(native.reset(seed=3), oracle.reset(seed=3), "plain reset")
+    assert native.unwrapped.world(0) == {}
+    acts = np.random.default_rng(1).uniform(-0.5, 0.5, (12, 2, 4)).astype(np.float32)
+    for k, a in enumerate(acts):
+        _assert_same(native.step(a), oracle.step(a), f"step {k}")
+
+
+def test_single_env_push_ends_with_its_episode():
+    for backend in ("compiled", "reference"):
+        env = gym.make(ENV_ID, backend=backend).unwrapped
+        push = {"interval": (0.3, 0.3), "impulse": (20.0, 20.0), "duration": 0.2,
+                "direction": "forward", "seed": 5}
+        env.reset(seed=0, options={"pushes": push})
+        for _ in range(35):   # a push is acting after 0.3 s
+            _, _, _, _, info = env.step(np.zeros(4))
+        assert info["push"][0] == 100.0
+        env.reset(seed=1)
+        fresh = gym.make(ENV_ID, backend=backend).unwrapped
+        fresh.reset(seed=1)
+        for _ in range(10):
+            a = env.step(np.zeros(4))[0]
+            b = fresh.step(np.zeros(4))[0]
+        np.testing.assert_array_equal(a, b)
+
+
+def test_a_latency_queue_keeps_copies_of_the_actions():
+    runs = []
+    for reuse in (True, False):
+        env = gym.make(ENV_ID, randomize={"latency": 2})
+        env.reset(seed=0)
+        buf = np.zeros(4)
+        rng = np.random.default_rng(0)
+        out = []
+        for _ in range(12):
+            a = rng.uniform(-1, 1, 4)
+            if reuse:
+                buf[:] = a
+                a = buf
+            out.append(env.step(a)[0])
+        runs.append(np.array(out))
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+@pytest.mark.parametrize("world", [dict(terrain="rough"), dict(randomize=RANDOMIZE),
+                                   dict(pushes=PUSHES), ALL])
+def test_a_seed_starts_every_world_from_the_same_state(world):
+    """The reset noise comes before the world's draws: the suite's scenarios of one seed
+    start alike, and a world replayed from its records starts where it was drawn."""
+    plain = gym.make(ENV_ID).unwrapped
+    varied = gym.make(ENV_ID, **world).unwrapped
+    for seed in (0, 7):
+        plain.reset(seed=seed)
+        _, info = varied.reset(seed=seed)
+        np.testing.assert_array_equal(varied._x[0:14], plain._x[0:14])
+    records = {k: info[k] for k in ("terrain", "randomization", "pushes") if k in info}
+    replay = gym.make(ENV_ID).unwrapped
+    replay.reset(seed=7, options=records)
+    np.testing.assert_array_equal(replay._x, varied._x)
+    vec = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", **world)
+    vec.reset(seed=7)
+    np.testing.assert_array_equal(vec.unwrapped._X[0, 0:14], plain._x[0:14])
+
+
+def test_a_push_spec_takes_no_seed_and_records_only_for_resetting_envs():
+    with pytest.raises(ValueError, match="pushes: unknown key"):
+        gym.make(ENV_ID, pushes={"seed": 5})
+    vec = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point")
+    vec.reset(seed=0)
+    donor = gym.make(ENV_ID, pushes=PUSHES)
+    _, info = donor.reset(seed=0)
+    with pytest.raises(ValueError, match="not in reset_mask"):
+        vec.reset(options={"pushes": [None, info["pushes"]],
+                           "reset_mask": np.array([True, False])})
+
+
+def test_open_loop_replay_refuses_worlds_between_controls_and_robot():
+    from baselines.pd import PDController
+    pd = PDController()
+    for world in ({"randomize": {"motor_strength": 0.8}}, {"randomize": {"latency": 1}},
+                  {"pushes": PUSHES}):
+        data = biped_env.simulate(pd, 0.3, seed=0, **world)
+        with pytest.raises(ValueError, match="open-loop replay"):
+            data.replay(0.0, 0.2)
+    data = biped_env.simulate(pd, 0.3, seed=0, randomize={"mass": 0.1, "friction": (0.8, 1.2)})
+    again = data.replay(0.0, 0.2)
+    np.testing.assert_allclose(again.state, data.state[:len(again.state)], rtol=0, atol=1e-12)
