@@ -351,3 +351,96 @@ def test_a_short_run_finishes_with_an_evaluation_and_refuses_its_folder_again(tm
     res = subprocess.run([*cmd[:8], str(bad), *cmd[9:], "eval.every=3"], cwd=ROOT,
                          capture_output=True, text=True, timeout=600, env=env)
     assert res.returncode == 2 and "eval: unknown key(s) ['every']" in res.stderr and not bad.exists()
+
+
+# --------------------------------------------------------------------------------------
+# The SB3 adapter over the native vector env
+# --------------------------------------------------------------------------------------
+def _native_and_dummy(n: int, seed: int, max_steps: int, target: float | None):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from training import make_vec_env
+
+    kw = {"exclude_current_positions_from_observation": True, "forward_reward_weight": 3.0}
+    native = make_vec_env(n, seed=seed, max_episode_steps=max_steps, forward_speed_target=target, **kw)
+    dummy = DummyVecEnv([T._make_env_fn({**kw, "backend": "compiled"}, max_steps, target) for _ in range(n)])
+    dummy.seed(seed)
+    return native, dummy
+
+
+@pytest.mark.parametrize("target", [1.3, None])
+def test_native_adapter_gives_the_transitions_of_a_dummy_vec_env(target):
+    """Same seeds and actions (large ones, clipped by the env): the same observations,
+    rewards, dones, infos (keys, values and types, terminal_observation and
+    TimeLimit.truncated included) and reset infos, through falls and time limits."""
+    n = 6
+    native, dummy = _native_and_dummy(n, seed=3, max_steps=20, target=target)
+    np.testing.assert_array_equal(native.reset(), dummy.reset())
+    rng = np.random.default_rng(0)
+    scale = np.array([2.0, 2.0, 2.0, 0.05, 0.05, 0.05])[:, None]  # half fall, half reach the limit
+    falls = limits = 0
+    for t in range(240):
+        actions = (scale * rng.uniform(-1.0, 1.0, (n, 4))).astype(np.float32)
+        obs_a, rew_a, done_a, info_a = native.step(actions)
+        obs_b, rew_b, done_b, info_b = dummy.step(actions)
+        for x, y in ((obs_a, obs_b), (rew_a, rew_b), (done_a, done_b)):
+            assert x.dtype == y.dtype and x.shape == y.shape
+            np.testing.assert_array_equal(x, y, err_msg=f"step {t}")
+        for ia, ib in zip(info_a, info_b):
+            assert set(ia) == set(ib), set(ia) ^ set(ib)
+            for key in ia:
+                assert type(ia[key]) is type(ib[key]), key
+                np.testing.assert_array_equal(ia[key], ib[key], err_msg=f"step {t} {key}")
+            if "terminal_observation" in ia:
+                limits += ia["TimeLimit.truncated"]
+                falls += not ia["TimeLimit.truncated"]
+        for ra, rb in zip(native.reset_infos, dummy.reset_infos):
+            assert set(ra) == set(rb)
+            for key in ra:
+                np.testing.assert_array_equal(ra[key], rb[key])
+    assert falls > 0 and limits > 0, (falls, limits)  # both ways of ending were compared
+    # seeding again gives the first observations again, in both
+    native.seed(3)
+    dummy.seed(3)
+    np.testing.assert_array_equal(native.reset(), dummy.reset())
+    native.close()
+    dummy.close()
+
+
+def test_native_adapter_attributes_methods_and_errors():
+    from training import make_vec_env
+
+    venv = make_vec_env(4, seed=0)
+    venv.reset()
+    assert venv.get_attr("num_envs") == [4] * 4 and venv.get_attr("max_episode_steps", [1, 2]) == [1000] * 2
+    assert venv.get_attr("render_mode") == [None] * 4 and venv.env_is_wrapped(object) == [False] * 4
+    # a method of the vector env, called once for all envs
+    states = venv.env_method("get_state", 2)
+    assert len(states) == 4 and states[0]["t"] == 0.0
+    venv.step(np.zeros((4, 4), dtype=np.float32))
+    assert venv.env_method("get_state", 2)[0]["t"] == pytest.approx(0.01)
+    venv.set_attr("max_episode_steps", 3)
+    assert venv.get_attr("max_episode_steps") == [3] * 4
+    for _ in range(2):
+        *_, dones, infos = venv.step(np.zeros((4, 4), dtype=np.float32))
+    assert dones.all() and all(i["TimeLimit.truncated"] for i in infos)
+    with pytest.raises(ValueError, match="indices=None"):
+        venv.set_attr("max_episode_steps", 5, indices=[0])
+    with pytest.raises(ValueError, match="indices=None"):
+        venv.env_method("get_state", 0, indices=1)
+    with pytest.raises(ValueError, match="render_mode='rgb_array'"):
+        venv.get_images()
+    venv.set_options([{"initstate": {}}, {}, {}, {}])
+    with pytest.raises(ValueError, match="one set of reset options"):
+        venv.reset()
+    venv.close()
+    with pytest.raises(ValueError, match="n_envs"):
+        make_vec_env(0)
+    with pytest.raises(ValueError, match="compiled backend only"):
+        make_vec_env(2, backend="reference")
+    with pytest.raises(ValueError, match="info_keys: unknown"):
+        make_vec_env(2, info_keys=("x_pos",))
+    with pytest.raises(ValueError, match="forward_speed_target"):
+        make_vec_env(2, forward_speed_target=-1.0)
+    with pytest.raises(ValueError, match="seed"):
+        make_vec_env(2, seed=-1)

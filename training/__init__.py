@@ -2,10 +2,13 @@
 with the reference policies (:mod:`training.compare`). See training/README.md.
 
 ``training.load_policy(path)`` loads a trained model with its config and VecNormalize
-statistics into an object with SB3's ``predict``; torch and SB3 are imported on first use.
+statistics into an object with SB3's ``predict``; ``training.make_vec_env(n_envs, seed, **env_kwargs)``
+makes SB3's VecEnv over the native vector env (:mod:`training.native`); torch and SB3 are
+imported on first use.
 """
 
-_LAZY = {"load_policy": "train", "LearnedPolicy": "train"}
+_LAZY = {"load_policy": "train", "LearnedPolicy": "train", "make_vec_env": "native",
+         "NativeVecEnv": "native"}
 
 
 def __getattr__(name):
