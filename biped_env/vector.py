@@ -22,8 +22,8 @@ PARALLEL_CHUNK = 4
 class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
     r"""
     ``num_envs`` copies of :class:`biped_env.env.FiveLinkBipedEnv` stepped together by the
-    compiled kernel (:mod:`biped_env._kernel`), in parallel across cores for
-    ``num_envs >= PARALLEL_FROM``. Made by
+    compiled kernel (:mod:`biped_env._kernel`), in one thread by default, in parallel across
+    cores with ``num_threads`` above 1 (or None) and ``num_envs >= PARALLEL_FROM``. Made by
     ``gym.make_vec("biped_env/FiveLinkBiped-v0", num_envs=N, vectorization_mode="vector_entry_point")``.
 
     Each env gives the same observations, rewards, terminations, truncations and infos as a
@@ -41,7 +41,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
     | ``num_envs`` | 1 | number of envs |
     | ``max_episode_steps`` | None | truncate each episode after this many steps (``make_vec`` passes the registration's 1000) |
     | ``autoreset_mode`` | ``AutoresetMode.NEXT_STEP`` | Gymnasium 1.x autoreset: ``NEXT_STEP``, ``SAME_STEP`` or ``DISABLED`` (or their names) |
-    | ``num_threads`` | None | threads of the parallel kernel (None: numba's default, all cores); 1 steps the envs in one thread, which is faster on a machine that other jobs keep busy |
+    | ``num_threads`` | 1 | threads of the kernel: 1 steps the envs in one thread; more (or None: numba's default, all cores) in parallel. 1 by default because it was measured never slower than ``SyncVectorEnv`` (2 cores, idle and busy, N = 16 and 256; ``python -m training.threads``), where numba's OpenMP threads spin while other threads or processes want the cores and then fall below it |
 
     ``backend`` must be ``"compiled"`` (the default here); ``render_mode`` may be None or
     ``"rgb_array"`` (:meth:`render` returns one frame per env).
@@ -61,7 +61,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-                 num_threads: int | None = None, **kwargs: Any):
+                 num_threads: int | None = 1, **kwargs: Any):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive whole number, got {num_envs!r}")
         if max_episode_steps is not None and (isinstance(max_episode_steps, bool)

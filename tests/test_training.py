@@ -444,3 +444,51 @@ def test_native_adapter_attributes_methods_and_errors():
         make_vec_env(2, forward_speed_target=-1.0)
     with pytest.raises(ValueError, match="seed"):
         make_vec_env(2, seed=-1)
+
+
+def test_thread_rule_sets_torch_and_env_threads_together(monkeypatch):
+    from training import threads as TH
+
+    assert TH.thread_plan(None, None, cores=2) == (1, 1, False)
+    assert TH.thread_plan(4, None, cores=2) == (2, 1, True)       # capped at the cores
+    assert TH.thread_plan(None, 2, cores=8) == (1, 2, True)
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="--torch-threads"):
+            TH.thread_plan(bad, None)
+        with pytest.raises(ValueError, match="--env-threads"):
+            TH.thread_plan(None, bad)
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    assert TH.apply_thread_plan(None, None) == (1, 1) and "OMP_WAIT_POLICY" not in os.environ
+    TH.apply_thread_plan(None, 2)
+    assert os.environ["OMP_WAIT_POLICY"] == "passive"
+    monkeypatch.setenv("OMP_WAIT_POLICY", "active")  # the user's choice stays
+    TH.apply_thread_plan(2, 2)
+    assert os.environ["OMP_WAIT_POLICY"] == "active"
+    # the training script states the rule in its help, and the vector env defaults to one thread
+    res = subprocess.run([sys.executable, "-m", "training.train", "--help"], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120)
+    assert "thread rule" in res.stdout and "OMP_WAIT_POLICY=passive" in res.stdout
+    import gymnasium as gym
+    venv = gym.make_vec("biped_env/FiveLinkBiped-v0", num_envs=16, vectorization_mode="vector_entry_point")
+    assert venv.unwrapped.num_threads == 1 and not venv.unwrapped._parallel
+    venv.close()
+
+
+@pytest.mark.slow
+def test_native_vec_env_trains_exactly_as_dummy(tmp_path):
+    """The training script with vec_env native (VecMonitor, VecNormalize, the evaluation
+    callback on top) learns exactly what it learns with DummyVecEnv: the same curve and the
+    same final network, bit for bit."""
+    a, b = tmp_path / "dummy", tmp_path / "native"
+    run_train("ppo", a, seed=2, extra=["n_envs=3", "vec_env=dummy"])
+    run_train("ppo", b, seed=2, extra=["n_envs=3", "vec_env=native"])
+    ca, cb = T.read_curve(a / "curve.csv"), T.read_curve(b / "curve.csv")
+    for key in ("timesteps", "mean_reward", "mean_ep_length", "mean_distance_m"):
+        np.testing.assert_array_equal(ca[key], cb[key])
+    pa, pb = final_params(a), final_params(b)
+    for k in pa:
+        np.testing.assert_array_equal(pa[k], pb[k])
+    assert (a / "monitor.csv").read_text().count("\n") == (b / "monitor.csv").read_text().count("\n")
+    record = json.loads((b / "run.json").read_text())
+    assert record["torch_threads"] == 1 and record["env_threads"] == 1
+    assert yaml.safe_load((b / "config.yaml").read_text())["vec_env"] == "native"

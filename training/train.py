@@ -61,6 +61,7 @@ except ImportError:  # the train extra is missing: main() says which before doin
 
 ENV_ID = "biped_env/FiveLinkBiped-v0"
 ALGOS = ("ppo", "sac", "td3")
+VEC_ENVS = ("dummy", "subproc", "native")
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 #: ``policy_kwargs.activation_fn`` names -> torch module class names (looked up in torch.nn).
@@ -76,7 +77,7 @@ CONFIG_KEYS = {
     "max_episode_steps": "episode length of the training envs (env steps of st = 10 ms)",
     "forward_speed_target": "m/s, or null: the forward reward peaks at this torso speed (TargetSpeedReward)",
     "n_envs": "number of training envs",
-    "vec_env": "dummy (one process) or subproc (one process per env)",
+    "vec_env": "dummy (one process), subproc (one process per env) or native (the compiled vector env)",
     "normalize": "VecNormalize kwargs (norm_obs, norm_reward, clip_obs, clip_reward), or null for none",
     "policy": "SB3 policy name, e.g. MlpPolicy",
     "policy_kwargs": "net_arch (list or dict of lists), activation_fn (a name), log_std_init, ...",
@@ -118,16 +119,24 @@ class Args:
     overwrite: bool = field(default=False, metadata={
         "help": "replace an existing run folder (its files are deleted first); without it an "
                 "existing folder is refused"})
-    torch_threads: int = field(default=1, metadata={"help": "torch CPU threads (torch.set_num_threads)"})
+    torch_threads: int | None = field(default=None, metadata={
+        "help": "torch CPU threads (torch.set_num_threads); none: the thread rule below"})
+    env_threads: int | None = field(default=None, metadata={
+        "help": "threads of the native vector env (vec_env: native); none: the thread rule below"})
     device: str = field(default="cpu", metadata={"help": "torch device"})
     progress_bar: bool = field(default=True, metadata={"help": "show SB3's progress bar"})
     verbose: int = field(default=1, metadata={"help": "0: quiet, 1: evaluation lines, 2: also SB3's log tables"})
 
 
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Defaults in the options' help; the epilog (the thread rule) as written."""
+
+
 def parse_args(argv: Sequence[str] | None = None) -> Args:
     """Build the argparse parser from :class:`Args` (fields and help) and parse ``argv``."""
+    from .threads import THREAD_RULE
     parser = argparse.ArgumentParser(prog="python -m training.train", description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                     formatter_class=_HelpFormatter, epilog=THREAD_RULE)
     for f in dataclasses.fields(Args):
         flag = "--" + f.name.replace("_", "-")
         meta = dict(f.metadata)
@@ -138,7 +147,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Args:
             parser.add_argument(flag, nargs="+", action="extend", default=default, metavar="K=V",
                                 help=meta["help"])
         else:
-            kind = {"int": int, "str": str, "str | None": str}[f.type]
+            kind = {"int": int, "int | None": int, "str": str, "str | None": str}[f.type]
             parser.add_argument(flag, type=kind, default=default, choices=meta.get("choices"), help=meta["help"])
     ns = parser.parse_args(argv)
     return Args(**vars(ns))
@@ -370,15 +379,24 @@ class TargetSpeedReward(gym.Wrapper):
 
 
 def make_vec_env(env_kwargs: dict[str, Any], n_envs: int, max_episode_steps: int, kind: str = "dummy",
-                 monitor_file: str | None = None, forward_speed_target: float | None = None):
+                 monitor_file: str | None = None, forward_speed_target: float | None = None,
+                 env_threads: int = 1):
     """SB3 vector env of ``n_envs`` copies of ``gym.make(ENV_ID, **env_kwargs)`` (with
-    :class:`TargetSpeedReward` when ``forward_speed_target`` is given), with VecMonitor."""
+    :class:`TargetSpeedReward` when ``forward_speed_target`` is given), with VecMonitor:
+    ``kind`` dummy (DummyVecEnv), subproc (SubprocVecEnv) or native
+    (:class:`training.native.NativeVecEnv`, ``env_threads`` threads; the same transitions
+    as dummy). The public :func:`training.make_vec_env` makes the native one alone."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
-    if kind not in ("dummy", "subproc"):
-        raise ValueError(f"vec_env must be 'dummy' or 'subproc', got {kind!r}")
+    if kind not in VEC_ENVS:
+        raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {kind!r}")
     if n_envs < 1:
         raise ValueError(f"n_envs must be >= 1, got {n_envs}")
+    if kind == "native":
+        from .native import NativeVecEnv
+        venv = NativeVecEnv(n_envs, max_episode_steps=max_episode_steps, forward_speed_target=forward_speed_target,
+                            num_threads=env_threads, **env_kwargs)
+        return VecMonitor(venv, filename=monitor_file, info_keywords=("x_position",))
     fns = [_make_env_fn(env_kwargs, max_episode_steps, forward_speed_target) for _ in range(n_envs)]
     venv = SubprocVecEnv(fns) if kind == "subproc" and n_envs > 1 else DummyVecEnv(fns)
     return VecMonitor(venv, filename=monitor_file, info_keywords=("x_position",))
@@ -617,8 +635,12 @@ def train(args: Args) -> Path:
     hyperparams = build_hyperparams(args.algo, cfg.get("hyperparams"))
     build_policy_kwargs(cfg.get("policy_kwargs"))
     build_action_noise(cfg.get("action_noise"), 4)
-    if cfg.get("vec_env", "dummy") not in ("dummy", "subproc"):
-        raise ValueError(f"vec_env must be 'dummy' or 'subproc', got {cfg.get('vec_env')!r}")
+    if cfg.get("vec_env", "dummy") not in VEC_ENVS:
+        raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {cfg.get('vec_env')!r}")
+    if cfg.get("vec_env") == "native" and env_kwargs["backend"] != "compiled":
+        raise ValueError(f"vec_env native needs the compiled backend, got {env_kwargs['backend']!r}")
+    from .threads import apply_thread_plan
+    torch_threads, env_threads = apply_thread_plan(args.torch_threads, args.env_threads)
 
     # 2. Run folder and its record.
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -634,7 +656,7 @@ def train(args: Args) -> Path:
     command = shlex.join([Path(sys.executable).name, "-m", "training.train", *sys.argv[1:]])
     atomic_write_text(run_dir / "command.sh", command + "\n")
     record = {"algo": args.algo, "seed": args.seed, "timesteps_requested": args.timesteps,
-              "torch_threads": args.torch_threads, "device": args.device, "started": stamp,
+              "torch_threads": torch_threads, "env_threads": env_threads, "device": args.device, "started": stamp,
               "command": command, **machine_info()}
     atomic_write_text(run_dir / "run.json", json.dumps(record, indent=2) + "\n")
 
@@ -645,7 +667,7 @@ def train(args: Args) -> Path:
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
-    torch.set_num_threads(args.torch_threads)
+    torch.set_num_threads(torch_threads)
     set_random_seed(args.seed)
 
     # 3. Training and evaluation envs (the evaluation env shares the normalization statistics);
@@ -655,7 +677,8 @@ def train(args: Args) -> Path:
     target = cfg.get("forward_speed_target")
     target = None if target is None else float(target)
     venv = make_vec_env(env_kwargs, n_envs, max_steps, cfg.get("vec_env", "dummy"),
-                        monitor_file=str(run_dir / "monitor.csv"), forward_speed_target=target)
+                        monitor_file=str(run_dir / "monitor.csv"), forward_speed_target=target,
+                        env_threads=env_threads)
     eval_venv = make_vec_env(env_kwargs, 1, int(ev["max_episode_steps"]), "dummy", forward_speed_target=target)
     norm = cfg.get("normalize")
     if norm is not None:
