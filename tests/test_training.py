@@ -492,3 +492,78 @@ def test_native_vec_env_trains_exactly_as_dummy(tmp_path):
     record = json.loads((b / "run.json").read_text())
     assert record["torch_threads"] == 1 and record["env_threads"] == 1
     assert yaml.safe_load((b / "config.yaml").read_text())["vec_env"] == "native"
+
+
+# --------------------------------------------------------------------------------------
+# Sweeps with Ray Tune
+# --------------------------------------------------------------------------------------
+def test_sweep_values_grid_and_trial_commands():
+    from training import sweep as S
+
+    assert S.split_values("hyperparams.n_epochs=4,8") == ("hyperparams.n_epochs", [4, 8])
+    assert S.split_values("policy_kwargs.net_arch=[64,64],[256, 256]") == \
+        ("policy_kwargs.net_arch", [[64, 64], [256, 256]])
+    assert S.split_values("a={x: 1, y: 2},null") == ("a", [{"x": 1, "y": 2}, None])
+    assert S.split_values("name='a,b',c") == ("name", ["a,b", "c"])
+    for bad, msg in (("novalue", "key=v1,v2"), ("a=[1,2", "unbalanced"), ("a=1,,2", "empty value")):
+        with pytest.raises(ValueError, match=msg):
+            S.split_values(bad)
+    grid = S.trial_grid([0, 1, 2], ["hyperparams.n_epochs=4,8", "n_envs=64,256"])
+    assert len(grid) == 12 and len({S.trial_name(t) for t in grid}) == 12
+    assert {t["seed"] for t in grid} == {0, 1, 2}
+    assert {(t["overrides"]["hyperparams.n_epochs"], t["overrides"]["n_envs"]) for t in grid} == \
+        {(4, 64), (4, 256), (8, 64), (8, 256)}
+    with pytest.raises(ValueError, match="given twice"):
+        S.trial_grid([0], ["n_envs=1,2", "n_envs=3"])
+    common = {"algo": "ppo", "config": "c.yaml", "timesteps": 100, "sets": ["eval.freq=50"],
+              "env_kwargs": ["healthy_reward=2.0"], "out": "o"}
+    spec = {"seed": 1, "overrides": {"policy_kwargs.net_arch": [8, 8], "hyperparams.gamma": 0.98}}
+    argv = S.trial_argv(spec, common, "o/trials/x")
+    args = T.parse_args(argv)
+    assert args.seed == 1 and args.timesteps == 100 and args.run_dir == "o/trials/x" and args.config == "c.yaml"
+    assert args.set == ["eval.freq=50", "policy_kwargs.net_arch=[8, 8]", "hyperparams.gamma=0.98"]
+    assert args.env_kwargs == ["healthy_reward=2.0"]
+    # the values go through the same YAML reading as a hand-written --set
+    assert [T.parse_assignment(s)[1] for s in args.set[1:]] == [[8, 8], 0.98]
+    rows, best = S.summarize(grid[:4], [{"best_eval_return": r, "final_distance_m": 1.0, "wall_s": 2.0}
+                                        if r is not None else None for r in (1.0, 5.0, None, 3.0)])
+    assert [r["status"] for r in rows] == ["done", "done", "failed", "done"]
+    # seeds 0, 1 of (4, 64) average 3.0; seed 2 of (4, 64) failed; (4, 256) seed 0 has 3.0
+    assert best["mean_best_eval_return"] == pytest.approx(3.0) and best["seeds"] in (1, 2)
+    assert "| final distance (m) | best eval return | wall (s) |" in S.markdown(rows)
+
+
+def test_sweep_refuses_a_bad_config_before_starting_ray(tmp_path):
+    cmd = [sys.executable, "-m", "training.sweep", "--config", str(ROOT / "training/configs/ppo.yaml"),
+           "--set", "hyperparams.n_epoch=1,2", "--out", str(tmp_path / "s")]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2 and "unknown key(s) ['n_epoch']" in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "s").exists()
+    res = subprocess.run(cmd[:5] + ["--algo", "sac"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2 and "is for 'ppo'" in res.stderr
+
+
+@pytest.mark.slow
+def test_two_trial_sweep_runs_locally_and_writes_its_table(tmp_path):
+    pytest.importorskip("ray.tune")
+    out = tmp_path / "sweep"
+    cmd = [sys.executable, "-m", "training.sweep", "--config", str(ROOT / "training/configs/ppo.yaml"),
+           "--seeds", "0", "--set", "hyperparams.n_epochs=1,2", "--timesteps", "128", "--out", str(out),
+           "--num-cpus", "2", "--base-set", *TINY["ppo"][:3], *COMMON]
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=900, env=env)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    data = json.loads((out / "results.json").read_text())
+    assert [t["status"] for t in data["trials"]] == ["done", "done"]
+    assert {t["values"] for t in data["trials"]} == {"hyperparams.n_epochs=1", "hyperparams.n_epochs=2"}
+    for t in data["trials"]:
+        assert np.isfinite(t["best_eval_return"]) and np.isfinite(t["final_distance_m"]) and t["wall_s"] > 0
+        run = out / "trials" / t["trial"]
+        record = json.loads((run / "run.json").read_text())   # each trial is a full training run
+        assert record["best_mean_reward"] == t["best_eval_return"] and (run / "final_model.zip").is_file()
+        assert yaml.safe_load((run / "config.yaml").read_text())["hyperparams"]["n_epochs"] == \
+            int(t["values"].rsplit("=", 1)[1])
+    best = yaml.safe_load((out / "best_config.yaml").read_text())
+    assert best["hyperparams"]["n_epochs"] == data["best"]["overrides"]["hyperparams.n_epochs"]
+    assert "| trial | seed |" in (out / "results.md").read_text()
+    assert (out / "results.csv").read_text().count("\n") == 3
