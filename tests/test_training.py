@@ -446,6 +446,19 @@ def test_native_adapter_attributes_methods_and_errors():
         make_vec_env(2, seed=-1)
 
 
+def test_native_adapter_renders_one_frame_per_env():
+    pytest.importorskip("PIL")
+    from training import make_vec_env
+
+    venv = make_vec_env(2, seed=0, render_mode="rgb_array")
+    venv.reset()
+    frames = venv.get_images()
+    assert len(frames) == 2 and frames[0].ndim == 3 and frames[0].dtype == np.uint8
+    tiled = venv.render()  # SB3 tiles the frames: two rows of one
+    assert tiled.shape == (2 * frames[0].shape[0], frames[0].shape[1], 3)
+    venv.close()
+
+
 def test_thread_rule_sets_torch_and_env_threads_together(monkeypatch):
     from training import threads as TH
 
@@ -567,3 +580,26 @@ def test_two_trial_sweep_runs_locally_and_writes_its_table(tmp_path):
     assert best["hyperparams"]["n_epochs"] == data["best"]["overrides"]["hyperparams.n_epochs"]
     assert "| trial | seed |" in (out / "results.md").read_text()
     assert (out / "results.csv").read_text().count("\n") == 3
+
+
+def test_native_adapter_under_vecnormalize_ppo_and_the_evaluation_callback(tmp_path):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from training import make_vec_env
+
+    venv = VecNormalize(VecMonitor(make_vec_env(4, seed=0, max_episode_steps=30)))
+    eval_env = VecNormalize(VecMonitor(make_vec_env(2, seed=100, max_episode_steps=30)), training=False,
+                            norm_reward=False)
+    cb = EvalCallback(eval_env, n_eval_episodes=2, eval_freq=16, log_path=str(tmp_path), verbose=0)
+    model = PPO("MlpPolicy", venv, n_steps=32, batch_size=64, n_epochs=1, seed=0, device="cpu",
+                policy_kwargs={"net_arch": [8]})
+    model.learn(total_timesteps=256, callback=cb)
+    assert len(cb.evaluations_results) >= 2 and all(len(r) == 2 for r in cb.evaluations_results)
+    assert np.all(np.asarray(cb.evaluations_length) <= 30)
+    # the evaluation env got the training statistics
+    np.testing.assert_array_equal(eval_env.obs_rms.mean, venv.obs_rms.mean)
+    assert venv.obs_rms.count > 256
+    venv.close()
+    eval_env.close()

@@ -1,0 +1,245 @@
+"""End-to-end training speed: env steps per second of PPO and SAC, collection plus learning.
+
+    python -m training.bench [--json out.json] [--ppo-updates 3] [--sac-steps 4000]
+
+For each algorithm, in the same run and in turns (``--rounds``), two set-ups train from
+scratch with SB3 exactly as ``python -m training.train`` builds them (the config's env
+kwargs, target-speed reward, VecMonitor, VecNormalize, policy and hyperparameters; no
+evaluation or checkpoints):
+
+- ``dummy8``: the configs as shipped before the native adapter: PPO with DummyVecEnv of 8
+  ``gym.make`` envs, n_steps 512, minibatch 256, 10 epochs; SAC's shipped hyperparameters
+  with DummyVecEnv of 8;
+- ``native``: the shipped config now (``training/configs/ppo.yaml``) through the native
+  adapter (:mod:`training.native`); SAC's hyperparameters through the adapter with 8 envs.
+
+Each is timed over a second ``learn`` call (the first loads the kernel and builds the
+model), split into the time in ``collect_rollouts`` (envs + policy inference) and in
+``train`` (the learner). The JSON is
+``{"ppo": {"dummy8": S, "native": S, "learner_fraction": f, ...}, "sac": {...}}`` with S in
+env steps/s and f the native set-up's share of wall time in the learner; the per-set-up
+details (both fractions, steps, seconds) are beside them. Threads follow the training
+script's rule (:mod:`training.threads`). No test asserts these figures: they depend on the
+machine and its load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from typing import Any
+
+#: PPO set-ups of the config table (training/README.md), over the current ppo.yaml:
+#: envs x n_steps per update, minibatch, epochs; ``--candidates`` times them in one run.
+CANDIDATES = {
+    "A64_b256_e10": ["vec_env=native", "n_envs=64", "hyperparams.n_steps=64", "hyperparams.batch_size=256",
+                     "hyperparams.n_epochs=10"],
+    "E64_b1024_e10": ["vec_env=native", "n_envs=64", "hyperparams.n_steps=64", "hyperparams.batch_size=1024",
+                      "hyperparams.n_epochs=10"],
+    "B128_b1024_e5": ["vec_env=native", "n_envs=128", "hyperparams.n_steps=64", "hyperparams.batch_size=1024",
+                      "hyperparams.n_epochs=5"],
+    "C256_b4096_e4": ["vec_env=native", "n_envs=256", "hyperparams.n_steps=64", "hyperparams.batch_size=4096",
+                      "hyperparams.n_epochs=4"],
+    "D256_b8192_e4": ["vec_env=native", "n_envs=256", "hyperparams.n_steps=64", "hyperparams.batch_size=8192",
+                      "hyperparams.n_epochs=4"],
+}
+#: The PPO config shipped before the native adapter (set over the current ppo.yaml).
+OLD_PPO = ["vec_env=dummy", "n_envs=8", "hyperparams.n_steps=512", "hyperparams.batch_size=256",
+           "hyperparams.n_epochs=10"]
+
+
+def setups(ppo_updates: int, sac_steps: int) -> dict[str, dict[str, dict[str, Any]]]:
+    """algo -> set-up -> {overrides, timesteps}."""
+    from . import train as T
+
+    ppo = T.load_config("ppo")
+    n_native = int(ppo["n_envs"]) * int(ppo["hyperparams"]["n_steps"])
+    return {
+        "ppo": {"dummy8": {"sets": OLD_PPO, "timesteps": 8 * 512 * ppo_updates},
+                "native": {"sets": [], "timesteps": n_native * ppo_updates}},
+        "sac": {"dummy8": {"sets": ["vec_env=dummy", "n_envs=8"], "timesteps": sac_steps},
+                "native": {"sets": ["vec_env=native", "n_envs=8"], "timesteps": sac_steps}},
+    }
+
+
+def build(algo: str, sets: list[str], seed: int = 0):
+    """(model, venv) as the training script builds them, without callbacks."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from . import train as T
+
+    cfg = T.apply_overrides(T.load_config(algo), [], sets)
+    cfg["env_kwargs"] = T.resolve_backend(cfg.get("env_kwargs") or {})
+    hyper = T.build_hyperparams(algo, cfg.get("hyperparams"))
+    if algo == "sac":
+        hyper["learning_starts"] = 0  # time learning from the first step
+    target = cfg.get("forward_speed_target")
+    venv = T.make_vec_env(cfg["env_kwargs"], int(cfg["n_envs"]), int(cfg["max_episode_steps"]),
+                          cfg.get("vec_env", "dummy"), forward_speed_target=None if target is None else float(target))
+    norm = cfg.get("normalize")
+    if norm is not None:
+        venv = VecNormalize(venv, **{"gamma": hyper.get("gamma", 0.99), **norm})
+    noise = T.build_action_noise(cfg.get("action_noise"), 4)
+    if noise is not None:
+        hyper["action_noise"] = noise
+    model = T.algo_class(algo)(cfg.get("policy", "MlpPolicy"), venv, seed=seed, device="cpu",
+                               policy_kwargs=T.build_policy_kwargs(cfg.get("policy_kwargs")), verbose=0,
+                               **hyper)
+    return model, venv, cfg
+
+
+def time_learn(model, timesteps: int) -> dict[str, float]:
+    """Wall time of ``model.learn(timesteps)`` and its parts in collection and in the learner."""
+    spent = {"collect": 0.0, "learn": 0.0}
+
+    def timed(fn, key):
+        def wrapper(*a, **kw):
+            t = time.perf_counter()
+            try:
+                return fn(*a, **kw)
+            finally:
+                spent[key] += time.perf_counter() - t
+        return wrapper
+
+    collect, train_ = model.collect_rollouts, model.train
+    model.collect_rollouts, model.train = timed(collect, "collect"), timed(train_, "learn")
+    try:
+        before = model.num_timesteps
+        t = time.perf_counter()
+        model.learn(total_timesteps=timesteps, reset_num_timesteps=False, progress_bar=False)
+        wall = time.perf_counter() - t
+        steps = model.num_timesteps - before
+    finally:
+        model.collect_rollouts, model.train = collect, train_
+    return {"steps": steps, "wall_s": wall, "steps_per_s": steps / wall,
+            "collect_fraction": spent["collect"] / wall, "learner_fraction": spent["learn"] / wall}
+
+
+def run(ppo_updates: int = 3, sac_steps: int = 4000, rounds: int = 1, log=print) -> dict[str, Any]:
+    """The figures of the module docstring (medians over ``rounds``, taken in turns)."""
+    import torch
+
+    from .threads import apply_thread_plan
+    torch_threads, env_threads = apply_thread_plan(None, None)
+    torch.set_num_threads(torch_threads)
+    from biped_env.warmup import warm_up
+    warm_up("compiled", log=log)
+
+    plan = setups(ppo_updates, sac_steps)
+    built = {}
+    for algo, ways in plan.items():
+        for way, spec in ways.items():
+            model, venv, cfg = build(algo, spec["sets"])
+            # first learn: kernel loaded, buffers and graphs made (one update / some steps)
+            model.learn(total_timesteps=min(spec["timesteps"], 2 * int(cfg["n_envs"]) *
+                                            int(cfg["hyperparams"].get("n_steps", 1))),
+                        progress_bar=False)
+            built[algo, way] = (model, venv, cfg)
+    samples: dict[tuple[str, str], list[dict[str, float]]] = {k: [] for k in built}
+    for _ in range(rounds):
+        for (algo, way), (model, _, cfg) in built.items():
+            r = time_learn(model, plan[algo][way]["timesteps"])
+            samples[algo, way].append(r)
+            if log:
+                log(f"{algo} {way:6s} n_envs={cfg['n_envs']:3d}: {r['steps']} steps in {r['wall_s']:.1f} s = "
+                    f"{r['steps_per_s']:,.0f} env steps/s (collection {r['collect_fraction']:.0%}, "
+                    f"learner {r['learner_fraction']:.0%})")
+    out: dict[str, Any] = {"torch_threads": torch_threads, "env_threads": env_threads, "rounds": rounds}
+    for algo in plan:
+        res: dict[str, Any] = {}
+        for way in plan[algo]:
+            rs = samples[algo, way]
+            res[way] = statistics.median(r["steps_per_s"] for r in rs)
+            cfg = built[algo, way][2]
+            res[f"{way}_detail"] = {
+                "n_envs": int(cfg["n_envs"]), "vec_env": cfg["vec_env"],
+                "steps": int(statistics.median(r["steps"] for r in rs)),
+                "wall_s": statistics.median(r["wall_s"] for r in rs),
+                "collect_fraction": statistics.median(r["collect_fraction"] for r in rs),
+                "learner_fraction": statistics.median(r["learner_fraction"] for r in rs),
+                **{k: v for k, v in (cfg.get("hyperparams") or {}).items()
+                   if k in ("n_steps", "batch_size", "n_epochs", "train_freq", "gradient_steps")}}
+        res["learner_fraction"] = res["native_detail"]["learner_fraction"]
+        res["collect_fraction"] = res["native_detail"]["collect_fraction"]
+        res["speedup"] = res["native"] / res["dummy8"]
+        out[algo] = res
+    for model, venv, _ in built.values():
+        venv.close()
+    return out
+
+
+def candidate_speeds(updates: int = 2, rounds: int = 1, log=print) -> dict[str, dict[str, float]]:
+    """End-to-end env steps/s (and the learner's share) of each of :data:`CANDIDATES` and of
+    the old DummyVecEnv(8) set-up, ``updates`` PPO updates each, in turns, medians."""
+    import torch
+
+    from .threads import apply_thread_plan
+    t_threads, _ = apply_thread_plan(None, None)
+    torch.set_num_threads(t_threads)
+    specs = {"dummy8": OLD_PPO, **CANDIDATES}
+    built = {}
+    for name, sets in specs.items():
+        model, venv, cfg = build("ppo", sets)
+        per_update = int(cfg["n_envs"]) * int(cfg["hyperparams"]["n_steps"])
+        model.learn(total_timesteps=per_update, progress_bar=False)
+        built[name] = (model, venv, per_update)
+    samples: dict[str, list] = {k: [] for k in built}
+    for _ in range(rounds):
+        for name, (model, _, per_update) in built.items():
+            r = time_learn(model, per_update * updates)
+            samples[name].append(r)
+            if log:
+                log(f"{name:14s} {r['steps_per_s']:9,.0f} env steps/s (learner {r['learner_fraction']:.0%})")
+    for _, venv, _ in built.values():
+        venv.close()
+    return {k: {"steps_per_s": statistics.median(r["steps_per_s"] for r in v),
+                "learner_fraction": statistics.median(r["learner_fraction"] for r in v)} for k, v in samples.items()}
+
+
+def markdown_table(res: dict[str, Any]) -> str:
+    lines = ["| algorithm | set-up | envs | env steps/s | collection | learner | vs dummy8 |",
+             "|---|---|---:|---:|---:|---:|---:|"]
+    for algo in ("ppo", "sac"):
+        for way in ("dummy8", "native"):
+            d = res[algo][f"{way}_detail"]
+            ratio = res[algo][way] / res[algo]["dummy8"]
+            lines.append(f"| {algo.upper()} | {way} ({d['vec_env']}) | {d['n_envs']} | {res[algo][way]:,.0f} | "
+                         f"{d['collect_fraction']:.0%} | {d['learner_fraction']:.0%} | {ratio:.1f}x |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m training.bench", description=__doc__.split("\n\n")[0])
+    p.add_argument("--json", default=None, help="write the figures here")
+    p.add_argument("--ppo-updates", type=int, default=3, help="PPO updates timed per set-up")
+    p.add_argument("--sac-steps", type=int, default=4000, help="SAC env steps timed per set-up")
+    p.add_argument("--rounds", type=int, default=1, help="rounds, each set-up once per round (medians)")
+    p.add_argument("--candidates", action="store_true",
+                   help="instead: time the PPO set-ups of the config table (bench.CANDIDATES)")
+    a = p.parse_args(argv)
+    if a.ppo_updates < 1 or a.sac_steps < 8 or a.rounds < 1:
+        p.error("--ppo-updates and --rounds must be >= 1, --sac-steps >= 8")
+    from biped_env.extras import require
+    for module in ("yaml", "torch", "stable_baselines3"):
+        require(module, "training")
+    if a.candidates:
+        res = candidate_speeds(a.ppo_updates, a.rounds)
+        if a.json:
+            with open(a.json, "w") as fh:
+                json.dump(res, fh, indent=2)
+                fh.write("\n")
+        return 0
+    res = run(a.ppo_updates, a.sac_steps, a.rounds)
+    print(markdown_table(res))
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(res, fh, indent=2)
+            fh.write("\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
