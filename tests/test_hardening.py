@@ -469,7 +469,8 @@ def test_json_writers_go_through_the_atomic_helper():
     # every writer of the tools names the shared helper (no write_text / open(..., "w") left)
     root = TESTS.parent
     files = ["biped_env/cli.py", "baselines/evaluate.py", "baselines/tune_pd.py",
-             "training/compare.py", "training/train.py", "baselines/cr.py", "biped_env/simdata.py"]
+             "training/compare.py", "training/train.py", "baselines/cr.py", "biped_env/simdata.py",
+             "training/bench.py", "training/sweep.py", "training/threads.py"]
     for name in files:
         text = (root / name).read_text()
         assert ".write_text(" not in text, name

@@ -32,6 +32,8 @@ import sys
 import time
 from typing import Any
 
+from biped_env._atomic import atomic_write_text
+
 #: PPO set-ups of the config table (training/README.md), over the current ppo.yaml:
 #: envs x n_steps per update, minibatch, epochs; ``--candidates`` times them in one run.
 CANDIDATES = {
@@ -228,16 +230,12 @@ def main(argv: list[str] | None = None) -> int:
     if a.candidates:
         res = candidate_speeds(a.ppo_updates, a.rounds)
         if a.json:
-            with open(a.json, "w") as fh:
-                json.dump(res, fh, indent=2)
-                fh.write("\n")
+            atomic_write_text(a.json, json.dumps(res, indent=2) + "\n")
         return 0
     res = run(a.ppo_updates, a.sac_steps, a.rounds)
     print(markdown_table(res))
     if a.json:
-        with open(a.json, "w") as fh:
-            json.dump(res, fh, indent=2)
-            fh.write("\n")
+        atomic_write_text(a.json, json.dumps(res, indent=2) + "\n")
     return 0
 
 

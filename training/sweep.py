@@ -34,6 +34,8 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
+from biped_env._atomic import atomic_write_text
+
 ROOT = Path(__file__).resolve().parent.parent
 RESULT_FIELDS = ("trial", "seed", "values", "final_distance_m", "best_eval_return", "final_eval_return",
                  "timesteps", "wall_s", "status")
@@ -233,21 +235,24 @@ def sweep(args: argparse.Namespace) -> Path:
     results = [by_name.get(trial_name(spec)) for spec in trials]
     rows, best = summarize(trials, results)
     table = markdown(rows)
-    (out / "results.md").write_text(table + ("\nbest: " + best["values"] + f" (mean best eval return "
-                                             f"{best['mean_best_eval_return']:.1f} over {best['seeds']} seed(s))\n"
-                                             if best else "\nno trial finished\n"))
+    if best:
+        table_end = (f"\nbest: {best['values']} (mean best eval return {best['mean_best_eval_return']:.1f} "
+                     f"over {best['seeds']} seed(s))\n")
+    else:
+        table_end = "\nno trial finished\n"
+    atomic_write_text(out / "results.md", table + table_end)
     buf = io.StringIO(newline="")
     w = csv.DictWriter(buf, fieldnames=RESULT_FIELDS)
     w.writeheader()
     w.writerows(rows)
-    (out / "results.csv").write_text(buf.getvalue())
-    (out / "results.json").write_text(json.dumps({"algo": algo, "config": str(config), "timesteps": args.timesteps,
-                                                  "trials": rows, "best": best}, indent=2) + "\n")
+    atomic_write_text(out / "results.csv", buf.getvalue())
+    atomic_write_text(out / "results.json", json.dumps({"algo": algo, "config": str(config), "timesteps": args.timesteps,
+                                                        "trials": rows, "best": best}, indent=2) + "\n")
     if best:
         sets = list(args.base_set) + [_assignment(k, v) for k, v in best["overrides"].items()]
         best_cfg = T.apply_overrides(T.load_config(algo, config), args.env_kwargs, sets)
-        (out / "best_config.yaml").write_text(
-            f"# best of the sweep in {out.name}: {best['values']}\n" + yaml.safe_dump(T._plain(best_cfg), sort_keys=False))
+        atomic_write_text(out / "best_config.yaml", f"# best of the sweep in {out.name}: {best['values']}\n"
+                          + yaml.safe_dump(T._plain(best_cfg), sort_keys=False))
     print(table)
     if best:
         print(f"best: {best['values']}; config in {out / 'best_config.yaml'}")

@@ -32,6 +32,8 @@ import sys
 import time
 from typing import Any
 
+from biped_env._atomic import atomic_write_text
+
 ENV_ID = "biped_env/FiveLinkBiped-v0"
 
 #: way -> (environment variables of the child, num_threads, vectorization)
@@ -212,8 +214,8 @@ def main(argv: list[str] | None = None) -> int:
     res = measure(a.sizes, a.seconds, a.rounds, a.ways)
     print_table(res, a.sizes)
     if a.json:
-        with open(a.json, "w") as fh:
-            json.dump({"sizes": a.sizes, "seconds": a.seconds, "rounds": a.rounds, "results": res}, fh, indent=2)
+        atomic_write_text(a.json, json.dumps({"sizes": a.sizes, "seconds": a.seconds, "rounds": a.rounds,
+                                              "results": res}, indent=2) + "\n")
     return 0
 
 

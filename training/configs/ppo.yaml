@@ -9,8 +9,8 @@ env_kwargs:
   ctrl_cost_weight: 5.0e-2      # per step, on sum(action**2) with actions in [-1, 1]
 max_episode_steps: 1000         # 10 s training episodes
 forward_speed_target: 1.3      # m/s: the forward reward peaks here (train.target_speed_reward; null: plain env reward)
-n_envs: 8
-vec_env: dummy                  # one process: the compiled env step is cheaper than IPC
+n_envs: 64                      # chosen by the config table of training/README.md
+vec_env: native                 # the compiled vector env through training.native (same transitions as dummy)
 normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0, clip_reward: 10.0}
 policy: MlpPolicy
 policy_kwargs:
@@ -19,9 +19,9 @@ policy_kwargs:
   log_std_init: -1.0
   ortho_init: true
 hyperparams:
-  n_steps: 512                  # x n_envs = 4096 steps per update
-  batch_size: 256
-  n_epochs: 10
+  n_steps: 64                   # x n_envs = 4096 steps per update, as before
+  batch_size: 256               # larger minibatches ran faster but learned slower per
+  n_epochs: 10                  #   wall second (training/README.md, the config table)
   gamma: 0.99
   gae_lambda: 0.95
   learning_rate: {schedule: linear, initial: 3.0e-4, final: 3.0e-5}
@@ -30,5 +30,5 @@ hyperparams:
   vf_coef: 0.5
   max_grad_norm: 0.5
 action_noise: null
-eval: {freq: 200000, episodes: 10, max_episode_steps: 2000, deterministic: true}
+eval: {freq: 100000, episodes: 10, max_episode_steps: 2000, deterministic: true}
 checkpoint: {freq: 250000}
