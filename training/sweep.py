@@ -172,8 +172,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def sweep(args: argparse.Namespace) -> Path:
-    """Run the sweep ``args`` describe; return the output folder."""
+def sweep(args: argparse.Namespace) -> tuple[Path, int]:
+    """Run the sweep ``args`` describe; return the output folder and how many trials failed."""
     import yaml
 
     from . import train as T
@@ -256,7 +256,7 @@ def sweep(args: argparse.Namespace) -> Path:
     print(table)
     if best:
         print(f"best: {best['values']}; config in {out / 'best_config.yaml'}")
-    return out
+    return out, sum(r["status"] != "done" for r in rows)
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -293,10 +293,14 @@ def main(argv: Sequence[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     try:
-        sweep(args)
+        out, failed = sweep(args)
     except ValueError as exc:
         print(f"python -m training.sweep: error: {exc}", file=sys.stderr)
         return 2
+    if failed:
+        print(f"python -m training.sweep: {failed} trial(s) failed (their errors above; the table in {out} "
+              f"has the others)", file=sys.stderr)
+        return 1
     return 0
 
 
