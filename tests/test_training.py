@@ -438,8 +438,16 @@ def test_native_adapter_attributes_methods_and_errors():
         make_vec_env(0)
     with pytest.raises(ValueError, match="compiled backend only"):
         make_vec_env(2, backend="reference")
-    with pytest.raises(ValueError, match="info_keys: unknown"):
-        make_vec_env(2, info_keys=("x_pos",))
+    bad = make_vec_env(2, info_keys=("x_pos",))
+    bad.reset()
+    with pytest.raises(ValueError, match=r"info_keys: unknown key\(s\) \['x_pos'\]"):
+        bad.step(np.zeros((2, 4), dtype=np.float32))
+    few = make_vec_env(2, seed=0, info_keys=("x_position",))
+    few.reset()
+    *_, infos = few.step(np.zeros((2, 4), dtype=np.float32))
+    assert set(infos[0]) == {"x_position", "TimeLimit.truncated"}
+    with pytest.raises(ValueError, match="info_keys must be"):
+        make_vec_env(2, info_keys="x_position")
     with pytest.raises(ValueError, match="forward_speed_target"):
         make_vec_env(2, forward_speed_target=-1.0)
     with pytest.raises(ValueError, match="seed"):

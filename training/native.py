@@ -63,12 +63,10 @@ class NativeVecEnv(VecEnv):
                                  autoreset_mode=AutoresetMode.SAME_STEP, num_threads=num_threads,
                                  render_mode=render_mode, **env_kwargs)
         self.forward_speed_target = forward_speed_target
-        known = _step_info_keys(self.venv)
-        if info_keys is not None:
-            unknown = sorted(set(info_keys) - set(known))
-            if unknown:
-                raise ValueError(f"info_keys: unknown key(s) {unknown}; the step info has {known}")
-        self.info_keys = tuple(known if info_keys is None else info_keys)
+        if info_keys is not None and (isinstance(info_keys, str) or not all(isinstance(k, str) for k in info_keys)):
+            raise ValueError(f"info_keys must be None or a sequence of key names, got {info_keys!r}")
+        # None: every key of the vector env's step info (checked against it at each step)
+        self.info_keys = None if info_keys is None else tuple(info_keys)
         super().__init__(int(num_envs), self.venv.single_observation_space, self.venv.single_action_space)
         self.metadata = {**self.metadata, "render_fps": self.venv.metadata.get("render_fps")}
         self._actions: np.ndarray | None = None
@@ -98,14 +96,20 @@ class NativeVecEnv(VecEnv):
         dones = terminated | truncated
         ended = np.flatnonzero(dones)
         step_info = info
+        available = _info_keys(info)
         if ended.size:
             # the envs that ended were reset at once: their step info is in final_info,
             # their reset info (which SB3 keeps apart) in the keys' values
             final = info["final_info"]
+            available = list(dict.fromkeys(_info_keys(final) + available))
+        keys = tuple(available) if self.info_keys is None else self.info_keys
+        if self.info_keys is not None:
+            unknown = sorted(set(keys) - set(available))
+            if unknown:
+                raise ValueError(f"info_keys: unknown key(s) {unknown}; the step info has {available}")
+        if ended.size:
             step_info = {}
-            for key in self.info_keys + ("x_velocity", "reward_forward"):
-                if key in step_info or key not in final:
-                    continue
+            for key in dict.fromkeys(keys + ("x_velocity", "reward_forward")):
                 values = np.array(info[key], copy=True) if key in info else np.zeros_like(final[key])
                 values[ended] = final[key][ended]
                 step_info[key] = values
@@ -116,9 +120,7 @@ class NativeVecEnv(VecEnv):
             rewards, paid = _target_speed(rewards, step_info["x_velocity"], step_info["reward_forward"],
                                           self.forward_speed_target)
             step_info = {**step_info, "reward_forward_target": paid}
-            keys = self.info_keys + ("reward_forward_target",)
-        else:
-            keys = self.info_keys
+            keys = keys + ("reward_forward_target",)
         infos = _columns_to_dicts(step_info, keys, n)
         late = (truncated & ~terminated).tolist()
         for i in range(n):
@@ -169,10 +171,9 @@ class NativeVecEnv(VecEnv):
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices=None) -> list[bool]:
         return [False] * len(list(self._get_indices(indices)))
 
-def _step_info_keys(venv) -> list[str]:
-    """The keys of the vector env's step info (without the ``_key`` masks)."""
-    from biped_env import vector as V
-    return [k for k, _, _ in V._STEP_INFO] + ["action_clipped", "diverged", "substeps"]
+def _info_keys(info: dict[str, Any]) -> list[str]:
+    """The keys of a vector-layout info, without the ``_key`` masks and the final entries."""
+    return [k for k in info if not k.startswith("_") and k not in ("final_obs", "final_info")]
 
 
 def _target_speed(rewards: np.ndarray, vx: np.ndarray, fwd: np.ndarray, target: float):
@@ -203,8 +204,9 @@ def _per_env(info: dict[str, Any], n: int, rows: np.ndarray | None) -> list[dict
     set for it (``rows``: only those envs matter; None: all)."""
     out: list[dict[str, Any]] = [{} for _ in range(n)]
     wanted = range(n) if rows is None else rows.tolist()
+    keys = set(_info_keys(info))
     for key, col in info.items():
-        if key.startswith("_") or key in ("final_obs", "final_info") or f"_{key}" not in info:
+        if key not in keys or f"_{key}" not in info:
             continue
         mask = info[f"_{key}"]
         for i in wanted:
