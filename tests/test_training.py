@@ -489,6 +489,9 @@ def test_thread_rule_sets_torch_and_env_threads_together(monkeypatch):
     res = subprocess.run([sys.executable, "-m", "training.train", "--help"], cwd=ROOT, capture_output=True,
                          text=True, timeout=120)
     assert "thread rule" in res.stdout and "OMP_WAIT_POLICY=passive" in res.stdout
+    res = subprocess.run([sys.executable, "-m", "training.train", "--env-threads", "0"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "--env-threads must be a whole number >= 1" in res.stderr
     import gymnasium as gym
     venv = gym.make_vec("biped_env/FiveLinkBiped-v0", num_envs=16, vectorization_mode="vector_entry_point")
     assert venv.unwrapped.num_threads == 1 and not venv.unwrapped._parallel

@@ -639,6 +639,8 @@ def train(args: Args) -> Path:
         raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {cfg.get('vec_env')!r}")
     if cfg.get("vec_env") == "native" and env_kwargs["backend"] != "compiled":
         raise ValueError(f"vec_env native needs the compiled backend, got {env_kwargs['backend']!r}")
+    # (main applies the rule before torch is imported; from Python, call
+    # training.threads.apply_thread_plan before importing torch for the wait policy)
     from .threads import apply_thread_plan
     torch_threads, env_threads = apply_thread_plan(args.torch_threads, args.env_threads)
 
@@ -831,6 +833,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``python -m training.train``: exit status 2, with the reason, for a bad config or a
     missing extra, before anything is written."""
     args = parse_args(argv)
+    from .threads import apply_thread_plan
+    try:
+        # before torch is imported: OpenMP reads its wait policy when it loads
+        apply_thread_plan(args.torch_threads, args.env_threads)
+    except ValueError as exc:
+        print(f"python -m training.train: error: {exc}", file=sys.stderr)
+        return 2
     from biped_env.extras import require
     for module in ("yaml", "torch", "stable_baselines3"):
         require(module, "training")
