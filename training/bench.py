@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -67,7 +68,7 @@ def setups(ppo_updates: int, sac_steps: int) -> dict[str, dict[str, dict[str, An
     }
 
 
-def build(algo: str, sets: list[str], seed: int = 0):
+def build(algo: str, sets: list[str], seed: int = 0, env_threads: int = 1):
     """(model, venv) as the training script builds them, without callbacks."""
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -80,7 +81,8 @@ def build(algo: str, sets: list[str], seed: int = 0):
         hyper["learning_starts"] = 0  # time learning from the first step
     target = cfg.get("forward_speed_target")
     venv = T.make_vec_env(cfg["env_kwargs"], int(cfg["n_envs"]), int(cfg["max_episode_steps"]),
-                          cfg.get("vec_env", "dummy"), forward_speed_target=None if target is None else float(target))
+                          cfg.get("vec_env", "dummy"), forward_speed_target=None if target is None else float(target),
+                          env_threads=env_threads)
     norm = cfg.get("normalize")
     if norm is not None:
         venv = VecNormalize(venv, **{"gamma": hyper.get("gamma", 0.99), **norm})
@@ -120,21 +122,23 @@ def time_learn(model, timesteps: int) -> dict[str, float]:
             "collect_fraction": spent["collect"] / wall, "learner_fraction": spent["learn"] / wall}
 
 
-def run(ppo_updates: int = 3, sac_steps: int = 4000, rounds: int = 1, log=print) -> dict[str, Any]:
+def run(ppo_updates: int = 3, sac_steps: int = 4000, rounds: int = 1, log=print,
+        torch_threads: int | None = None, env_threads: int | None = None,
+        algos: tuple[str, ...] = ("ppo", "sac")) -> dict[str, Any]:
     """The figures of the module docstring (medians over ``rounds``, taken in turns)."""
     import torch
 
     from .threads import apply_thread_plan
-    torch_threads, env_threads = apply_thread_plan(None, None)
+    torch_threads, env_threads = apply_thread_plan(torch_threads, env_threads)
     torch.set_num_threads(torch_threads)
     from biped_env.warmup import warm_up
     warm_up("compiled", log=log)
 
-    plan = setups(ppo_updates, sac_steps)
+    plan = {k: v for k, v in setups(ppo_updates, sac_steps).items() if k in algos}
     built = {}
     for algo, ways in plan.items():
         for way, spec in ways.items():
-            model, venv, cfg = build(algo, spec["sets"])
+            model, venv, cfg = build(algo, spec["sets"], env_threads=env_threads)
             # first learn: kernel loaded, buffers and graphs made (one update / some steps)
             model.learn(total_timesteps=min(spec["timesteps"], 2 * int(cfg["n_envs"]) *
                                             int(cfg["hyperparams"].get("n_steps", 1))),
@@ -149,7 +153,8 @@ def run(ppo_updates: int = 3, sac_steps: int = 4000, rounds: int = 1, log=print)
                 log(f"{algo} {way:6s} n_envs={cfg['n_envs']:3d}: {r['steps']} steps in {r['wall_s']:.1f} s = "
                     f"{r['steps_per_s']:,.0f} env steps/s (collection {r['collect_fraction']:.0%}, "
                     f"learner {r['learner_fraction']:.0%})")
-    out: dict[str, Any] = {"torch_threads": torch_threads, "env_threads": env_threads, "rounds": rounds}
+    out: dict[str, Any] = {"torch_threads": torch_threads, "env_threads": env_threads, "rounds": rounds,
+                           "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY")}
     for algo in plan:
         res: dict[str, Any] = {}
         for way in plan[algo]:
@@ -204,7 +209,7 @@ def candidate_speeds(updates: int = 2, rounds: int = 1, log=print) -> dict[str, 
 def markdown_table(res: dict[str, Any]) -> str:
     lines = ["| algorithm | set-up | envs | env steps/s | collection | learner | vs dummy8 |",
              "|---|---|---:|---:|---:|---:|---:|"]
-    for algo in ("ppo", "sac"):
+    for algo in [a for a in ("ppo", "sac") if a in res]:
         for way in ("dummy8", "native"):
             d = res[algo][f"{way}_detail"]
             ratio = res[algo][way] / res[algo]["dummy8"]
@@ -219,11 +224,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ppo-updates", type=int, default=3, help="PPO updates timed per set-up")
     p.add_argument("--sac-steps", type=int, default=4000, help="SAC env steps timed per set-up")
     p.add_argument("--rounds", type=int, default=1, help="rounds, each set-up once per round (medians)")
+    p.add_argument("--torch-threads", type=int, default=None, help="as training.train's (the thread rule)")
+    p.add_argument("--env-threads", type=int, default=None, help="as training.train's (the thread rule)")
+    p.add_argument("--algos", nargs="+", default=["ppo", "sac"], choices=["ppo", "sac"], help="which to time")
     p.add_argument("--candidates", action="store_true",
                    help="instead: time the PPO set-ups of the config table (bench.CANDIDATES)")
     a = p.parse_args(argv)
     if a.ppo_updates < 1 or a.sac_steps < 8 or a.rounds < 1:
         p.error("--ppo-updates and --rounds must be >= 1, --sac-steps >= 8")
+    from .threads import apply_thread_plan
+    try:  # before torch is imported (OpenMP reads its wait policy when it loads)
+        apply_thread_plan(a.torch_threads, a.env_threads)
+    except ValueError as exc:
+        p.error(str(exc))
     from biped_env.extras import require
     for module in ("yaml", "torch", "stable_baselines3"):
         require(module, "training")
@@ -232,7 +245,8 @@ def main(argv: list[str] | None = None) -> int:
         if a.json:
             atomic_write_text(a.json, json.dumps(res, indent=2) + "\n")
         return 0
-    res = run(a.ppo_updates, a.sac_steps, a.rounds)
+    res = run(a.ppo_updates, a.sac_steps, a.rounds, torch_threads=a.torch_threads, env_threads=a.env_threads,
+              algos=tuple(a.algos))
     print(markdown_table(res))
     if a.json:
         atomic_write_text(a.json, json.dumps(res, indent=2) + "\n")
