@@ -614,3 +614,29 @@ def test_native_adapter_under_vecnormalize_ppo_and_the_evaluation_callback(tmp_p
     assert venv.obs_rms.count > 256
     venv.close()
     eval_env.close()
+
+
+def test_bench_times_collection_and_learning_of_a_training_setup():
+    from training import bench as B
+
+    model, venv, cfg = B.build("ppo", ["vec_env=native", "n_envs=2", "hyperparams.n_steps=64",
+                                       "hyperparams.batch_size=32", "hyperparams.n_epochs=1",
+                                       "policy_kwargs.net_arch=[8]"])
+    assert cfg["vec_env"] == "native" and model.n_envs == 2
+    model.learn(total_timesteps=128, progress_bar=False)
+    r = B.time_learn(model, 256)
+    assert r["steps"] == 256 and model.num_timesteps == 384
+    assert 0 < r["collect_fraction"] < 1 and 0 < r["learner_fraction"] < 1
+    assert r["collect_fraction"] + r["learner_fraction"] <= 1.0
+    assert r["steps_per_s"] == pytest.approx(r["steps"] / r["wall_s"])
+    # the methods are put back after timing
+    assert "collect_rollouts" not in vars(model) and "train" not in vars(model)
+    venv.close()
+    detail = {"n_envs": 8, "vec_env": "dummy", "collect_fraction": 0.5, "learner_fraction": 0.5}
+    res = {a: {"dummy8": 100.0, "native": 250.0, "dummy8_detail": detail, "native_detail": detail}
+           for a in ("ppo", "sac")}
+    table = B.markdown_table(res)
+    assert "| PPO | native (dummy) | 8 | 250 | 50% | 50% | 2.5x |" in table
+    # the old set-up is the config as shipped before: DummyVecEnv of 8, n_steps 512
+    old = T.apply_overrides(T.load_config("ppo"), [], B.OLD_PPO)
+    assert (old["vec_env"], old["n_envs"], old["hyperparams"]["n_steps"]) == ("dummy", 8, 512)

@@ -116,8 +116,8 @@ def time_learn(model, timesteps: int) -> dict[str, float]:
         model.learn(total_timesteps=timesteps, reset_num_timesteps=False, progress_bar=False)
         wall = time.perf_counter() - t
         steps = model.num_timesteps - before
-    finally:
-        model.collect_rollouts, model.train = collect, train_
+    finally:  # the class's methods again (no instance attributes left behind)
+        del model.collect_rollouts, model.train
     return {"steps": steps, "wall_s": wall, "steps_per_s": steps / wall,
             "collect_fraction": spent["collect"] / wall, "learner_fraction": spent["learn"] / wall}
 
