@@ -351,3 +351,292 @@ def test_a_short_run_finishes_with_an_evaluation_and_refuses_its_folder_again(tm
     res = subprocess.run([*cmd[:8], str(bad), *cmd[9:], "eval.every=3"], cwd=ROOT,
                          capture_output=True, text=True, timeout=600, env=env)
     assert res.returncode == 2 and "eval: unknown key(s) ['every']" in res.stderr and not bad.exists()
+
+
+# --------------------------------------------------------------------------------------
+# The SB3 adapter over the native vector env
+# --------------------------------------------------------------------------------------
+def _native_and_dummy(n: int, seed: int, max_steps: int, target: float | None):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from training import make_vec_env
+
+    kw = {"exclude_current_positions_from_observation": True, "forward_reward_weight": 3.0}
+    native = make_vec_env(n, seed=seed, max_episode_steps=max_steps, forward_speed_target=target, **kw)
+    dummy = DummyVecEnv([T._make_env_fn({**kw, "backend": "compiled"}, max_steps, target) for _ in range(n)])
+    dummy.seed(seed)
+    return native, dummy
+
+
+@pytest.mark.parametrize("target", [1.3, None])
+def test_native_adapter_gives_the_transitions_of_a_dummy_vec_env(target):
+    """Same seeds and actions (large ones, clipped by the env): the same observations,
+    rewards, dones, infos (keys, values and types, terminal_observation and
+    TimeLimit.truncated included) and reset infos, through falls and time limits."""
+    n = 6
+    native, dummy = _native_and_dummy(n, seed=3, max_steps=20, target=target)
+    np.testing.assert_array_equal(native.reset(), dummy.reset())
+    rng = np.random.default_rng(0)
+    scale = np.array([2.0, 2.0, 2.0, 0.05, 0.05, 0.05])[:, None]  # half fall, half reach the limit
+    falls = limits = 0
+    for t in range(240):
+        actions = (scale * rng.uniform(-1.0, 1.0, (n, 4))).astype(np.float32)
+        obs_a, rew_a, done_a, info_a = native.step(actions)
+        obs_b, rew_b, done_b, info_b = dummy.step(actions)
+        for x, y in ((obs_a, obs_b), (rew_a, rew_b), (done_a, done_b)):
+            assert x.dtype == y.dtype and x.shape == y.shape
+            np.testing.assert_array_equal(x, y, err_msg=f"step {t}")
+        for ia, ib in zip(info_a, info_b):
+            assert set(ia) == set(ib), set(ia) ^ set(ib)
+            for key in ia:
+                assert type(ia[key]) is type(ib[key]), key
+                np.testing.assert_array_equal(ia[key], ib[key], err_msg=f"step {t} {key}")
+            if "terminal_observation" in ia:
+                limits += ia["TimeLimit.truncated"]
+                falls += not ia["TimeLimit.truncated"]
+        for ra, rb in zip(native.reset_infos, dummy.reset_infos):
+            assert set(ra) == set(rb)
+            for key in ra:
+                np.testing.assert_array_equal(ra[key], rb[key])
+    assert falls > 0 and limits > 0, (falls, limits)  # both ways of ending were compared
+    # seeding again gives the first observations again, in both
+    native.seed(3)
+    dummy.seed(3)
+    np.testing.assert_array_equal(native.reset(), dummy.reset())
+    native.close()
+    dummy.close()
+
+
+def test_native_adapter_attributes_methods_and_errors():
+    from training import make_vec_env
+
+    venv = make_vec_env(4, seed=0)
+    venv.reset()
+    assert venv.get_attr("num_envs") == [4] * 4 and venv.get_attr("max_episode_steps", [1, 2]) == [1000] * 2
+    assert venv.get_attr("render_mode") == [None] * 4 and venv.env_is_wrapped(object) == [False] * 4
+    # a method of the vector env, called once for all envs
+    states = venv.env_method("get_state", 2)
+    assert len(states) == 4 and states[0]["t"] == 0.0
+    venv.step(np.zeros((4, 4), dtype=np.float32))
+    assert venv.env_method("get_state", 2)[0]["t"] == pytest.approx(0.01)
+    venv.set_attr("max_episode_steps", 3)
+    assert venv.get_attr("max_episode_steps") == [3] * 4
+    for _ in range(2):
+        *_, dones, infos = venv.step(np.zeros((4, 4), dtype=np.float32))
+    assert dones.all() and all(i["TimeLimit.truncated"] for i in infos)
+    with pytest.raises(ValueError, match="indices=None"):
+        venv.set_attr("max_episode_steps", 5, indices=[0])
+    with pytest.raises(ValueError, match="indices=None"):
+        venv.env_method("get_state", 0, indices=1)
+    with pytest.raises(ValueError, match="render_mode='rgb_array'"):
+        venv.get_images()
+    venv.set_options([{"initstate": {}}, {}, {}, {}])
+    with pytest.raises(ValueError, match="one set of reset options"):
+        venv.reset()
+    venv.close()
+    with pytest.raises(ValueError, match="n_envs"):
+        make_vec_env(0)
+    with pytest.raises(ValueError, match="compiled backend only"):
+        make_vec_env(2, backend="reference")
+    bad = make_vec_env(2, info_keys=("x_pos",))
+    bad.reset()
+    with pytest.raises(ValueError, match=r"info_keys: unknown key\(s\) \['x_pos'\]"):
+        bad.step(np.zeros((2, 4), dtype=np.float32))
+    few = make_vec_env(2, seed=0, info_keys=("x_position",))
+    few.reset()
+    *_, infos = few.step(np.zeros((2, 4), dtype=np.float32))
+    assert set(infos[0]) == {"x_position", "TimeLimit.truncated"}
+    with pytest.raises(ValueError, match="info_keys must be"):
+        make_vec_env(2, info_keys="x_position")
+    with pytest.raises(ValueError, match="forward_speed_target"):
+        make_vec_env(2, forward_speed_target=-1.0)
+    with pytest.raises(ValueError, match="seed"):
+        make_vec_env(2, seed=-1)
+
+
+def test_native_adapter_renders_one_frame_per_env():
+    pytest.importorskip("PIL")
+    from training import make_vec_env
+
+    venv = make_vec_env(2, seed=0, render_mode="rgb_array")
+    venv.reset()
+    frames = venv.get_images()
+    assert len(frames) == 2 and frames[0].ndim == 3 and frames[0].dtype == np.uint8
+    tiled = venv.render()  # SB3 tiles the frames: two rows of one
+    assert tiled.shape == (2 * frames[0].shape[0], frames[0].shape[1], 3)
+    venv.close()
+
+
+def test_thread_rule_sets_torch_and_env_threads_together(monkeypatch):
+    from training import threads as TH
+
+    assert TH.thread_plan(None, None, cores=2) == (1, 1, False)
+    assert TH.thread_plan(4, None, cores=2) == (2, 1, True)       # capped at the cores
+    assert TH.thread_plan(None, 2, cores=8) == (1, 2, True)
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="--torch-threads"):
+            TH.thread_plan(bad, None)
+        with pytest.raises(ValueError, match="--env-threads"):
+            TH.thread_plan(None, bad)
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    assert TH.apply_thread_plan(None, None) == (1, 1) and "OMP_WAIT_POLICY" not in os.environ
+    TH.apply_thread_plan(None, 2)
+    assert os.environ["OMP_WAIT_POLICY"] == "passive"
+    monkeypatch.setenv("OMP_WAIT_POLICY", "active")  # the user's choice stays
+    TH.apply_thread_plan(2, 2)
+    assert os.environ["OMP_WAIT_POLICY"] == "active"
+    # the training script states the rule in its help, and the vector env defaults to one thread
+    res = subprocess.run([sys.executable, "-m", "training.train", "--help"], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120)
+    assert "thread rule" in res.stdout and "OMP_WAIT_POLICY=passive" in res.stdout
+    res = subprocess.run([sys.executable, "-m", "training.train", "--env-threads", "0"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "--env-threads must be a whole number >= 1" in res.stderr
+    import gymnasium as gym
+    venv = gym.make_vec("biped_env/FiveLinkBiped-v0", num_envs=16, vectorization_mode="vector_entry_point")
+    assert venv.unwrapped.num_threads == 1 and not venv.unwrapped._parallel
+    venv.close()
+
+
+@pytest.mark.slow
+def test_native_vec_env_trains_exactly_as_dummy(tmp_path):
+    """The training script with vec_env native (VecMonitor, VecNormalize, the evaluation
+    callback on top) learns exactly what it learns with DummyVecEnv: the same curve and the
+    same final network, bit for bit."""
+    a, b = tmp_path / "dummy", tmp_path / "native"
+    run_train("ppo", a, seed=2, extra=["n_envs=3", "vec_env=dummy"])
+    run_train("ppo", b, seed=2, extra=["n_envs=3", "vec_env=native"])
+    ca, cb = T.read_curve(a / "curve.csv"), T.read_curve(b / "curve.csv")
+    for key in ("timesteps", "mean_reward", "mean_ep_length", "mean_distance_m"):
+        np.testing.assert_array_equal(ca[key], cb[key])
+    pa, pb = final_params(a), final_params(b)
+    for k in pa:
+        np.testing.assert_array_equal(pa[k], pb[k])
+    assert (a / "monitor.csv").read_text().count("\n") == (b / "monitor.csv").read_text().count("\n")
+    record = json.loads((b / "run.json").read_text())
+    assert record["torch_threads"] == 1 and record["env_threads"] == 1
+    assert yaml.safe_load((b / "config.yaml").read_text())["vec_env"] == "native"
+
+
+# --------------------------------------------------------------------------------------
+# Sweeps with Ray Tune
+# --------------------------------------------------------------------------------------
+def test_sweep_values_grid_and_trial_commands():
+    from training import sweep as S
+
+    assert S.split_values("hyperparams.n_epochs=4,8") == ("hyperparams.n_epochs", [4, 8])
+    assert S.split_values("policy_kwargs.net_arch=[64,64],[256, 256]") == \
+        ("policy_kwargs.net_arch", [[64, 64], [256, 256]])
+    assert S.split_values("a={x: 1, y: 2},null") == ("a", [{"x": 1, "y": 2}, None])
+    assert S.split_values("name='a,b',c") == ("name", ["a,b", "c"])
+    for bad, msg in (("novalue", "key=v1,v2"), ("a=[1,2", "unbalanced"), ("a=1,,2", "empty value")):
+        with pytest.raises(ValueError, match=msg):
+            S.split_values(bad)
+    grid = S.trial_grid([0, 1, 2], ["hyperparams.n_epochs=4,8", "n_envs=64,256"])
+    assert len(grid) == 12 and len({S.trial_name(t) for t in grid}) == 12
+    assert {t["seed"] for t in grid} == {0, 1, 2}
+    assert {(t["overrides"]["hyperparams.n_epochs"], t["overrides"]["n_envs"]) for t in grid} == \
+        {(4, 64), (4, 256), (8, 64), (8, 256)}
+    with pytest.raises(ValueError, match="given twice"):
+        S.trial_grid([0], ["n_envs=1,2", "n_envs=3"])
+    common = {"algo": "ppo", "config": "c.yaml", "timesteps": 100, "sets": ["eval.freq=50"],
+              "env_kwargs": ["healthy_reward=2.0"], "out": "o"}
+    spec = {"seed": 1, "overrides": {"policy_kwargs.net_arch": [8, 8], "hyperparams.gamma": 0.98}}
+    argv = S.trial_argv(spec, common, "o/trials/x")
+    args = T.parse_args(argv)
+    assert args.seed == 1 and args.timesteps == 100 and args.run_dir == "o/trials/x" and args.config == "c.yaml"
+    assert args.set == ["eval.freq=50", "policy_kwargs.net_arch=[8, 8]", "hyperparams.gamma=0.98"]
+    assert args.env_kwargs == ["healthy_reward=2.0"]
+    # the values go through the same YAML reading as a hand-written --set
+    assert [T.parse_assignment(s)[1] for s in args.set[1:]] == [[8, 8], 0.98]
+    rows, best = S.summarize(grid[:4], [{"best_eval_return": r, "final_distance_m": 1.0, "wall_s": 2.0}
+                                        if r is not None else None for r in (1.0, 5.0, None, 3.0)])
+    assert [r["status"] for r in rows] == ["done", "done", "failed", "done"]
+    # seeds 0, 1 of (4, 64) average 3.0; seed 2 of (4, 64) failed; (4, 256) seed 0 has 3.0
+    assert best["mean_best_eval_return"] == pytest.approx(3.0) and best["seeds"] in (1, 2)
+    assert "| final distance (m) | best eval return | wall (s) |" in S.markdown(rows)
+
+
+def test_sweep_refuses_a_bad_config_before_starting_ray(tmp_path):
+    cmd = [sys.executable, "-m", "training.sweep", "--config", str(ROOT / "training/configs/ppo.yaml"),
+           "--set", "hyperparams.n_epoch=1,2", "--out", str(tmp_path / "s")]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2 and "unknown key(s) ['n_epoch']" in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "s").exists()
+    res = subprocess.run(cmd[:5] + ["--algo", "sac"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2 and "is for 'ppo'" in res.stderr
+
+
+@pytest.mark.slow
+def test_two_trial_sweep_runs_locally_and_writes_its_table(tmp_path):
+    pytest.importorskip("ray.tune")
+    out = tmp_path / "sweep"
+    cmd = [sys.executable, "-m", "training.sweep", "--config", str(ROOT / "training/configs/ppo.yaml"),
+           "--seeds", "0", "--set", "hyperparams.n_epochs=1,2", "--timesteps", "128", "--out", str(out),
+           "--num-cpus", "2", "--base-set", *TINY["ppo"][:3], *COMMON]
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=900, env=env)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    data = json.loads((out / "results.json").read_text())
+    assert [t["status"] for t in data["trials"]] == ["done", "done"]
+    assert {t["values"] for t in data["trials"]} == {"hyperparams.n_epochs=1", "hyperparams.n_epochs=2"}
+    for t in data["trials"]:
+        assert np.isfinite(t["best_eval_return"]) and np.isfinite(t["final_distance_m"]) and t["wall_s"] > 0
+        run = out / "trials" / t["trial"]
+        record = json.loads((run / "run.json").read_text())   # each trial is a full training run
+        assert record["best_mean_reward"] == t["best_eval_return"] and (run / "final_model.zip").is_file()
+        assert yaml.safe_load((run / "config.yaml").read_text())["hyperparams"]["n_epochs"] == \
+            int(t["values"].rsplit("=", 1)[1])
+    best = yaml.safe_load((out / "best_config.yaml").read_text())
+    assert best["hyperparams"]["n_epochs"] == data["best"]["overrides"]["hyperparams.n_epochs"]
+    assert "| trial | seed |" in (out / "results.md").read_text()
+    assert (out / "results.csv").read_text().count("\n") == 3
+
+
+def test_native_adapter_under_vecnormalize_ppo_and_the_evaluation_callback(tmp_path):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from training import make_vec_env
+
+    venv = VecNormalize(VecMonitor(make_vec_env(4, seed=0, max_episode_steps=30)))
+    eval_env = VecNormalize(VecMonitor(make_vec_env(2, seed=100, max_episode_steps=30)), training=False,
+                            norm_reward=False)
+    cb = EvalCallback(eval_env, n_eval_episodes=2, eval_freq=16, log_path=str(tmp_path), verbose=0)
+    model = PPO("MlpPolicy", venv, n_steps=32, batch_size=64, n_epochs=1, seed=0, device="cpu",
+                policy_kwargs={"net_arch": [8]})
+    model.learn(total_timesteps=256, callback=cb)
+    assert len(cb.evaluations_results) >= 2 and all(len(r) == 2 for r in cb.evaluations_results)
+    assert np.all(np.asarray(cb.evaluations_length) <= 30)
+    # the evaluation env got the training statistics
+    np.testing.assert_array_equal(eval_env.obs_rms.mean, venv.obs_rms.mean)
+    assert venv.obs_rms.count > 256
+    venv.close()
+    eval_env.close()
+
+
+def test_bench_times_collection_and_learning_of_a_training_setup():
+    from training import bench as B
+
+    model, venv, cfg = B.build("ppo", ["vec_env=native", "n_envs=2", "hyperparams.n_steps=64",
+                                       "hyperparams.batch_size=32", "hyperparams.n_epochs=1",
+                                       "policy_kwargs.net_arch=[8]"])
+    assert cfg["vec_env"] == "native" and model.n_envs == 2
+    model.learn(total_timesteps=128, progress_bar=False)
+    r = B.time_learn(model, 256)
+    assert r["steps"] == 256 and model.num_timesteps == 384
+    assert 0 < r["collect_fraction"] < 1 and 0 < r["learner_fraction"] < 1
+    assert r["collect_fraction"] + r["learner_fraction"] <= 1.0
+    assert r["steps_per_s"] == pytest.approx(r["steps"] / r["wall_s"])
+    # the methods are put back after timing
+    assert "collect_rollouts" not in vars(model) and "train" not in vars(model)
+    venv.close()
+    detail = {"n_envs": 8, "vec_env": "dummy", "collect_fraction": 0.5, "learner_fraction": 0.5}
+    res = {a: {"dummy8": 100.0, "native": 250.0, "dummy8_detail": detail, "native_detail": detail}
+           for a in ("ppo", "sac")}
+    table = B.markdown_table(res)
+    assert "| PPO | native (dummy) | 8 | 250 | 50% | 50% | 2.5x |" in table
+    # the old set-up is the config as shipped before: DummyVecEnv of 8, n_steps 512
+    old = T.apply_overrides(T.load_config("ppo"), [], B.OLD_PPO)
+    assert (old["vec_env"], old["n_envs"], old["hyperparams"]["n_steps"]) == ("dummy", 8, 512)
