@@ -49,7 +49,8 @@ import json
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from biped_env._atomic import atomic_write
@@ -675,7 +676,7 @@ class ClusteredRegressionController:
 
     @classmethod
     def from_env(cls, env: Any, model: Any = None, dataprop: Any = None, **kwargs: Any
-                 ) -> "ClusteredRegressionController":
+                 ) -> ClusteredRegressionController:
         """A controller for ``env`` (a FiveLinkBiped env, wrapped or not): its robot and
         ``max_torque``."""
         base = env.unwrapped if hasattr(env, "unwrapped") else env

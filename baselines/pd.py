@@ -70,7 +70,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -304,7 +305,7 @@ class PDController:
 
     @classmethod
     def from_env(cls, env: Any, params: PDParams | str | Path | Mapping[str, Any] | None = None,
-                 preset: str | None = None) -> "PDController":
+                 preset: str | None = None) -> PDController:
         """A controller for ``env`` (a FiveLinkBiped env, wrapped or not): its robot and
         max_torque; raises ``ValueError`` if the env's sample time differs from ``st``."""
         base = env.unwrapped if hasattr(env, "unwrapped") else env

@@ -24,7 +24,8 @@ import secrets
 import stat
 import time
 from pathlib import Path
-from typing import Any, BinaryIO, Callable, Iterator
+from typing import Any, BinaryIO
+from collections.abc import Callable, Iterator
 
 #: A temporary file untouched for this long is stale even if its process seems alive (s).
 STALE_AFTER_S = 3600.0

@@ -30,7 +30,8 @@ import os
 import stat
 import tempfile
 import warnings
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 from numba.core import caching as _caching
 from numba.core import config as _config

@@ -21,7 +21,7 @@ import ast
 import inspect
 import math
 import textwrap
-from typing import Callable
+from collections.abc import Callable
 
 #: The five base angles: name -> coefficients over (alpha, betaL, betaR, gammaL, gammaR),
 #: and how each is computed from the coordinates, in the generated code's own order.

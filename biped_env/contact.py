@@ -41,7 +41,7 @@ class GroundGeometry:
     s: np.ndarray
 
     @classmethod
-    def from_ground(cls, ground: np.ndarray) -> "GroundGeometry":
+    def from_ground(cls, ground: np.ndarray) -> GroundGeometry:
         x = np.ascontiguousarray(ground[0], dtype=np.float64)
         y = np.ascontiguousarray(ground[1], dtype=np.float64)
         dx, dy = np.diff(x), np.diff(y)

@@ -12,7 +12,8 @@ with fields ``l``, ``r``, ``m`` (each of 3).
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 import numpy as np
 

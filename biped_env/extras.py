@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import importlib
 import sys
-from typing import Any, Callable, Sequence
+from typing import Any
+from collections.abc import Callable, Sequence
 
 #: Importable top-level module -> (the package pip installs, the extra that has it).
 EXTRAS = {

@@ -25,7 +25,8 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Protocol
+from typing import Any, Protocol
+from collections.abc import Callable, Mapping
 
 import numpy as np
 
@@ -231,7 +232,7 @@ class SimulationData:
 
     # -- replay -------------------------------------------------------------------------
     def replay(self, start: float, stop: float, initstate: Mapping[str, Any] | None = None,
-               backend: str | None = None) -> "SimulationData":
+               backend: str | None = None) -> SimulationData:
         """Re-simulate from ``start`` to ``stop`` (s) with this run's recorded controls, open loop.
 
         Starts from ``initstate`` (e.g. a state file read back) or else from this data's state

@@ -10,7 +10,8 @@ the reference to rounding: 1e-12 per step).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -39,7 +40,7 @@ class SimState:
                 "gcstate": self.gcstate.copy(), "t": float(self.t)}
 
     @classmethod
-    def from_mapping(cls, d: Mapping[str, Any]) -> "SimState":
+    def from_mapping(cls, d: Mapping[str, Any]) -> SimState:
         """The state of a dict(coordinates, speeds, gcstate[, t]), checked.
 
         Rules (``ValueError`` naming the field): a dict with those keys and no others;

@@ -15,7 +15,8 @@ data augmentation) can gather with them.
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 import numpy as np
 

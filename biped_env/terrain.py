@@ -54,7 +54,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -150,7 +151,7 @@ class TerrainSpec:
     flight: int
     explicit: dict
 
-    def with_difficulty(self, difficulty: float) -> "TerrainSpec":
+    def with_difficulty(self, difficulty: float) -> TerrainSpec:
         """The same spec at another difficulty (explicit ranges stay)."""
         return parse_spec({"family": self.family, "length": self.length, **self.explicit},
                           difficulty=difficulty)

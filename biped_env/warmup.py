@@ -14,7 +14,8 @@ then simply says nothing.
 from __future__ import annotations
 
 import time
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 #: About how long a cold compile takes (the README's benchmark range, and slow hosts).
 COMPILE_ESTIMATE = "about 25 s, up to a minute on a slow or busy machine"

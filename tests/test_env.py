@@ -281,7 +281,7 @@ def test_compiled_step_equals_reference_step():
     slow = FiveLinkBipedEnv(backend="reference")
     fast.reset(seed=3)
     kinds = set()
-    for k in range(120):
+    for _ in range(120):
         slow.set_state(fast.get_state())
         action = rng.uniform(-1.3, 1.3, 4).astype(np.float32)
         of, rf, tf, _, inf_ = fast.step(action)

@@ -274,7 +274,8 @@ def test_mat_sizes_are_capped_before_scipy_reads(tmp_path):
     # an uncompressed element declaring 4 GiB after the header
     big = tmp_path / "big.mat"
     big.write_bytes(bytes(raw[:128]) + struct.pack("<II", 14, 2**32 - 8) + bytes(64))
-    with pytest.raises(ValueError, match=r"not a readable .mat file \(truncated or corrupted\?\): an element of 4294967288 bytes runs past"):
+    with pytest.raises(ValueError, match=r"not a readable .mat file \(truncated or corrupted\?\): "
+                                         r"an element of 4294967288 bytes runs past"):
         load(big)
     # a damaged compressed element: refused before scipy parses what it inflates to
     cut = tmp_path / "cut.mat"

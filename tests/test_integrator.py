@@ -42,10 +42,12 @@ def test_knee_limiter_stiffness_needs_implicit_treatment():
     moments = np.zeros(4)
     # the explicit comparison: RK4 with the penalty forces evaluated at each stage
     def rk4(q, qd, gc, h):
-        modes = integrator.penalty_forces(model, q, qd, gc)[6]
-        f = lambda qq, vv: (vv, integrator.acceleration(model, qq, vv, moments, gc))
-        k1 = f(q, qd); k2 = f(q + h / 2 * k1[0], qd + h / 2 * k1[1])
-        k3 = f(q + h / 2 * k2[0], qd + h / 2 * k2[1]); k4 = f(q + h * k3[0], qd + h * k3[1])
+        def f(qq, vv):
+            return vv, integrator.acceleration(model, qq, vv, moments, gc)
+        k1 = f(q, qd)
+        k2 = f(q + h / 2 * k1[0], qd + h / 2 * k1[1])
+        k3 = f(q + h / 2 * k2[0], qd + h / 2 * k2[1])
+        k4 = f(q + h * k3[0], qd + h * k3[1])
         q2 = q + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
         v2 = qd + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
         return q2, v2, integrator.penalty_forces(model, q2, v2, gc)[5]

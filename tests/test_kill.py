@@ -23,7 +23,7 @@ import sys
 import textwrap
 import time
 from pathlib import Path
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import pytest

@@ -87,7 +87,7 @@ def test_parameters_are_read_only():
     p = make_params()
     with pytest.raises(ValueError):
         p.robot.l[0] = 1.0
-    with pytest.raises(Exception):
+    with pytest.raises(AttributeError):   # a frozen dataclass
         p.st = 0.02
 
 

@@ -33,7 +33,7 @@ class JointHold:
         self.calls = 0
 
     @classmethod
-    def from_env(cls, env, params_file: str | None = None) -> "JointHold":
+    def from_env(cls, env, params_file: str | None = None) -> JointHold:
         kp = 200.0
         if params_file is not None:
             with open(params_file, "rb") as f:
@@ -56,7 +56,7 @@ class Constant:
         self.action = np.asarray(action, dtype=np.float64)
 
     @classmethod
-    def from_env(cls, env, params_file: str | None = None) -> "Constant":
+    def from_env(cls, env, params_file: str | None = None) -> Constant:
         if params_file is None:
             return cls()
         with open(params_file, "rb") as f:

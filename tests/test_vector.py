@@ -115,7 +115,7 @@ def test_matches_the_reference_backend():
     for i, env in enumerate(singles):
         o, _ = env.reset(seed=7 + i)
         np.testing.assert_array_equal(obs[i], o)
-    for k in range(15):
+    for _ in range(15):
         a = np.tile(np.array([0.2, -0.2, 0.1, 0.05], np.float32), (2, 1))
         obs, rew, term, trunc, _ = native.step(a)
         for i, env in enumerate(singles):

@@ -173,7 +173,7 @@ def run(ppo_updates: int = 3, sac_steps: int = 4000, rounds: int = 1, log=print,
         res["collect_fraction"] = res["native_detail"]["collect_fraction"]
         res["speedup"] = res["native"] / res["dummy8"]
         out[algo] = res
-    for model, venv, _ in built.values():
+    for _, venv, _ in built.values():
         venv.close()
     return out
 

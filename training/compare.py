@@ -28,7 +28,8 @@ import math
 import shlex
 import sys
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from biped_env._atomic import atomic_savefig, atomic_write_text
@@ -176,7 +177,8 @@ def plot_phase_portraits(rollouts: Mapping[str, Any], path: Path, skip_s: float 
         ax.set_ylabel(f"d{JOINTS[j]}/dt (rad/s)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
-    fig.suptitle(f"joint phase portraits (first episode, after {skip_s:g} s of start-up where it is longer)", fontsize=10)
+    fig.suptitle(f"joint phase portraits (first episode, after {skip_s:g} s of start-up where it is "
+                 f"longer)", fontsize=10)
     fig.tight_layout()
     atomic_savefig(fig, path, dpi=90)
     plt.close(fig)

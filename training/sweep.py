@@ -32,7 +32,8 @@ import statistics
 import sys
 import time
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
+from collections.abc import Sequence
 
 from biped_env._atomic import atomic_write_text
 
@@ -246,8 +247,9 @@ def sweep(args: argparse.Namespace) -> tuple[Path, int]:
     w.writeheader()
     w.writerows(rows)
     atomic_write_text(out / "results.csv", buf.getvalue())
-    atomic_write_text(out / "results.json", json.dumps({"algo": algo, "config": str(config), "timesteps": args.timesteps,
-                                                        "trials": rows, "best": best}, indent=2) + "\n")
+    record = {"algo": algo, "config": str(config), "timesteps": args.timesteps, "trials": rows,
+              "best": best}
+    atomic_write_text(out / "results.json", json.dumps(record, indent=2) + "\n")
     if best:
         sets = list(args.base_set) + [_assignment(k, v) for k, v in best["overrides"].items()]
         best_cfg = T.apply_overrides(T.load_config(algo, config), args.env_kwargs, sets)
