@@ -85,3 +85,42 @@ def test_bad_corrections_are_refused():
         venv.step(np.full((1, 4), 1.5, np.float32))
     with pytest.raises(ValueError, match="shape"):
         venv.step(np.zeros((2, 4), np.float32))
+
+
+class _Constant:
+    """A 'learned' policy giving the same correction everywhere."""
+
+    def __init__(self, value):
+        self.value = np.asarray(value, dtype=np.float32)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        obs = np.asarray(observation)
+        return (np.broadcast_to(self.value, obs.shape[:-1] + (4,)).copy(), None)
+
+
+def test_the_residual_policy_acts_as_the_wrapped_envs():
+    """The policy that the evaluation tools load gives the actions the training envs applied."""
+    from training.residual import ResidualPolicy
+    policy = ResidualPolicy(_Constant([0.5, -0.5, 0.25, 0.0]), scale=0.4)
+    venv = ResidualPD(_venv(2, seed=3), scale=0.4)
+    obs = venv.reset()
+    sent = []
+    inner = venv.venv.step_async
+    venv.venv.step_async = lambda a: (sent.append(a.copy()), inner(a))
+    state, start = None, np.ones(2, dtype=bool)
+    for _ in range(60):
+        action, state = policy.predict(obs, state, start)
+        obs, _, dones, _ = venv.step(np.tile([0.5, -0.5, 0.25, 0.0], (2, 1)).astype(np.float32))
+        np.testing.assert_allclose(sent[-1], action, rtol=0, atol=1e-6)
+        start = dones
+
+
+def test_train_config_checks_the_mirror_and_residual_keys():
+    from training.train import check_config
+    check_config("ppo", {"mirror_coef": 0.5, "residual": {"policy": "pd", "scale": 0.2}})
+    for algo, cfg, match in (("sac", {"mirror_coef": 1.0}, "mirror loss"),
+                             ("ppo", {"mirror_coef": -1}, "mirror_coef"),
+                             ("ppo", {"residual": {"policy": "cr"}}, "policy: pd"),
+                             ("ppo", {"residual": {"policy": "pd", "gain": 2}}, "residual: unknown")):
+        with pytest.raises(ValueError, match=match):
+            check_config(algo, cfg)

@@ -257,7 +257,7 @@ def test_compare_writes_table_json_and_plots(learned_policy, tmp_path):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     data = json.loads((out / "results.json").read_text())
     assert set(data["results"]) == {"pd", "learned"}
-    for label, r in data["results"].items():
+    for r in data["results"].values():
         assert len(r["episodes"]) == 2 and r["episodes_run"] == 2
         assert 0 <= r["survived"] <= 2
         # survived counts exactly the episodes that were not ended early
@@ -640,3 +640,22 @@ def test_bench_times_collection_and_learning_of_a_training_setup():
     # the old set-up is the config as shipped before: DummyVecEnv of 8, n_steps 512
     old = T.apply_overrides(T.load_config("ppo"), [], B.OLD_PPO)
     assert (old["vec_env"], old["n_envs"], old["hyperparams"]["n_steps"]) == ("dummy", 8, 512)
+
+
+@pytest.mark.slow
+def test_a_symmetric_residual_run_trains_and_loads_as_a_residual_policy(tmp_path):
+    """mirror_coef trains with MirrorPPO (its loss logged), residual: pd wraps the envs, and
+    load_policy gives back a policy that adds PD's action."""
+    import gymnasium as gym
+
+    from training.residual import ResidualPolicy
+    run_dir = tmp_path / "sym"
+    run_train("ppo", run_dir, timesteps=384,
+              extra=["mirror_coef=0.5", "residual={policy: pd, scale: 0.2}"])
+    assert "train/mirror_loss" in (run_dir / "progress.csv").read_text()
+    policy = T.load_policy(run_dir / "final_model.zip")
+    assert isinstance(policy, ResidualPolicy) and policy.scale == 0.2
+    env = gym.make(T.ENV_ID)
+    obs, _ = env.reset(seed=0)
+    action, memory = policy.predict(obs, None, np.array([True]))
+    assert action.shape == (4,) and np.all(np.abs(action) <= 1) and memory is not None

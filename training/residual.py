@@ -89,3 +89,31 @@ class ResidualPD(VecEnvWrapper):
         self._obs = obs
         self._starts = np.asarray(dones, dtype=bool).copy()   # a new episode: PD starts afresh
         return obs, rewards, dones, infos
+
+
+class ResidualPolicy:
+    """A trained residual model as a policy of the env itself (SB3's ``predict``), so that
+    the evaluation tools score it like PD: the action is PD's plus ``scale`` times the
+    learned correction, limited to [-1, 1] as :class:`ResidualPD` does. ``learned``: a
+    policy with ``predict`` (e.g. :class:`training.train.LearnedPolicy`); the state that
+    ``predict`` takes and returns is PD's memory."""
+
+    def __init__(self, learned: Any, scale: float = DEFAULT_SCALE, pd_params: Any = None,
+                 pd_preset: str | None = None, max_torque: float | None = None):
+        from baselines.pd import PDController
+
+        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale) \
+                or not 0 < scale <= 2:
+            raise ValueError(f"scale must be a number in (0, 2], got {scale!r}")
+        kwargs = {} if max_torque is None else {"max_torque": max_torque}
+        self.pd = PDController(pd_params, preset=pd_preset, **kwargs)
+        self.learned = learned
+        self.scale = float(scale)
+        self.name = f"residual-pd:{getattr(learned, 'name', 'learned')}"
+
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        pd_action, memory = self.pd.predict(observation, state, episode_start)
+        correction, _ = self.learned.predict(observation, None, episode_start, deterministic)
+        total = np.clip(pd_action + self.scale * np.asarray(correction, dtype=np.float64), -1.0, 1.0)
+        return total.astype(np.float32), memory

@@ -48,7 +48,8 @@ import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
+from collections.abc import Callable, Mapping, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -85,7 +86,13 @@ CONFIG_KEYS = {
     "action_noise": "TD3/SAC exploration noise: {type: normal|ornstein_uhlenbeck, sigma}, or null",
     "eval": "freq (env steps), episodes, max_episode_steps, deterministic",
     "checkpoint": "freq (env steps) of checkpoints, 0 for none",
+    "mirror_coef": "PPO only: weight of the mirror loss pulling the policy towards left-right "
+                   "equivariance (training.symmetry.MirrorPPO); 0 or null for plain PPO",
+    "residual": "null, or {policy: pd, scale: 0.3, preset: null}: the agent learns a bounded "
+                "correction added to the PD controller's action (training.residual.ResidualPD)",
 }
+#: The keys of ``residual`` (checked).
+RESIDUAL_KEYS = ("policy", "scale", "preset")
 #: The keys of the mappings under ``eval`` and ``checkpoint`` (checked likewise).
 EVAL_KEYS = ("freq", "episodes", "max_episode_steps", "deterministic")
 CHECKPOINT_KEYS = ("freq",)
@@ -292,7 +299,21 @@ def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
     unknown = sorted(set(cfg.get("hyperparams") or {}) - takes)
     if unknown:
         raise ValueError(f"hyperparams: unknown key(s) {unknown} for {algo.upper()}; valid: {settable}")
-    for key, valid in (("eval", EVAL_KEYS), ("checkpoint", CHECKPOINT_KEYS), ("normalize", NORMALIZE_KEYS)):
+    mirror = cfg.get("mirror_coef")
+    if mirror is not None:
+        if isinstance(mirror, bool) or not isinstance(mirror, (int, float)) or not mirror >= 0 \
+                or mirror == float("inf"):
+            raise ValueError(f"mirror_coef must be a finite number >= 0 or null, got {mirror!r}")
+        if mirror > 0 and algo != "ppo":
+            raise ValueError(f"mirror_coef: the mirror loss is built into PPO's update; {algo.upper()} "
+                             f"takes none (set it to 0 or null)")
+    residual = cfg.get("residual")
+    if residual is not None:
+        if not isinstance(residual, Mapping) or residual.get("policy") != "pd":
+            raise ValueError(f"residual must be null or a mapping with policy: pd (and scale, preset), "
+                             f"got {residual!r}")
+    for key, valid in (("eval", EVAL_KEYS), ("checkpoint", CHECKPOINT_KEYS), ("normalize", NORMALIZE_KEYS),
+                       ("residual", RESIDUAL_KEYS)):
         value = cfg.get(key)
         if value is None:
             continue
@@ -682,6 +703,11 @@ def train(args: Args) -> Path:
                         monitor_file=str(run_dir / "monitor.csv"), forward_speed_target=target,
                         env_threads=env_threads)
     eval_venv = make_vec_env(env_kwargs, 1, int(ev["max_episode_steps"]), "dummy", forward_speed_target=target)
+    residual = cfg.get("residual")
+    if residual is not None:
+        from .residual import DEFAULT_SCALE, ResidualPD
+        rkw = {"scale": float(residual.get("scale", DEFAULT_SCALE)), "pd_preset": residual.get("preset")}
+        venv, eval_venv = ResidualPD(venv, **rkw), ResidualPD(eval_venv, **rkw)
     norm = cfg.get("normalize")
     if norm is not None:
         norm = {"gamma": hyperparams.get("gamma", 0.99), **norm}
@@ -691,6 +717,10 @@ def train(args: Args) -> Path:
 
     # 4. Model.
     algo_cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[args.algo]
+    if cfg.get("mirror_coef"):
+        from .symmetry import MirrorPPO
+        algo_cls = MirrorPPO
+        hyperparams["mirror_coef"] = float(cfg["mirror_coef"])
     noise = build_action_noise(cfg.get("action_noise"), venv.action_space.shape[0])
     if noise is not None:
         hyperparams["action_noise"] = noise
@@ -826,7 +856,13 @@ def load_policy(path: str | os.PathLike, device: str = "cpu") -> LearnedPolicy:
         raise ValueError(f"the config of {str(model_path)!r} uses VecNormalize but no statistics were found "
                          f"beside it (expected {model_path.stem}_vecnormalize.pkl)")
     exclude = bool((cfg.get("env_kwargs") or {}).get("exclude_current_positions_from_observation", False))
-    return LearnedPolicy(model, normalizer, exclude, name=f"{algo}:{model_path.name}")
+    learned = LearnedPolicy(model, normalizer, exclude, name=f"{algo}:{model_path.name}")
+    residual = cfg.get("residual")
+    if residual is not None:
+        from .residual import DEFAULT_SCALE, ResidualPolicy
+        return ResidualPolicy(learned, scale=float(residual.get("scale", DEFAULT_SCALE)),
+                              pd_preset=residual.get("preset"))
+    return learned
 
 
 def main(argv: Sequence[str] | None = None) -> int:
