@@ -558,6 +558,7 @@ def test_sweep_values_grid_and_trial_commands():
 
 
 def test_sweep_refuses_a_bad_config_before_starting_ray(tmp_path):
+    pytest.importorskip("ray.tune")   # without it the sweep says so first (exit 2, the pip line)
     cmd = [sys.executable, "-m", "training.sweep", "--config", str(ROOT / "training/configs/ppo.yaml"),
            "--set", "hyperparams.n_epoch=1,2", "--out", str(tmp_path / "s")]
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
