@@ -59,7 +59,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ._checks import finite_number
+from ._checks import finite_number, number_range
 
 #: Grid spacing of every terrain (m).
 DX = 0.1
@@ -187,25 +187,6 @@ class TerrainSpec:
         return v
 
 
-def _range(field: str, value: Any, bounds: tuple[float, float]) -> tuple[float, float]:
-    """``value`` as a range (lo, hi), lo <= hi, within ``bounds``; a number is (v, v).
-    ValueError naming ``field`` otherwise."""
-    if isinstance(value, (str, bytes, Mapping)) or (
-            not hasattr(value, "__len__") and not isinstance(value, (int, float, np.number))):
-        raise ValueError(f"{field} must be a number or a range (lo, hi), got {value!r}")
-    if hasattr(value, "__len__"):
-        if len(value) != 2:
-            raise ValueError(f"{field} must be a range (lo, hi) of two numbers, got {value!r}")
-        lo, hi = finite_number(field, value[0]), finite_number(field, value[1])
-    else:
-        lo = hi = finite_number(field, value)
-    if lo > hi:
-        raise ValueError(f"{field}: a range (lo, hi) needs lo <= hi, got ({lo}, {hi})")
-    if lo < bounds[0] or hi > bounds[1]:
-        raise ValueError(f"{field} must lie within [{bounds[0]:g}, {bounds[1]:g}], got ({lo}, {hi})")
-    return (lo, hi)
-
-
 def _flight(field: str, v: Any) -> int:
     if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) \
             or not 1 <= v <= MAX_FLIGHT:
@@ -263,7 +244,7 @@ def parse_spec(spec: Any, difficulty: float | None = None) -> TerrainSpec:
                 flight = explicit[key] = _flight("terrain.flight", spec[key])
             continue
         if key in spec:
-            ranges[key] = explicit[key] = _range(f"terrain.{key}", spec[key], _BOUNDS[key])
+            ranges[key] = explicit[key] = number_range(f"terrain.{key}", spec[key], *_BOUNDS[key])
         else:
             ranges[key] = knob[key]
     return TerrainSpec(family, d, length, ranges, flight, explicit)

@@ -39,7 +39,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ._checks import finite_number
+from ._checks import finite_number, number_range
 from .terrain import u01
 
 RANDOMIZE_KEYS = ("mass", "friction", "ground_stiffness", "motor_strength", "latency",
@@ -58,25 +58,6 @@ PUSH_DEFAULTS = {"interval": (3.0, 5.0), "impulse": (0.0, 20.0), "duration": 0.1
 PUSH_DIRECTIONS = ("forward", "backward", "both")
 MAX_IMPULSE = 1e4
 MAX_INTERVAL = 1e6
-
-
-def _pair(field: str, value: Any, lo_b: float, hi_b: float, lo_open: bool = False) -> tuple[float, float]:
-    """A range (lo, hi) or one number (v, v) within [lo_b, hi_b] (lo_b excluded when
-    ``lo_open``); ValueError naming ``field``."""
-    if isinstance(value, (str, bytes, Mapping)):
-        raise ValueError(f"{field} must be a number or a range (lo, hi), got {value!r}")
-    if hasattr(value, "__len__"):
-        if len(value) != 2:
-            raise ValueError(f"{field} must be a range (lo, hi) of two numbers, got {value!r}")
-        lo, hi = finite_number(field, value[0]), finite_number(field, value[1])
-    else:
-        lo = hi = finite_number(field, value)
-    if lo > hi:
-        raise ValueError(f"{field}: a range (lo, hi) needs lo <= hi, got ({lo}, {hi})")
-    if (lo <= lo_b if lo_open else lo < lo_b) or hi > hi_b:
-        raise ValueError(f"{field} must lie within {'(' if lo_open else '['}{lo_b:g}, {hi_b:g}], "
-                         f"got ({lo}, {hi})")
-    return (lo, hi)
 
 
 # -- domain randomization ------------------------------------------------------------------
@@ -105,7 +86,7 @@ def parse_randomize(spec: Any, obs_size: int) -> RandomizeSpec | None:
     if "mass" in spec:
         v = spec["mass"]
         if hasattr(v, "__len__") and not isinstance(v, (str, bytes)):
-            out["mass"] = _pair("randomize.mass", v, 0.0, MAX_SCALE, lo_open=True)
+            out["mass"] = number_range("randomize.mass", v, 0.0, MAX_SCALE, lo_open=True)
         else:
             s = finite_number("randomize.mass", v)
             if not 0.0 <= s < 1.0:
@@ -113,7 +94,7 @@ def parse_randomize(spec: Any, obs_size: int) -> RandomizeSpec | None:
             out["mass"] = (1.0 - s, 1.0 + s)
     for key in ("friction", "ground_stiffness", "motor_strength"):
         if key in spec:
-            out[key] = _pair(f"randomize.{key}", spec[key], 0.0, MAX_SCALE,
+            out[key] = number_range(f"randomize.{key}", spec[key], 0.0, MAX_SCALE,
                              lo_open=key != "motor_strength")
     if "latency" in spec:
         v = spec["latency"]
@@ -240,14 +221,14 @@ def parse_pushes(spec: Any, st: float, record: bool = False) -> dict[str, Any] |
         raise ValueError(f"pushes: unknown key(s) {sorted(map(str, unknown))}; known: "
                          f"{list(PUSH_DEFAULTS)}")
     s = {**PUSH_DEFAULTS, **spec}
-    impulse = _pair("pushes.impulse", s["impulse"], -math.inf, MAX_IMPULSE)
+    impulse = number_range("pushes.impulse", s["impulse"], -math.inf, MAX_IMPULSE)
     if impulse[0] < 0:
         raise ValueError(f"pushes.impulse must not be negative, got {impulse}")
     duration = finite_number("pushes.duration", s["duration"])
     if duration <= 0:
         raise ValueError(f"pushes.duration must be positive, got {duration}")
     _steps_of("pushes.duration", duration, st)
-    interval = _pair("pushes.interval", s["interval"], 0.0, MAX_INTERVAL, lo_open=True)
+    interval = number_range("pushes.interval", s["interval"], 0.0, MAX_INTERVAL, lo_open=True)
     if interval[0] < duration:
         raise ValueError(f"pushes.interval (the time between push starts) must be at least the "
                          f"duration {duration}, got {interval}")
