@@ -62,9 +62,8 @@ def test_exclude_positions():
     np.testing.assert_array_equal(obs, obs16[1:])
 
 
-@pytest.mark.parametrize("checker", ["gymnasium", "sb3"])
-def test_env_checkers(checker):
-    env = gym.make(ENV_ID).unwrapped
+def checker_warnings(env, checker: str) -> list[str]:
+    """The warnings of Gymnasium's or SB3's env checker on ``env``, less the ALLOWED ones."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         if checker == "gymnasium":
@@ -73,8 +72,12 @@ def test_env_checkers(checker):
         else:
             from stable_baselines3.common.env_checker import check_env
             check_env(env)
-    others = [str(w.message) for w in caught if not any(a in str(w.message) for a in ALLOWED)]
-    assert others == []
+    return [str(w.message) for w in caught if not any(a in str(w.message) for a in ALLOWED)]
+
+
+@pytest.mark.parametrize("checker", ["gymnasium", "sb3"])
+def test_env_checkers(checker):
+    assert checker_warnings(gym.make(ENV_ID).unwrapped, checker) == []
 
 
 def test_reward_is_sum_of_terms():

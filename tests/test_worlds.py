@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -13,6 +12,7 @@ from gymnasium.vector import AutoresetMode
 import biped_env
 from biped_env import _worldgen, dynamics, terrain, worlds
 from biped_env.contact import GroundGeometry
+from test_env import checker_warnings
 from test_vector import _assert_same, _pair, _run
 
 ENV_ID = biped_env.ENV_ID
@@ -278,17 +278,7 @@ def test_pushed_run_equals_itself_replayed_and_pushes_follow_the_spec():
 
 @pytest.mark.parametrize("checker", ["gymnasium", "sb3"])
 def test_env_checkers_stay_silent_with_every_world_on(checker):
-    env = gym.make(ENV_ID, **ALL).unwrapped
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        if checker == "gymnasium":
-            from gymnasium.utils.env_checker import check_env
-            check_env(env, skip_render_check=True)
-        else:
-            from stable_baselines3.common.env_checker import check_env
-            check_env(env)
-    allowed = ("minimum value is -infinity", "maximum value is infinity")
-    assert [str(w.message) for w in caught if not any(a in str(w.message) for a in allowed)] == []
+    assert checker_warnings(gym.make(ENV_ID, **ALL).unwrapped, checker) == []
 
 
 # -- the vector env ------------------------------------------------------------------------
