@@ -27,6 +27,12 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 DEFAULT_SCALE = 0.3
 
 
+def _check_scale(scale: Any) -> None:
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale) \
+            or not 0 < scale <= 2:
+        raise ValueError(f"scale must be a number in (0, 2], got {scale!r}")
+
+
 class ResidualPD(VecEnvWrapper):
     """The residual-on-PD view of ``venv`` (an SB3 VecEnv of the biped, observations of 16
     values, or 15 without x0). ``scale`` > 0: the largest correction per joint, in action
@@ -37,9 +43,7 @@ class ResidualPD(VecEnvWrapper):
                  pd_preset: str | None = None, max_torque: float | None = None):
         from baselines.pd import PDController
 
-        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale) \
-                or not 0 < scale <= 2:
-            raise ValueError(f"scale must be a number in (0, 2], got {scale!r}")
+        _check_scale(scale)
         shape = venv.observation_space.shape
         if shape not in ((16,), (15,)) or venv.action_space.shape != (4,):
             raise ValueError(f"ResidualPD needs the biped's envs (observation of 16 or 15 values, "
@@ -102,9 +106,7 @@ class ResidualPolicy:
                  pd_preset: str | None = None, max_torque: float | None = None):
         from baselines.pd import PDController
 
-        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale) \
-                or not 0 < scale <= 2:
-            raise ValueError(f"scale must be a number in (0, 2], got {scale!r}")
+        _check_scale(scale)
         kwargs = {} if max_torque is None else {"max_torque": max_torque}
         self.pd = PDController(pd_params, preset=pd_preset, **kwargs)
         self.learned = learned
