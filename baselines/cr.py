@@ -53,9 +53,9 @@ from typing import Any
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from biped_env._atomic import atomic_write
-from biped_env._npz import check_mat, read_npz
-from biped_env.env import DEFAULT_MAX_TORQUE  # moment of a full action (N m), the env's default
+from biped_env.util.atomic import atomic_write
+from biped_env.util.npz import check_mat, read_npz
+from biped_env.envs.env import DEFAULT_MAX_TORQUE  # moment of a full action (N m), the env's default
 
 from ._switch import new_step, switch_legs_moments, switch_legs_state
 
@@ -216,7 +216,7 @@ class SwitchDetector:
             raise ValueError(f"initswitch must be 1 (left leg swings) or 0 (right), got {initswitch!r}")
         self.initswitch = int(initswitch)
         if robot is None:
-            from biped_env.params import make_params
+            from biped_env.physics.params import make_params
             robot = make_params().robot
         lengths = np.asarray(robot["l"] if isinstance(robot, Mapping) else robot.l, dtype=np.float64)
         if lengths.shape != (3,) or not np.all(np.isfinite(lengths)):
@@ -769,7 +769,7 @@ def save_model(path: str | PathLike, model: Sequence[LocalModel | Mapping[str, A
     ``dataprop_<field>``). ``info`` (JSON-serializable, e.g. how the model was taught) is
     stored beside them; :func:`load_model_info` reads it back.
 
-    Atomic (:mod:`biped_env._atomic`): the file is written beside ``path`` and renamed over
+    Atomic (:mod:`biped_env.util.atomic`): the file is written beside ``path`` and renamed over
     it once complete, so a failed or killed save leaves the previous model intact.
     """
     path = Path(path)
@@ -876,7 +876,7 @@ def load_model(path: str | PathLike) -> tuple[list[LocalModel], DataProp]:
     """Read ``(model, dataprop)`` from a ``.npz`` or ``.mat`` file written by
     :func:`save_model` (or by Matlab's ``save f.mat model dataprop``); raise ``ValueError``
     naming the file and saying what is wrong with a bad one (empty, truncated, corrupted,
-    larger than the caps of :mod:`biped_env._npz`, or not a model)."""
+    larger than the caps of :mod:`biped_env.util.npz`, or not a model)."""
     models, dp, _ = _read(path)
     return models, dp
 

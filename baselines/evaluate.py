@@ -46,7 +46,7 @@ from collections.abc import Callable, Mapping, Sequence
 
 import gymnasium as gym
 import numpy as np
-from biped_env._atomic import atomic_write_text
+from biped_env.util.atomic import atomic_write_text
 
 from . import metrics
 
@@ -108,7 +108,7 @@ def load_sb3(path: str | Path) -> Any:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"policy file {path} does not exist")
-    from biped_env.extras import require
+    from biped_env.util.extras import require
     sb3 = require("stable_baselines3", "an SB3 model")
     errors = []
     model = None
@@ -206,7 +206,7 @@ def rollout(policy: Any, env: gym.Env, seed: int | None = None,
 
 def rollout_metrics(ro: Rollout, params: Any, max_torque: float) -> dict[str, float]:
     """Gait metrics of a rollout (:func:`baselines.metrics.gait_metrics`) on a robot with
-    ``params`` (:class:`biped_env.params.BipedParams`)."""
+    ``params`` (:class:`biped_env.physics.params.BipedParams`)."""
     from biped_env import dynamics
     T = ro.moments.shape[0]
     tips = np.array([dynamics.tip_positions(q, params.robot) for q in ro.q[:T]]).reshape(T, 4)
@@ -222,7 +222,7 @@ def rollout_metrics(ro: Rollout, params: Any, max_torque: float) -> dict[str, fl
 
 def load_groundp(path: str | Path) -> dict[str, Any]:
     """The ground fields of a TOML file (top level or its [groundp] table)."""
-    from biped_env.params import load_toml
+    from biped_env.physics.params import load_toml
     d = load_toml(path)
     return dict(d["groundp"]) if "groundp" in d else d
 
@@ -232,7 +232,7 @@ def resolve_backend(backend: str | None) -> str | None:
     anything else is passed on (None: the env's default)."""
     if backend != "auto":
         return backend
-    from biped_env.simulator import Simulator
+    from biped_env.physics.simulator import Simulator
     return "compiled" if "compiled" in Simulator.BACKENDS else "reference"
 
 
@@ -241,7 +241,7 @@ def make_env(seconds: float, groundp: Mapping[str, Any] | None = None,
              backend: str | None = None, **kwargs: Any) -> gym.Env:
     """A FiveLinkBiped env that truncates after ``seconds``."""
     import biped_env  # noqa: F401  (registers the env)
-    from biped_env.params import make_params
+    from biped_env.physics.params import make_params
     st = kwargs.get("st") or make_params().st
     kw: dict[str, Any] = dict(kwargs)
     if groundp is not None:
@@ -341,7 +341,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.episodes is None:
         args.episodes = 10
     try:
-        from biped_env.warmup import warm_up
+        from biped_env.envs.warmup import warm_up
         warm_up(resolve_backend(args.backend))  # a cold compile said, and done first
         groundp = load_groundp(args.groundp) if args.groundp else None
         extra = {} if args.healthy_z_range is None else {"healthy_z_range": tuple(args.healthy_z_range)}
@@ -369,7 +369,7 @@ def _main_suite(args: argparse.Namespace, ap: argparse.ArgumentParser) -> int:
     if args.episodes is None:
         args.episodes = 20
     try:
-        from biped_env.warmup import warm_up
+        from biped_env.envs.warmup import warm_up
         warm_up("compiled")
         env = make_env(S.SECONDS)
         policies = {spec: load_policy(spec, env) for spec in args.policy}
@@ -400,5 +400,5 @@ def _main_suite(args: argparse.Namespace, ap: argparse.ArgumentParser) -> int:
 
 
 if __name__ == "__main__":
-    from biped_env.extras import run_main
+    from biped_env.util.extras import run_main
     raise SystemExit(run_main("python -m baselines.evaluate", main))

@@ -75,7 +75,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from biped_env.params import load_toml
+from biped_env.physics.params import load_toml
 
 from ._switch import STATE_SWITCH, new_step
 
@@ -283,7 +283,7 @@ class PDController:
             raise ValueError("preset applies to parameter files and dicts, not to PDParams")
         self.params = params
         if robot is None:
-            from biped_env.params import make_params
+            from biped_env.physics.params import make_params
             robot = make_params().robot
         if isinstance(robot, Mapping):
             l, r = np.asarray(robot["l"], float), np.asarray(robot["r"], float)

@@ -169,7 +169,7 @@ class TeachConfig:
 
 def best_backend() -> str:
     """The fastest simulator backend available ("compiled" where it exists)."""
-    from biped_env.simulator import Simulator
+    from biped_env.physics.simulator import Simulator
     return "compiled" if "compiled" in Simulator.BACKENDS else "reference"
 
 
@@ -454,7 +454,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.table:
             print(format_table(table(cfg, data)))
             return 0
-        from biped_env.warmup import warm_up
+        from biped_env.envs.warmup import warm_up
         warm_up(cfg.backend or best_backend())  # a cold compile said, and done first
         model, dataprop, info, first = build(cfg, data)
     except ValueError as exc:
@@ -480,5 +480,5 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    from biped_env.extras import run_main
+    from biped_env.util.extras import run_main
     sys.exit(run_main("python -m baselines.teach_default", main))

@@ -97,7 +97,7 @@ from typing import Any
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from biped_env._atomic import atomic_write_text
+from biped_env.util.atomic import atomic_write_text
 
 from .evaluate import Rollout, rollout_metrics
 from .pd import DEFAULTS_FILE, PDController, make_pdparams
@@ -505,5 +505,5 @@ if __name__ == "__main__":
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import signal
     signal.signal(signal.SIGTERM, _terminate)
-    from biped_env.extras import run_main
+    from biped_env.util.extras import run_main
     raise SystemExit(run_main("python -m baselines.tune_pd", main))

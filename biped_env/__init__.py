@@ -6,21 +6,21 @@ env). ``biped_env.simulate`` and ``biped_env.load`` are the report's simulation 
 
 from gymnasium.envs.registration import register
 
-from .params import BipedParams, make_params  # noqa: F401
-from .simulator import SimState, Simulator  # noqa: F401
+from biped_env.physics.params import BipedParams, make_params  # noqa: F401
+from biped_env.physics.simulator import SimState, Simulator  # noqa: F401
 
 ENV_ID = "biped_env/FiveLinkBiped-v0"
 
 register(
     id=ENV_ID,
-    entry_point="biped_env.env:FiveLinkBipedEnv",
-    vector_entry_point="biped_env.vector:FiveLinkBipedVectorEnv",
+    entry_point="biped_env.envs.env:FiveLinkBipedEnv",
+    vector_entry_point="biped_env.envs.vector:FiveLinkBipedVectorEnv",
     max_episode_steps=1000,
 )
 
 __version__ = "0.1.0"
 
-_LAZY = {"simulate": "simdata", "load": "simdata", "SimulationData": "simdata"}
+_LAZY = {"simulate": "tool.simdata", "load": "tool.simdata", "SimulationData": "tool.simdata"}
 
 
 def __getattr__(name):

@@ -2,7 +2,7 @@
 
 Written from the report's text (``shared/seed/000_3ec77dd2733ecd09.txt``, Appendix A), term
 for term in the report's order, so that a reader can hold the two side by side. This is the
-test oracle for :func:`biped_env.dynamics.inertia_matrix`; it shares no code with the model.
+test oracle for :func:`biped_env.physics.dynamics.inertia_matrix`; it shares no code with the model.
 
 Where the extracted text is damaged the reading is stated next to the entry:
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 from matplotlib.backend_bases import MouseEvent
 
-from biped_env.gui import SimulatorWindow
+from biped_env.tool.gui import SimulatorWindow
 
 
 def click(fig, ax) -> None:

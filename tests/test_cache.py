@@ -1,4 +1,4 @@
-"""The compile cache (biped_env._jitcache) never makes the package unusable.
+"""The compile cache (biped_env.physics.compiled.cache) never makes the package unusable.
 
 Fast tests run the cache on a one-line function in a package of their own (a compile of
 well under a second); the slow ones run the kernel itself (a compile of about 25 s) in a
@@ -23,7 +23,7 @@ import biped_env
 
 _PKG = textwrap.dedent("""
     from numba import njit
-    from biped_env._jitcache import cached
+    from biped_env.physics.compiled.cache import cached
 
     @cached(njit)
     def twice(a):
@@ -117,7 +117,7 @@ def test_a_temporary_folder_others_can_write_is_not_used(mini):
 def test_without_any_writable_folder_it_runs_uncached(monkeypatch):
     from numba import njit
 
-    from biped_env import _jitcache
+    from biped_env.physics.compiled import cache as _jitcache
     monkeypatch.setattr(_jitcache._Impl, "_locator_classes", [])
     monkeypatch.setattr(_jitcache, "_WARNED", set())
     with warnings.catch_warnings(record=True) as caught:
@@ -135,7 +135,7 @@ def test_without_any_writable_folder_it_runs_uncached(monkeypatch):
 def test_a_numba_without_the_internals_uses_its_own_cache_guarded(monkeypatch):
     from numba import njit
 
-    from biped_env import _jitcache
+    from biped_env.physics.compiled import cache as _jitcache
     monkeypatch.setattr(_jitcache, "AVAILABLE", False)
     monkeypatch.setattr(_jitcache, "_WARNED", set())
     dispatcher = njit(lambda a: 4 * a)
@@ -186,8 +186,8 @@ _KERNEL_RUN = textwrap.dedent("""
     import numpy as np
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        from biped_env.env import FiveLinkBipedEnv
-        from biped_env import _kernel
+        from biped_env.envs.env import FiveLinkBipedEnv
+        from biped_env.physics.compiled import kernel as _kernel
         assert _kernel.__file__.startswith(sys.argv[1]), _kernel.__file__
         env = FiveLinkBipedEnv()
         obs, _ = env.reset(seed=3)

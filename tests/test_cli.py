@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from biped_env.simdata import load
-from biped_env.statefile import read_state, states_equal
+from biped_env.tool.simdata import load
+from biped_env.tool.statefile import read_state, states_equal
 
 TESTS = Path(__file__).parent
 HOLD = "test_simdata:JointHold"      # test policies, importable with tests/ on the path
@@ -29,7 +29,7 @@ def has(module: str) -> bool:
 def biped_sim(*args: str, cwd: Path, ok: bool = True, timeout: float = 300) -> subprocess.CompletedProcess:
     env = {**os.environ, "MPLBACKEND": "Agg",
            "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.run([sys.executable, "-m", "biped_env.cli", *args], cwd=cwd, env=env,
+    proc = subprocess.run([sys.executable, "-m", "biped_env.tool.cli", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=timeout)
     if ok:
         assert proc.returncode == 0, f"biped-sim {' '.join(args)} failed:\n{proc.stdout}\n{proc.stderr}"

@@ -1,6 +1,6 @@
 """Ground contact (report 2.2, B.1): normal and friction forces, touch sensors, anchors.
 
-Unit tests of :func:`biped_env.contact.leg_contact` on hand-made grounds, then short
+Unit tests of :func:`biped_env.physics.contact.leg_contact` on hand-made grounds, then short
 whole-simulator runs: a foot standing across a ground point of the default ground (a point
 every 0.1 m) stays put, and a robot sticks on a gentle slope and slides down a steep one.
 """
@@ -12,9 +12,9 @@ import pytest
 from scipy.optimize import brentq
 
 from biped_env import dynamics, grounds
-from biped_env.contact import GroundGeometry, leg_contact
-from biped_env.params import make_params
-from biped_env.simulator import Simulator, SimState
+from biped_env.physics.contact import GroundGeometry, leg_contact
+from biped_env.physics.params import make_params
+from biped_env.physics.simulator import Simulator, SimState
 
 GP = make_params().groundp          # ky = kx = 1e4, by = bx = 500, mus = 1.2, muk = 0.6
 FLAT = GroundGeometry.from_ground(make_params().groundp.ground)

@@ -13,7 +13,7 @@ import biped_env
 
 @pytest.mark.slow
 def test_generated_file_is_up_to_date():
-    from biped_env import derive
+    from biped_env.physics import derive
 
     committed = (Path(biped_env.__file__).parent / "_generated.py").read_text()
     regenerated = derive.generate()
@@ -25,14 +25,15 @@ def test_generated_file_is_up_to_date():
         diff = "".join(list(difflib.unified_diff(
             committed.splitlines(keepends=True), regenerated.splitlines(keepends=True),
             "committed _generated.py", "derive.generate()"))[:60])
-        pytest.fail("biped_env/_generated.py differs from what `python -m biped_env.derive` "
+        pytest.fail("biped_env/physics/generated.py differs from what `python -m biped_env.physics.derive` "
                     f"makes now; regenerate it and commit:\n{diff}")
 
 
 def test_generated_header_names_its_orders():
-    from biped_env import _generated, derive
+    from biped_env.physics import generated as _generated
+    from biped_env.physics import derive
 
     doc = _generated.__doc__
-    assert "python -m biped_env.derive" in doc
+    assert "python -m biped_env.physics.derive" in doc
     assert "[" + ", ".join(derive.COORDINATES) + "]" in doc
     assert "[" + ", ".join(derive.CONSTANTS) + "]" in doc

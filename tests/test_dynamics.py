@@ -17,7 +17,7 @@ from sympy.physics import mechanics as me
 
 from appendix_a import appendix_a
 from biped_env import dynamics
-from biped_env.params import make_params
+from biped_env.physics.params import make_params
 from conftest import random_q, random_robot
 
 DEFAULT = make_params()

@@ -13,7 +13,7 @@ import pytest
 from gymnasium.utils.env_match import check_environments_match
 
 import biped_env
-from biped_env.vector import FiveLinkBipedVectorEnv
+from biped_env.envs.vector import FiveLinkBipedVectorEnv
 
 ENV_ID = biped_env.ENV_ID
 

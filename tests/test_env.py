@@ -12,7 +12,7 @@ import pytest
 
 import biped_env
 from biped_env import grounds
-from biped_env.env import FiveLinkBipedEnv
+from biped_env.envs.env import FiveLinkBipedEnv
 
 ENV_ID = biped_env.ENV_ID
 ALLOWED = ("minimum value is -infinity", "maximum value is infinity")

@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 import biped_env
-from biped_env import extras, warmup
+from biped_env.util import extras
+from biped_env.envs import warmup
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -43,18 +44,18 @@ def work(tmp_path_factory):
 
 
 CASES = [
-    (("PIL",), "biped_env.cli", ("demo", "--seconds", "0.1", "--out-dir", "d"), "render", "biped-sim demo"),
-    (("matplotlib",), "biped_env.cli", ("view", "run.npz"), "render", "biped-sim view"),
-    (("matplotlib",), "biped_env.cli", ("view", "run.npz", "--snapshot", "v.png"), "render", "biped-sim view"),
-    (("matplotlib",), "biped_env.cli", ("picture", "run.npz", "--out", "p.png"), "render", "biped-sim picture"),
-    (("matplotlib",), "biped_env.cli", ("gui",), "render", "biped-sim gui"),
-    (("PIL",), "biped_env.cli", ("video", "run.npz", "--out", "r.gif"), "render", "biped-sim video"),
-    (("imageio",), "biped_env.cli", ("video", "run.npz", "--out", "r.mp4"), "render", "biped-sim video"),
-    (("stable_baselines3",), "biped_env.cli", ("simulate", "--controller", "model.zip", "--seconds", "0.1"),
+    (("PIL",), "biped_env.tool.cli", ("demo", "--seconds", "0.1", "--out-dir", "d"), "render", "biped-sim demo"),
+    (("matplotlib",), "biped_env.tool.cli", ("view", "run.npz"), "render", "biped-sim view"),
+    (("matplotlib",), "biped_env.tool.cli", ("view", "run.npz", "--snapshot", "v.png"), "render", "biped-sim view"),
+    (("matplotlib",), "biped_env.tool.cli", ("picture", "run.npz", "--out", "p.png"), "render", "biped-sim picture"),
+    (("matplotlib",), "biped_env.tool.cli", ("gui",), "render", "biped-sim gui"),
+    (("PIL",), "biped_env.tool.cli", ("video", "run.npz", "--out", "r.gif"), "render", "biped-sim video"),
+    (("imageio",), "biped_env.tool.cli", ("video", "run.npz", "--out", "r.mp4"), "render", "biped-sim video"),
+    (("stable_baselines3",), "biped_env.tool.cli", ("simulate", "--controller", "model.zip", "--seconds", "0.1"),
      "train", "biped-sim simulate"),
     (("yaml",), "training.train", ("--algo", "ppo", "--timesteps", "10"), "train", "python -m training.train"),
-    (("sympy",), "biped_env.derive", (), "dev", "python -m biped_env.derive"),
-    (("PIL",), "biped_env.rendering", ("x.png",), "render", "python -m biped_env.rendering"),
+    (("sympy",), "biped_env.physics.derive", (), "dev", "python -m biped_env.physics.derive"),
+    (("PIL",), "biped_env.envs.rendering", ("x.png",), "render", "python -m biped_env.envs.rendering"),
 ]
 
 
@@ -90,7 +91,7 @@ def test_require_and_run_main():
 
 
 def biped_sim(*args, cwd, env=None):
-    return subprocess.run([sys.executable, "-m", "biped_env.cli", *args], cwd=cwd, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "biped_env.tool.cli", *args], cwd=cwd, capture_output=True,
                           text=True, timeout=600, env={**os.environ, **(env or {})})
 
 

@@ -9,7 +9,7 @@ Bounded for CI: the module runs in well under a minute at the default example co
 ``BIPED_FUZZ_EXAMPLES=N`` runs N examples per test instead; the local campaign is five runs
 of ``BIPED_FUZZ_EXAMPLES=2000 python -m pytest tests/test_fuzz.py --hypothesis-seed=S``
 (a campaign found scipy crashing on a damaged .mat, now checked first by
-:func:`biped_env._npz.check_mat`; since then 5 x 12,000 examples have found nothing).
+:func:`biped_env.util.npz.check_mat`; since then 5 x 12,000 examples have found nothing).
 """
 
 from __future__ import annotations
@@ -30,8 +30,8 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from biped_env import grounds  # noqa: E402
-from biped_env.env import FiveLinkBipedEnv  # noqa: E402
-from biped_env.params import BipedParams, load_toml, make_params  # noqa: E402
+from biped_env.envs.env import FiveLinkBipedEnv  # noqa: E402
+from biped_env.physics.params import BipedParams, load_toml, make_params  # noqa: E402
 
 #: Examples per test: the CI default, or the BIPED_FUZZ_EXAMPLES environment variable.
 EXAMPLES = int(os.environ.get("BIPED_FUZZ_EXAMPLES", "0")) or None
@@ -326,8 +326,8 @@ _TMP = Path(tempfile.mkdtemp(prefix="biped-fuzz-"))
 @functools.cache
 def _originals() -> dict[str, bytes]:
     from baselines.cr import DEFAULT_MODEL_FILE, load_model, save_model
-    from biped_env.simdata import open_loop
-    from biped_env.statefile import write_state
+    from biped_env.tool.simdata import open_loop
+    from biped_env.tool.statefile import write_state
     d = open_loop(np.zeros((4, 4)))
     d.save(_TMP / "data.npz")
     d.save(_TMP / "data.mat")
@@ -348,8 +348,8 @@ def _originals() -> dict[str, bytes]:
 
 def _read(name: str, path: Path):
     from baselines.cr import load_model
-    from biped_env.simdata import load
-    from biped_env.statefile import read_state
+    from biped_env.tool.simdata import load
+    from biped_env.tool.statefile import read_state
     if name.startswith("data"):
         return load(path)
     if name.startswith("model"):

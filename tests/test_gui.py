@@ -19,9 +19,9 @@ import pytest  # noqa: E402
 from matplotlib.backend_bases import KeyEvent, MouseEvent  # noqa: E402
 
 import biped_env  # noqa: E402
-from biped_env import gui  # noqa: E402
-from biped_env.params import DEFAULTS_FILE  # noqa: E402
-from biped_env.statefile import read_state  # noqa: E402
+from biped_env.tool import gui  # noqa: E402
+from biped_env.physics.params import DEFAULTS_FILE  # noqa: E402
+from biped_env.tool.statefile import read_state  # noqa: E402
 
 HERE = Path(__file__).parent
 
@@ -172,7 +172,7 @@ def test_stop_keeps_what_was_simulated(window, monkeypatch):
 
 def test_a_cold_compile_runs_in_the_background(window, monkeypatch):
     import time
-    from biped_env import warmup
+    from biped_env.envs import warmup
     calls = []
     monkeypatch.setattr(warmup, "needs_compile", lambda backend="compiled": True)
     monkeypatch.setattr(warmup, "warm_up", lambda *a, **kw: calls.append(time.sleep(0.3)))
@@ -207,7 +207,7 @@ def test_wrong_fields_say_why(window, tmp_path):
 
 
 def test_gui_command_draws_a_snapshot(tmp_path):
-    from biped_env.cli import main
+    from biped_env.tool.cli import main
     run = biped_env.simulate(__import__("baselines").PDController(), 0.5)
     run.save(tmp_path / "run.npz")
     out = tmp_path / "window.png"

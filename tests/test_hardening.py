@@ -1,8 +1,8 @@
 """Bad inputs and damaged files: each case a clear ValueError (or biped-sim's exit 2), fast.
 
-The bound on the work of a step (biped_env.params), the ground builders' bounds, the
-checks of states, settings, seeds and loaded files, the atomic writes (biped_env._atomic),
-the capped npz reader (biped_env._npz), and pickling an env that has rendered.
+The bound on the work of a step (biped_env.physics.params), the ground builders' bounds, the
+checks of states, settings, seeds and loaded files, the atomic writes (biped_env.util.atomic),
+the capped npz reader (biped_env.util.npz), and pickling an env that has rendered.
 """
 
 from __future__ import annotations
@@ -24,11 +24,11 @@ import pytest
 
 import biped_env  # noqa: F401  (registers the env)
 from biped_env import grounds
-from biped_env._atomic import atomic_path, atomic_write, atomic_write_text, clean_stale_parts
-from biped_env._npz import MAX_BYTES, read_npz
-from biped_env.env import FiveLinkBipedEnv
-from biped_env.params import MAX_SUBSTEPS, make_params
-from biped_env.simdata import load, open_loop
+from biped_env.util.atomic import atomic_path, atomic_write, atomic_write_text, clean_stale_parts
+from biped_env.util.npz import MAX_BYTES, read_npz
+from biped_env.envs.env import FiveLinkBipedEnv
+from biped_env.physics.params import MAX_SUBSTEPS, make_params
+from biped_env.tool.simdata import load, open_loop
 
 TESTS = Path(__file__).parent
 
@@ -267,7 +267,7 @@ def test_a_2_gib_zip_bomb_is_rejected_before_it_is_inflated(tmp_path):
 
 def test_mat_sizes_are_capped_before_scipy_reads(tmp_path):
     import scipy.io
-    from biped_env._npz import check_mat
+    from biped_env.util.npz import check_mat
     path = tmp_path / "run.mat"
     open_loop(np.zeros((3, 4))).save(path)
     raw = bytearray(path.read_bytes())
@@ -410,7 +410,7 @@ def test_save_model_keeps_the_previous_model_when_the_save_fails(model_file, tmp
 
 def _biped_sim(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     env = {**os.environ, "MPLBACKEND": "Agg"}
-    return subprocess.run([sys.executable, "-m", "biped_env.cli", *args], cwd=cwd, env=env,
+    return subprocess.run([sys.executable, "-m", "biped_env.tool.cli", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=300)
 
 
@@ -469,8 +469,8 @@ def test_vector_env_pickles_after_rendering():
 def test_json_writers_go_through_the_atomic_helper():
     # every writer of the tools names the shared helper (no write_text / open(..., "w") left)
     root = TESTS.parent
-    files = ["biped_env/cli.py", "baselines/evaluate.py", "baselines/tune_pd.py",
-             "training/compare.py", "training/train.py", "baselines/cr.py", "biped_env/simdata.py",
+    files = ["biped_env/tool/cli.py", "baselines/evaluate.py", "baselines/tune_pd.py",
+             "training/compare.py", "training/train.py", "baselines/cr.py", "biped_env/tool/simdata.py",
              "training/bench.py", "training/sweep.py", "training/threads.py"]
     for name in files:
         text = (root / name).read_text()

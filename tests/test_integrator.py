@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from biped_env import integrator, scenarios
-from biped_env.params import make_params
-from biped_env.simulator import SimState, Simulator
+from biped_env.physics import integrator
+from biped_env.physics import scenarios
+from biped_env.physics.params import make_params
+from biped_env.physics.simulator import SimState, Simulator
 
 
 def test_free_flight_energy_drift():
@@ -126,7 +127,7 @@ def test_error_control_keeps_explored_steps_near_a_fine_step():
     fine = Simulator(make_params(sim_dt=1e-4), "compiled")
     default = Simulator(make_params(), "compiled")
     off = Simulator(make_params(), "compiled")
-    from biped_env import _kernel
+    from biped_env.physics.compiled import kernel as _kernel
 
     off._cfg[_kernel.CFG_ENERGY_TOL] = 1e300
     errors = {"default": [], "off": []}

@@ -1,4 +1,4 @@
-"""The compiled step (biped_env._kernel) against the reference integrator, and its cache.
+"""The compiled step (biped_env.physics.compiled.kernel) against the reference integrator, and its cache.
 
 Oracle tests: each scenario is run for 1 s with the reference integrator; the compiled step
 must reproduce every single step from the reference's states to 1e-12 and the whole 1 s
@@ -20,9 +20,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from biped_env import _kernel, _shared, scenarios
-from biped_env.params import make_params
-from biped_env.simulator import SimState, Simulator
+from biped_env.physics.compiled import kernel as _kernel
+from biped_env.physics import shared as _shared
+from biped_env.physics import scenarios
+from biped_env.physics.params import make_params
+from biped_env.physics.simulator import SimState, Simulator
 
 #: Per step, every component of [q, qd, gcstate] (m, rad, m/s, rad/s) within
 #: STEP_TOL * (1 + |value|): rounding-level differences of A and b (here L D L^T and shared
@@ -257,8 +259,9 @@ def test_zero_pivot_gives_nan_not_an_exception():
 _PROBE = textwrap.dedent("""
     import json, sys
     import numpy as np
-    from biped_env import _kernel, integrator
-    from biped_env.params import make_params
+    from biped_env.physics.compiled import kernel as _kernel
+    from biped_env.physics import integrator
+    from biped_env.physics.params import make_params
     assert _kernel.__file__.startswith(sys.argv[1]), _kernel.__file__
     p = make_params(groundp=dict(ground=[[-5.0, 0.0, 5.0], [0.1, 0.0, 0.1]]))
     x = np.concatenate([p.initstate.coordinates, p.initstate.speeds, p.initstate.gcstate])
@@ -328,8 +331,8 @@ def test_sources_hash_covers_the_kernels_modules():
 
 
 def test_shared_trig_equals_the_generated_functions(rng):
-    from biped_env import _generated as gen
-    from biped_env._kernel_trig import share_trig
+    from biped_env.physics import generated as gen
+    from biped_env.physics.compiled.trig import share_trig
     mass, rhs = share_trig(gen.mass_matrix), share_trig(gen.rhs)
     assert mass is not gen.mass_matrix and rhs is not gen.rhs, "the rewrite did not apply"
     p = np.array(make_params().constants())
@@ -346,7 +349,7 @@ def test_shared_trig_equals_the_generated_functions(rng):
 
 
 def test_shared_trig_leaves_unexpected_source_alone():
-    from biped_env._kernel_trig import share_trig
+    from biped_env.physics.compiled.trig import share_trig
 
     def no_angles(q, p, out):
         out[0] = q[0]

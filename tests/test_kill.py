@@ -78,14 +78,14 @@ def _timed(cmd: list[str], cwd: Path) -> float:
 @pytest.fixture(scope="module")
 def pd_run(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("kill")
-    subprocess.run([sys.executable, "-m", "biped_env.cli", "simulate", "--controller", "pd",
+    subprocess.run([sys.executable, "-m", "biped_env.tool.cli", "simulate", "--controller", "pd",
                     "--seconds", "3", "--out", "pd.npz"], cwd=d, env=_env(), check=True,
                    capture_output=True, timeout=600)
     return d / "pd.npz"
 
 
 def _teach(data: Path, out: str, nop: int) -> list[str]:
-    return [sys.executable, "-m", "biped_env.cli", "teach", str(data), "--out", out,
+    return [sys.executable, "-m", "biped_env.tool.cli", "teach", str(data), "--out", out,
             "--Nop", str(nop), "--n", "4", "--starti", "1", "--variant", "report"]
 
 
@@ -138,7 +138,7 @@ def run_evaluate(folder: Path, kills: int = KILLS) -> dict:
 
 
 def run_demo(folder: Path, kills: int = KILLS) -> dict:
-    cmd = [sys.executable, "-m", "biped_env.cli", "demo", "--seconds", "0.3", "--no-progress",
+    cmd = [sys.executable, "-m", "biped_env.tool.cli", "demo", "--seconds", "0.3", "--no-progress",
            "--width", "64", "--height", "48", "--json", "metrics.json"]
     seconds = _timed(cmd, folder)
     old = json.dumps({"previous": True})
@@ -146,7 +146,7 @@ def run_demo(folder: Path, kills: int = KILLS) -> dict:
     json_check = _json_check(folder / "metrics.json", old, lambda d: len(d) > 3)
 
     def check() -> str:
-        from biped_env.simdata import load
+        from biped_env.tool.simdata import load
         load(folder / "demo.npz")   # the data written before the metrics: always whole
         return json_check()
 
@@ -168,7 +168,7 @@ _SAVE_LOOP = textwrap.dedent("""
 
 _JSON_LOOP = textwrap.dedent("""
     import json
-    from biped_env._atomic import atomic_write_text
+    from biped_env.util.atomic import atomic_write_text
     docs = [json.dumps({"version": v, "rows": [[v] * 50] * 20000}, indent=2) for v in (1, 2)]
     print("ready", flush=True)
     i = 0
@@ -266,7 +266,7 @@ def test_kill_mid_write(loop, tmp_path):
     _assert_ok(r)
     assert r["parts_left"] > 0, "no kill landed inside a write"
     # the next write removes what the killed ones left
-    from biped_env._atomic import clean_stale_parts
+    from biped_env.util.atomic import clean_stale_parts
     for target in ("model.npz", "record.json", "curve.csv"):
         clean_stale_parts(tmp_path / target)
     assert _parts(tmp_path) == []
@@ -277,7 +277,7 @@ def main(argv: list[str]) -> int:
     kills = int(argv[0]) if argv else KILLS
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
-        subprocess.run([sys.executable, "-m", "biped_env.cli", "simulate", "--controller", "pd",
+        subprocess.run([sys.executable, "-m", "biped_env.tool.cli", "simulate", "--controller", "pd",
                         "--seconds", "3", "--out", "pd.npz"], cwd=d, env=_env(), check=True,
                        capture_output=True)
         for name, run in (("biped-sim teach", lambda f: run_teach(f, d / "pd.npz", kills)),

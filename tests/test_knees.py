@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from biped_env.knees import knee_moments
-from biped_env.params import Knees, make_params
-from biped_env.simulator import Simulator, SimState
+from biped_env.physics.knees import knee_moments
+from biped_env.physics.params import Knees, make_params
+from biped_env.physics.simulator import Simulator, SimState
 
 KNEES = Knees(kk=1000.0, bk=100.0, min=0.0, max=2.5)
 

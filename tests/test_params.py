@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from biped_env import grounds
-from biped_env.params import DEFAULTS_FILE, defaults_dict, load_toml, make_params
+from biped_env.physics.params import DEFAULTS_FILE, defaults_dict, load_toml, make_params
 
 
 def test_defaults_equal_bipedparams_m():

@@ -15,7 +15,7 @@ from baselines import PDController
 from baselines import pd as pdmod
 from baselines._switch import switch_legs_moments, switch_legs_state
 from biped_env import dynamics
-from biped_env.params import make_params
+from biped_env.physics.params import make_params
 
 PARAMS = make_params()
 ROBOT = PARAMS.robot

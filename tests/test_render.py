@@ -12,9 +12,10 @@ import pytest
 pytest.importorskip("PIL")
 
 import biped_env  # noqa: F401  (registers the env)
-from biped_env import dynamics, grounds, rendering
-from biped_env.params import make_params
-from biped_env.rendering import Renderer
+from biped_env import dynamics, grounds
+from biped_env.envs import rendering
+from biped_env.physics.params import make_params
+from biped_env.envs.rendering import Renderer
 
 ENV_ID = "biped_env/FiveLinkBiped-v0"
 W, H = 480, 360

@@ -12,9 +12,9 @@ import pytest
 import scipy.io
 
 import biped_env
-from biped_env.simdata import SimulationData, load, open_loop, simulate
-from biped_env.simulator import SimState, Simulator
-from biped_env.statefile import read_state, states_equal, write_state
+from biped_env.tool.simdata import SimulationData, load, open_loop, simulate
+from biped_env.physics.simulator import SimState, Simulator
+from biped_env.tool.statefile import read_state, states_equal, write_state
 
 FIELDS = ("state", "controls", "gcstate", "t", "tip_forces")
 AT_REST = {"speeds": [0.0] * 7}  # the report's posture, at rest: JointHold keeps it standing
@@ -441,7 +441,7 @@ def test_meta_is_stored_as_json(tmp_path):
 
 
 def test_package_exports_the_tool():
-    import biped_env.simdata as simdata
+    import biped_env.tool.simdata as simdata
     assert biped_env.simulate is simdata.simulate and biped_env.load is simdata.load
     assert biped_env.SimulationData is simdata.SimulationData
 

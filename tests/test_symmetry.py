@@ -1,4 +1,4 @@
-"""The left-right symmetry (biped_env.symmetry): its index maps, and the model's equivariance
+"""The left-right symmetry (biped_env.envs.symmetry): its index maps, and the model's equivariance
 on both backends and in the vector env: a state and its mirror, driven by mirrored moments,
 stay mirrors of each other."""
 
@@ -10,9 +10,9 @@ import pytest
 
 import biped_env  # noqa: F401  (registers the envs)
 from biped_env import symmetry
-from biped_env.params import make_params
-from biped_env.simulator import SimState, Simulator
-from biped_env.vector import FiveLinkBipedVectorEnv
+from biped_env.physics.params import make_params
+from biped_env.physics.simulator import SimState, Simulator
+from biped_env.envs.vector import FiveLinkBipedVectorEnv
 
 SECONDS = 0.5
 TOL = 1e-9

@@ -11,7 +11,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import biped_env  # noqa: F401
-from biped_env.symmetry import MOMENT_MIRROR, mirror_observation, observation_mirror
+from biped_env.envs.symmetry import MOMENT_MIRROR, mirror_observation, observation_mirror
 from training.symmetry import MirrorPPO, equivariance_residual, sb3_actor
 
 ENV_ID = "biped_env/FiveLinkBiped-v0"

@@ -39,7 +39,7 @@ def test_the_tour_walks_as_written(tmp_path):
             args = [*args, "--snapshot", f"{args[0]}.png"]
         if args[0] in ("simulate", "demo", "video"):
             args.append("--no-progress")
-        proc = subprocess.run([sys.executable, "-m", "biped_env.cli", *args], cwd=tmp_path, env=env,
+        proc = subprocess.run([sys.executable, "-m", "biped_env.tool.cli", *args], cwd=tmp_path, env=env,
                               capture_output=True, text=True, timeout=900)
         assert proc.returncode == 0, f"{' '.join(cmd)}:\n{proc.stdout}\n{proc.stderr}"
         assert "Traceback" not in proc.stderr

@@ -192,7 +192,7 @@ def test_schedules_and_noise():
 
 
 def test_backend_auto_resolves_to_an_existing_backend():
-    from biped_env.simulator import Simulator
+    from biped_env.physics.simulator import Simulator
 
     with pytest.warns(UserWarning) if "compiled" not in Simulator.BACKENDS else _no_warning():
         out = T.resolve_backend({"backend": "auto"})

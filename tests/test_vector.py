@@ -19,7 +19,7 @@ from gymnasium.vector import AutoresetMode
 
 import biped_env  # noqa: F401  (registers the env)
 from biped_env import ENV_ID
-from biped_env.vector import FiveLinkBipedVectorEnv
+from biped_env.envs.vector import FiveLinkBipedVectorEnv
 
 MAX_STEPS = 25
 
@@ -204,7 +204,7 @@ def test_render_rgb_array():
 def test_bench_smoke(tmp_path):
     """The benchmark runs end to end with tiny sizes and writes its figures."""
     out = tmp_path / "bench.json"
-    done = subprocess.run([sys.executable, "-m", "biped_env.bench", "--steps", "30",
+    done = subprocess.run([sys.executable, "-m", "biped_env.tool.bench", "--steps", "30",
                            "--vector-env-steps", "40", "--sizes", "1,8", "--repeats", "1",
                            "--no-startup", "--no-accuracy", "--no-walker", "--json", str(out)],
                           capture_output=True, text=True, timeout=900)

@@ -12,9 +12,9 @@ import pytest  # noqa: E402
 from matplotlib.backend_bases import MouseEvent  # noqa: E402
 
 from biped_env import dynamics  # noqa: E402
-from biped_env.simdata import simulate  # noqa: E402
-from biped_env.statefile import read_state, states_equal  # noqa: E402
-from biped_env.viewer import HIP, KNEE_L, TIP_L, SLOW_MOTION, Viewer, gait_picture  # noqa: E402
+from biped_env.tool.simdata import simulate  # noqa: E402
+from biped_env.tool.statefile import read_state, states_equal  # noqa: E402
+from biped_env.tool.viewer import HIP, KNEE_L, TIP_L, SLOW_MOTION, Viewer, gait_picture  # noqa: E402
 
 from test_simdata import AT_REST, Constant, JointHold  # noqa: E402
 

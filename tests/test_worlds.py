@@ -10,8 +10,11 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import biped_env
-from biped_env import _worldgen, dynamics, terrain, worlds
-from biped_env.contact import GroundGeometry
+from biped_env import dynamics
+from biped_env.envs import worldgen as _worldgen
+from biped_env.envs import terrain
+from biped_env.envs import worlds
+from biped_env.physics.contact import GroundGeometry
 from test_env import checker_warnings
 from test_vector import _assert_same, _pair, _run
 
@@ -343,7 +346,7 @@ def test_vector_frames_show_each_envs_ground():
 # -- the tool and the suite ------------------------------------------------------------------
 def test_simulate_records_the_world_and_a_saved_run_replays(tmp_path):
     from baselines.pd import PDController
-    from biped_env.simdata import load, simulate
+    from biped_env.tool.simdata import load, simulate
     policy = PDController.from_env(gym.make(ENV_ID).unwrapped)
     data = simulate(policy, 1.0, terrain="steps", randomize={"mass": 0.1, "latency": (0, 1)},
                     pushes={"interval": (0.3, 0.5), "impulse": (5.0, 10.0)})

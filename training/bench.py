@@ -33,7 +33,7 @@ import sys
 import time
 from typing import Any
 
-from biped_env._atomic import atomic_write_text
+from biped_env.util.atomic import atomic_write_text
 
 #: PPO set-ups of the config table (training/README.md), over the current ppo.yaml:
 #: envs x n_steps per update, minibatch, epochs; ``--candidates`` times them in one run.
@@ -131,7 +131,7 @@ def run(ppo_updates: int = 3, sac_steps: int = 4000, rounds: int = 1, log=print,
     from .threads import apply_thread_plan
     torch_threads, env_threads = apply_thread_plan(torch_threads, env_threads)
     torch.set_num_threads(torch_threads)
-    from biped_env.warmup import warm_up
+    from biped_env.envs.warmup import warm_up
     warm_up("compiled", log=log)
 
     plan = {k: v for k, v in setups(ppo_updates, sac_steps).items() if k in algos}
@@ -237,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
         apply_thread_plan(a.torch_threads, a.env_threads)
     except ValueError as exc:
         p.error(str(exc))
-    from biped_env.extras import require
+    from biped_env.util.extras import require
     for module in ("yaml", "torch", "stable_baselines3"):
         require(module, "training")
     if a.candidates:

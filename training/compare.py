@@ -17,7 +17,7 @@ label with ``LABEL=SPEC``. The report folder receives:
 - ``phase_portraits.png``: joint angle against joint rate (betaL, betaR, gammaL, gammaR)
   over the first episode of each policy;
 - ``stick_figures.png``: a stick-figure strip of each gait (first episode,
-  from :func:`biped_env.dynamics.link_points`).
+  from :func:`biped_env.physics.dynamics.link_points`).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from typing import Any
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from biped_env._atomic import atomic_savefig, atomic_write_text
+from biped_env.util.atomic import atomic_savefig, atomic_write_text
 
 #: Columns of the Markdown table: (metric key of baselines.metrics, header, format).
 COLUMNS = (("distance", "distance (m)", "{:.2f}"), ("speed", "speed (m/s)", "{:.3f}"),
@@ -72,7 +72,7 @@ def load_any_policy(spec: str, env: Any) -> Any:
 
 
 def _resolve_backend(backend: str) -> str:
-    from biped_env.simulator import Simulator
+    from biped_env.physics.simulator import Simulator
 
     if backend == "auto":
         return "compiled" if "compiled" in Simulator.BACKENDS else "reference"
@@ -264,10 +264,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--out", type=str, required=True, help="report folder")
     args = ap.parse_args(argv)
     command = shlex.join(["python", "-m", "training.compare", *(sys.argv[1:] if argv is None else argv)])
-    from biped_env.extras import require
+    from biped_env.util.extras import require
     require("matplotlib", "drawing the comparison's plots")  # before any episode is run
     try:
-        from biped_env.warmup import warm_up
+        from biped_env.envs.warmup import warm_up
         warm_up(_resolve_backend(args.backend))  # a cold compile said, and done first
         from baselines.evaluate import load_groundp
         groundp = load_groundp(args.groundp) if args.groundp else None
@@ -284,5 +284,5 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    from biped_env.extras import run_main
+    from biped_env.util.extras import run_main
     raise SystemExit(run_main("python -m training.compare", main))

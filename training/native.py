@@ -1,4 +1,4 @@
-"""SB3's ``VecEnv`` over the native vector env (``biped_env.vector.FiveLinkBipedVectorEnv``).
+"""SB3's ``VecEnv`` over the native vector env (``biped_env.envs.vector.FiveLinkBipedVectorEnv``).
 
     from training import make_vec_env
     venv = make_vec_env(64, seed=0, forward_speed_target=1.3)   # then VecNormalize, PPO, ...

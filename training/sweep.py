@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 from collections.abc import Sequence
 
-from biped_env._atomic import atomic_write_text
+from biped_env.util.atomic import atomic_write_text
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULT_FIELDS = ("trial", "seed", "values", "final_distance_m", "best_eval_return", "final_eval_return",
@@ -285,7 +285,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
-    from biped_env.extras import require
+    from biped_env.util.extras import require
     for module in ("yaml", "torch", "stable_baselines3"):
         require(module, "python -m training.sweep")
     try:

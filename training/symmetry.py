@@ -1,6 +1,6 @@
 """Symmetric learning: PPO with a mirror loss, and the equivariance residual of a policy.
 
-The biped's legs are alike (:mod:`biped_env.symmetry`), so a good walking policy is
+The biped's legs are alike (:mod:`biped_env.envs.symmetry`), so a good walking policy is
 equivariant: in the mirrored state it gives the mirrored moments,
 ``pi(mirror_obs(o)) = mirror_action(pi(o))``. Plain PPO has no reason to find such a policy,
 and usually finds a limp. :class:`MirrorPPO` adds the mirror loss
@@ -31,7 +31,7 @@ from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.utils import explained_variance
 
-from biped_env.symmetry import MOMENT_MIRROR, mirror_action, mirror_observation, observation_mirror
+from biped_env.envs.symmetry import MOMENT_MIRROR, mirror_action, mirror_observation, observation_mirror
 
 
 def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:

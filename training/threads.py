@@ -32,7 +32,7 @@ import sys
 import time
 from typing import Any
 
-from biped_env._atomic import atomic_write_text
+from biped_env.util.atomic import atomic_write_text
 
 ENV_ID = "biped_env/FiveLinkBiped-v0"
 

@@ -53,7 +53,7 @@ from collections.abc import Callable, Mapping, Sequence
 
 import gymnasium as gym
 import numpy as np
-from biped_env._atomic import atomic_path, atomic_savefig, atomic_write_bytes, atomic_write_text
+from biped_env.util.atomic import atomic_path, atomic_savefig, atomic_write_bytes, atomic_write_text
 
 try:
     import yaml
@@ -101,7 +101,7 @@ NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma",
 
 def _need_yaml() -> None:
     if yaml is None:
-        from biped_env.extras import MissingExtra
+        from biped_env.util.extras import MissingExtra
         raise MissingExtra("yaml", "training")
 
 
@@ -224,7 +224,7 @@ def apply_overrides(cfg: dict[str, Any], env_kwargs: Sequence[str], sets: Sequen
 
 def resolve_backend(env_kwargs: dict[str, Any]) -> dict[str, Any]:
     """Replace ``backend: auto`` by the fastest simulator backend that exists."""
-    from biped_env.simulator import Simulator
+    from biped_env.physics.simulator import Simulator
 
     env_kwargs = dict(env_kwargs)
     if env_kwargs.get("backend", "auto") == "auto":
@@ -239,7 +239,7 @@ def resolve_backend(env_kwargs: dict[str, Any]) -> dict[str, Any]:
 
 def check_env_kwargs(env_kwargs: Mapping[str, Any]) -> None:
     """Raise ValueError for a key that ``FiveLinkBipedEnv`` does not take."""
-    from biped_env.env import FiveLinkBipedEnv
+    from biped_env.envs.env import FiveLinkBipedEnv
 
     known = set(inspect.signature(FiveLinkBipedEnv.__init__).parameters) - {"self"}
     unknown = set(env_kwargs) - known
@@ -695,7 +695,7 @@ def train(args: Args) -> Path:
 
     # 3. Training and evaluation envs (the evaluation env shares the normalization statistics);
     #    a cold compile of the simulator is said, and done, first.
-    from biped_env.warmup import warm_up
+    from biped_env.envs.warmup import warm_up
     warm_up(env_kwargs["backend"], log=print if args.verbose >= 1 else None)
     target = cfg.get("forward_speed_target")
     target = None if target is None else float(target)
@@ -876,7 +876,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         print(f"python -m training.train: error: {exc}", file=sys.stderr)
         return 2
-    from biped_env.extras import require
+    from biped_env.util.extras import require
     for module in ("yaml", "torch", "stable_baselines3"):
         require(module, "training")
     try:
@@ -889,5 +889,5 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    from biped_env.extras import run_main
+    from biped_env.util.extras import run_main
     sys.exit(run_main("python -m training.train", main))
