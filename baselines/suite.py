@@ -83,7 +83,7 @@ def run_scenario(policy: Any, kwargs: Mapping[str, Any], episodes: int,
     import gymnasium as gym
 
     import biped_env  # noqa: F401  (registers the env)
-    from biped_env.physics.compiled import kernel as _kernel
+    from biped_env.envs import compiled as _kernel
 
     steps = int(round(seconds / 0.01))
     env = gym.make_vec(biped_env.ENV_ID, num_envs=episodes, vectorization_mode="vector_entry_point",

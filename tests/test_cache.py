@@ -187,7 +187,7 @@ _KERNEL_RUN = textwrap.dedent("""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         from biped_env.envs.env import FiveLinkBipedEnv
-        from biped_env.physics.compiled import kernel as _kernel
+        from biped_env.envs import compiled as _kernel
         assert _kernel.__file__.startswith(sys.argv[1]), _kernel.__file__
         env = FiveLinkBipedEnv()
         obs, _ = env.reset(seed=3)

@@ -12,7 +12,8 @@ import pytest
 from scipy.optimize import brentq
 
 from biped_env import dynamics, grounds
-from biped_env.physics.contact import GroundGeometry, leg_contact
+from biped_env.physics.contact import leg_contact
+from biped_env.physics.groundtable import GroundGeometry
 from biped_env.physics.params import make_params
 from biped_env.physics.simulator import Simulator, SimState
 

@@ -7,6 +7,7 @@ import pytest
 
 from biped_env.physics import integrator
 from biped_env.physics import scenarios
+from biped_env.physics import stepping
 from biped_env.physics.params import make_params
 from biped_env.physics.simulator import SimState, Simulator
 
@@ -127,7 +128,7 @@ def test_error_control_keeps_explored_steps_near_a_fine_step():
     fine = Simulator(make_params(sim_dt=1e-4), "compiled")
     default = Simulator(make_params(), "compiled")
     off = Simulator(make_params(), "compiled")
-    from biped_env.physics.compiled import kernel as _kernel
+    from biped_env.physics.compiled import layout as _kernel
 
     off._cfg[_kernel.CFG_ENERGY_TOL] = 1e300
     errors = {"default": [], "off": []}
@@ -195,7 +196,7 @@ def test_work_per_step_is_bounded():
     takes at most 2 * 2**REFINE_DEPTH - 1 solves; bang-bang steps stay far below it."""
     p = make_params()
     sim = Simulator(p, "compiled")
-    bound = p.substeps * (2 * 2 ** integrator.REFINE_DEPTH - 1)
+    bound = p.substeps * (2 * 2 ** stepping.REFINE_DEPTH - 1)
     for x, a in _explored_states("bang_bang", 200, seed=7):
         counts = {}
         sim.step(SimState(x[0:7], x[7:14], x[14:18]), 50.0 * a, counts)

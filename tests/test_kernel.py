@@ -20,8 +20,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import biped_env
+from biped_env.physics import groundtable
 from biped_env.physics.compiled import kernel as _kernel
-from biped_env.physics import shared as _shared
+from biped_env.physics.compiled import layout
 from biped_env.physics import scenarios
 from biped_env.physics.params import make_params
 from biped_env.physics.simulator import SimState, Simulator
@@ -154,7 +156,7 @@ def run(request) -> tuple[str, Run]:
 
 
 def _kernel_args(params):
-    return (np.array(params.constants()), _kernel.make_cfg(params), _kernel.make_ground(params))
+    return (np.array(params.constants()), layout.make_cfg(params), layout.make_ground(params))
 
 
 def test_scenario_exercises_its_case(run):
@@ -234,14 +236,14 @@ def test_simulator_rejects_bad_moments():
 
 
 def test_ground_segment_matches_searchsorted(rng):
-    table = _kernel.make_ground(make_params(groundp=dict(ground={"builder": "rough"})))
+    table = layout.make_ground(make_params(groundp=dict(ground={"builder": "rough"})))
     xs = table[0]
     probes = np.concatenate([rng.uniform(-6, 1001, 300), xs[::997], xs[::997] - 1e-12,
                              [-np.inf, np.inf, np.nan, xs[0], xs[-1]]])
     for v in probes:
         want = min(max(int(np.searchsorted(xs, v, side="right")) - 1, 0), xs.size - 2)
         for hint in (-1, want, want + 1, want - 1, 0, xs.size - 2, 17):
-            assert _shared.ground_segment(table, 0, float(v), hint) == want, (v, hint)
+            assert groundtable.ground_segment(table, 0, float(v), hint) == want, (v, hint)
 
 
 def test_zero_pivot_gives_nan_not_an_exception():
@@ -260,13 +262,14 @@ _PROBE = textwrap.dedent("""
     import json, sys
     import numpy as np
     from biped_env.physics.compiled import kernel as _kernel
+    from biped_env.physics.compiled import layout
     from biped_env.physics import integrator
     from biped_env.physics.params import make_params
     assert _kernel.__file__.startswith(sys.argv[1]), _kernel.__file__
     p = make_params(groundp=dict(ground=[[-5.0, 0.0, 5.0], [0.1, 0.0, 0.1]]))
     x = np.concatenate([p.initstate.coordinates, p.initstate.speeds, p.initstate.gcstate])
     m = np.array([5.0, -5.0, 1.0, 0.0])
-    args = (np.array(p.constants()), _kernel.make_cfg(p), _kernel.make_ground(p))
+    args = (np.array(p.constants()), layout.make_cfg(p), layout.make_ground(p))
     out = np.empty(6)
     _kernel.sensors(x, *args, out)
     stats = _kernel.sensors.stats
@@ -294,9 +297,9 @@ def _edit(path: Path, old: str, new: str) -> None:
 
 
 def test_edited_callees_are_never_run_stale(tmp_path):
-    """Edit a copy of the generated code and of the shared functions, which the cached
-    kernel calls from other modules: the next process must compile afresh and see it."""
-    src = Path(_kernel.__file__).parent
+    """Edit a copy of the generated code and of the ground lookup, which the cached kernel
+    calls from other modules: the next process must compile afresh and see it."""
+    src = Path(biped_env.__file__).parent
     root = tmp_path / "src"
     shutil.copytree(src, root / "biped_env", ignore=shutil.ignore_patterns("__pycache__"))
     cache = tmp_path / "numba_cache"
@@ -309,25 +312,55 @@ def test_edited_callees_are_never_run_stale(tmp_path):
     assert again["sensors"] == first["sensors"]
 
     # a callee in the generated module: the left tip 1 cm lower
-    _edit(root / "biped_env" / "_generated.py",
+    _edit(root / "biped_env" / "physics" / "generated.py",
           "out[1] = -l1*cos(t0) - l2*cos(t1) - t3", "out[1] = -l1*cos(t0) - l2*cos(t1) - t3 - 0.01")
     edited = _probe(root, cache)
-    assert edited["misses"] == 1, "the edit of _generated.py did not recompile the kernel"
+    assert edited["misses"] == 1, "the edit of generated.py did not recompile the kernel"
     assert edited["sensors"][3] != first["sensors"][3]
     np.testing.assert_allclose(edited["sensors"], edited["reference"], rtol=1e-12, atol=1e-9)
 
-    # a callee in the shared module: every tip measured on the first ground segment
-    _edit(root / "biped_env" / "_shared.py", "    n = table.shape[1]\n",
+    # a callee in the ground lookup: every tip measured on the first ground segment
+    _edit(root / "biped_env" / "physics" / "groundtable.py", "    n = table.shape[1]\n",
           "    n = table.shape[1]\n    return 0\n")
     shared = _probe(root, cache)
-    assert shared["misses"] == 1, "the edit of _shared.py did not recompile the kernel"
+    assert shared["misses"] == 1, "the edit of groundtable.py did not recompile the kernel"
     assert shared["sensors"] != edited["sensors"]
 
 
-def test_sources_hash_covers_the_kernels_modules():
-    names = {p.name for p in _kernel.KERNEL_SOURCES}
-    assert names == {"_kernel.py", "_generated.py", "_shared.py", "_kernel_trig.py"}
-    assert _kernel.SOURCE_HASH == _kernel.sources_hash()
+def test_the_kernels_sources_are_every_module_it_compiles(tmp_path):
+    """The cache key covers every module whose functions compiled code calls (those registered
+    as jitable, those wrapped by njit) and no module that only runs as Python; a change of any
+    byte of one of them changes the key."""
+    from biped_env.envs import compiled as env_compiled
+    from biped_env.physics.compiled import jit
+
+    def modules(sources):
+        root = Path(biped_env.__file__).parent
+        return {p.relative_to(root).with_suffix("").as_posix().replace("/", ".") for p in sources}
+
+    physics = modules(_kernel.SOURCES)
+    compiled_folder = {f"physics.compiled.{p.stem}" for p in Path(_kernel.__file__).parent.glob("*.py")
+                       if p.name != "__init__.py"}
+    assert compiled_folder <= physics
+    assert {"physics.generated", "physics.groundtable", "physics.stepping", "physics.penalties"} <= physics
+    registered = {m.removeprefix("biped_env.") for m in jit.REGISTERED}
+    assert registered <= modules(env_compiled.SOURCES) and registered - {"envs.rules"} <= physics
+    # the env step builds on the simulator step (not on its entry points)
+    assert modules(env_compiled.SOURCES) == (physics - {"physics.compiled.kernel"}) | {"envs.compiled", "envs.rules"}
+    for plain in ("physics.integrator", "physics.params", "physics.simulator", "envs.env"):
+        assert plain not in physics | modules(env_compiled.SOURCES), plain
+    # the key follows the bytes
+    copies = []
+    for path in _kernel.SOURCES:
+        dst = tmp_path / path.relative_to(Path(biped_env.__file__).parent)
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        dst.write_bytes(path.read_bytes())
+        copies.append(dst)
+    from biped_env.physics.compiled.cache import sources_hash
+    before = sources_hash(copies)
+    target = next(c for c in copies if c.name == "penalties.py" and c.parent.name == "physics")
+    target.write_text(target.read_text().replace("fn = -ky * yp - by * ypd", "fn = -ky * yp - by * ypd  "))
+    assert sources_hash(copies) != before
 
 
 def test_shared_trig_equals_the_generated_functions(rng):
@@ -357,10 +390,28 @@ def test_shared_trig_leaves_unexpected_source_alone():
     assert share_trig(len) is len
 
 
-def test_ground_table_is_the_same_for_both_backends():
+def test_ground_lookups_match_numpy_on_the_polyline_and_its_extensions():
+    """The ground table and the height lookup against numpy: the table's rows are the points,
+    their arc lengths and the segment tangents; the height is numpy.interp inside the ground
+    and the end segments extended outside it."""
     p = make_params(groundp=dict(ground={"builder": "steps"}))
-    np.testing.assert_array_equal(Simulator(p, "reference").ground_table, _kernel.make_ground(p))
-    np.testing.assert_array_equal(Simulator(p, "compiled").ground_table, _kernel.make_ground(p))
-    sim = Simulator(p, "reference")
-    for x in (-5.5, -0.03, 1.005, 1.0, 3.3333, 999.0, 2000.0):
-        assert _shared.ground_height(sim.ground_table, x) == sim.ground_height(x)
+    gx, gy = np.asarray(p.groundp.ground[0]), np.asarray(p.groundp.ground[1])
+    table = layout.make_ground(p)
+    seg = np.hypot(np.diff(gx), np.diff(gy))
+    np.testing.assert_array_equal(table[0], gx)
+    np.testing.assert_array_equal(table[1], gy)
+    np.testing.assert_allclose(table[2], np.concatenate([[0.0], np.cumsum(seg)]), rtol=1e-12)
+    np.testing.assert_allclose(table[3, :-1], np.diff(gx) / seg, rtol=1e-14)
+    np.testing.assert_allclose(table[4, :-1], np.diff(gy) / seg, rtol=1e-14, atol=1e-15)
+    sims = [Simulator(p, "reference"), Simulator(p, "compiled")]
+    rng = np.random.default_rng(0)
+    inside = np.concatenate([rng.uniform(gx[0], gx[-1], 300), gx[1:-1], [1.0, 1.005]])
+    for x in inside:
+        want = np.interp(x, gx, gy)
+        for sim in sims:
+            assert abs(sim.ground_height(x) - want) < 1e-12, (x, sim.backend)
+            assert abs(groundtable.ground_height(sim.ground_table, x) - want) < 1e-12
+    for x in (gx[0] - 0.5, gx[-1] + 7.0):
+        i, j = (0, 1) if x < gx[0] else (-2, -1)
+        want = gy[i] + (x - gx[i]) * (gy[j] - gy[i]) / (gx[j] - gx[i])
+        assert abs(sims[0].ground_height(x) - want) < 1e-9

@@ -14,7 +14,7 @@ from biped_env import dynamics
 from biped_env.envs import worldgen as _worldgen
 from biped_env.envs import terrain
 from biped_env.envs import worlds
-from biped_env.physics.contact import GroundGeometry
+from biped_env.physics.groundtable import GroundGeometry
 from test_env import checker_warnings
 from test_vector import _assert_same, _pair, _run
 
@@ -45,7 +45,7 @@ def test_compiled_terrain_equals_the_plain_python_builder():
             assert np.all(np.diff(ground[0]) > 0)
             # the table the vector env builds is the one the single env's simulator makes
             table = terrain.build_table(spec, rec["seed"])
-            np.testing.assert_array_equal(table, GroundGeometry.from_ground(ground).table())
+            np.testing.assert_array_equal(table, GroundGeometry.from_ground(ground).table)
 
 
 def test_start_patch_is_level_and_difficulty_zero_is_flat():

@@ -13,7 +13,8 @@ from gymnasium import spaces
 
 from dataclasses import replace
 
-from biped_env.physics import shared as _shared
+from biped_env.envs import rules
+from biped_env.physics import stepping
 from biped_env.physics import dynamics
 from biped_env.envs import terrain as _terrain
 from biped_env.envs import worlds
@@ -320,7 +321,7 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
         self.params = params
         self._sim = Simulator(params, self._backend)
         if self._backend == "compiled":
-            from biped_env.physics.compiled import kernel as _kernel
+            from biped_env.envs import compiled as _kernel
             p, cfg, ground = self._sim.kernel_args
             self._kargs = (p, cfg, ground, _kernel.make_envcfg(self.config, params.st,
                                                                self._motor))
@@ -346,7 +347,7 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
         self._t = float(t)
         if self._backend == "compiled":
             # the vector env's reset call on one row: the env compiles no entry point more
-            from biped_env.physics.compiled import kernel as K
+            from biped_env.envs import compiled as K
             res = self._res[None, :]
             K.reset_batch(x[None, :], _ONE, *self._batch_args,
                           np.empty((1, self.config.obs_size)), res, self._work[None, :],
@@ -376,7 +377,7 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
 
     def _get_obs(self) -> np.ndarray:
         obs = np.empty(self.config.obs_size)
-        _shared.observation(self._x[0:7], self._x[7:14], self._sens[0:2],
+        rules.observation(self._x[0:7], self._x[7:14], self._sens[0:2],
                             self.config.exclude_current_positions_from_observation, obs)
         return obs
 
@@ -387,7 +388,7 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
         q = self._x[0:7]
         c = self.config
         points = dynamics.link_points(q, self.params.robot)
-        return bool(_shared.is_healthy(q, points, self._sim.ground_table, *c.healthy_z_range,
+        return bool(rules.is_healthy(q, points, self._sim.ground_table, *c.healthy_z_range,
                                        *c.healthy_angle_range))
 
     # -- gym API ------------------------------------------------------------------------
@@ -446,7 +447,7 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
     def _step_compiled(self, action):
         """The whole step in one compiled call (:func:`biped_env.physics.compiled.kernel.env_step`): the
         same operations as :meth:`_step_reference`, on the compiled simulator."""
-        from biped_env.physics.compiled import kernel as K
+        from biped_env.envs import compiled as K
         a = self._as_action(action)
         x, res = self._x, self._res
         obs = np.empty(self.config.obs_size)
@@ -486,17 +487,17 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
         counts: dict[str, int] = {}
         with np.errstate(all="ignore"):   # a diverging step is reported, not warned of
             new = self._sim.step(before, moments, counts)
-        diverged = _shared.is_diverged(new.coordinates, new.speeds)
+        diverged = stepping.is_diverged(new.coordinates, new.speeds)
         work = 0.0
         if diverged:
             new = before  # keep the last finite state; the episode ends here
             x_velocity = 0.0
         else:
             x_velocity = (new.coordinates[0] - before.coordinates[0]) / self.params.st
-            work = _shared.moment_work(moments, before.coordinates, new.coordinates)
+            work = stepping.moment_work(moments, before.coordinates, new.coordinates)
         self._set_x(new.coordinates, new.speeds, new.gcstate, new.t)
         healthy = (not diverged) and self.is_healthy
-        reward, r_fwd, r_ctrl, r_surv = _shared.reward_terms(
+        reward, r_fwd, r_ctrl, r_surv = rules.reward_terms(
             x_velocity, action, healthy, c.forward_reward_weight, c.ctrl_cost_weight,
             c.healthy_reward)
         terminated = diverged or ((not healthy) and c.terminate_when_unhealthy)

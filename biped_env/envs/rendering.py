@@ -33,7 +33,7 @@ import numpy as np
 import numpy.typing as npt
 
 from biped_env.physics import dynamics
-from biped_env.physics.contact import GroundGeometry
+from biped_env.physics.groundtable import GroundGeometry
 from biped_env.physics.params import BipedParams
 
 RENDER_MODES = ("rgb_array", "human")

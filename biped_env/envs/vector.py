@@ -11,7 +11,8 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from biped_env.physics.compiled import kernel as _kernel
+from biped_env.envs import compiled as _kernel
+from biped_env.physics.compiled import layout as _layout
 from biped_env.envs import worldgen as _worldgen
 from biped_env.envs import terrain as _terrain
 from biped_env.envs import worlds
@@ -299,14 +300,14 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
             self._P[idx, 6:9] = self.params.robot.m * rc["mass"]
         if "friction" in rc:
             f = rc["friction"]
-            self._CFG[idx, K.CFG_MUS] = gp.mus * f
-            self._CFG[idx, K.CFG_MUK] = gp.muk * f
+            self._CFG[idx, _layout.CFG_MUS] = gp.mus * f
+            self._CFG[idx, _layout.CFG_MUK] = gp.muk * f
         if "ground_stiffness" in rc:
             g = rc["ground_stiffness"]
-            self._CFG[idx, K.CFG_KY] = gp.ky * g
-            self._CFG[idx, K.CFG_BY] = gp.by * g
-            self._CFG[idx, K.CFG_KX] = gp.kx * g
-            self._CFG[idx, K.CFG_BX] = gp.bx * g
+            self._CFG[idx, _layout.CFG_KY] = gp.ky * g
+            self._CFG[idx, _layout.CFG_BY] = gp.by * g
+            self._CFG[idx, _layout.CFG_KX] = gp.kx * g
+            self._CFG[idx, _layout.CFG_BX] = gp.bx * g
         if "motor_strength" in rc:
             self._ENVCFG[idx, K.ENV_MOTOR:K.ENV_MOTOR + 4] = rc["motor_strength"]
         if "latency" in rc:
@@ -611,15 +612,15 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
             self._push_begin[i], self._push_end[i] = sched.begin, sched.end
             self._push_force[i] = sched.force
         force = np.where(on & (k >= self._push_begin), self._push_force, 0.0)
-        self._CFG[:, _kernel.CFG_PUSH_X] = force
+        self._CFG[:, _layout.CFG_PUSH_X] = force
 
     def _step_info(self) -> tuple[np.ndarray, tuple, dict[str, np.ndarray]]:
         """The single env's step info as a float block, its layout (:data:`_STEP_INFO`) and
         its bool flags, values of inactive envs unused (see :func:`_masked_block`)."""
         X, res, K = self._X, self._res, _kernel
         B = np.empty((self.num_envs, _INFO_COLUMNS))
-        B[:, 18] = self._CFG[:, _kernel.CFG_PUSH_X]
-        B[:, 19] = self._CFG[:, _kernel.CFG_PUSH_Y]
+        B[:, 18] = self._CFG[:, _layout.CFG_PUSH_X]
+        B[:, 19] = self._CFG[:, _layout.CFG_PUSH_Y]
         B[:, 0] = X[:, 0]
         B[:, 1] = X[:, 1] - self._y_start
         B[:, 2] = res[:, K.RES_X_VELOCITY]

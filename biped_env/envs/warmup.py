@@ -38,7 +38,7 @@ def needs_compile(backend: str = "compiled") -> bool | None:
     if backend != "compiled":
         return False
     try:
-        from biped_env.physics.compiled import kernel as _kernel
+        from biped_env.envs import compiled as _kernel
         dispatchers = [getattr(_kernel, name) for name in _ENV_ENTRY_POINTS]
         if all(d.signatures for d in dispatchers):
             return False

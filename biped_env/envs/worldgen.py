@@ -162,7 +162,7 @@ def _terrain(table, family, cells, seed, prm, start_cells, tail_cells, min_tread
 @njit
 def _table(table):
     """Rows 2-4 (arc length, unit tangent) of a ground table from its rows 0, 1, as
-    :meth:`biped_env.physics.contact.GroundGeometry.table` computes them."""
+    :attr:`biped_env.physics.groundtable.GroundGeometry.table` computes them."""
     n = table.shape[1]
     table[2, 0] = 0.0
     for i in range(n - 1):

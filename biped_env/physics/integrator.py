@@ -22,40 +22,19 @@ Runge-Kutta method.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import numpy as np
 
 from biped_env.physics import generated as gen
-from biped_env.physics import shared as _shared
+from biped_env.physics import stepping
 from biped_env.physics import dynamics
-from biped_env.physics.contact import GroundGeometry, leg_contact
+from biped_env.physics.contact import leg_contact
+from biped_env.physics.groundtable import GroundGeometry
 from biped_env.physics.knees import knee_moments
 from biped_env.physics.params import BipedParams
+from biped_env.physics.stepping import LIE, ROS2, TABLEAUS, Tableau  # noqa: F401  (one definition)
 
 
-@dataclass(frozen=True)
-class Tableau:
-    """A Rosenbrock-W method in the form
 
-        (I/(gamma h) - J) u_i = F(y + sum_j a_ij u_j) + sum_j (c_ij / h) u_j,
-        y_next = y + sum_i m_i u_i.
-    """
-    name: str
-    gamma: float
-    a: tuple
-    c: tuple
-    m: tuple
-
-
-_G2 = 1.0 + 1.0 / math.sqrt(2.0)
-#: Linearly implicit Euler (order 1).
-LIE = Tableau("lie", 1.0, ((),), ((),), (1.0,))
-#: ROS2 (Verwer et al. 1999): order 2 for any J, L-stable; Heun's method where J = 0.
-ROS2 = Tableau("ros2", _G2, ((), (1.0 / _G2,)), ((), (-2.0 / _G2,)),
-               (1.5 / _G2, 0.5 / _G2))
-TABLEAUS = {t.name: t for t in (LIE, ROS2)}
 _NO_PENALTY = ((0, 0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
 
@@ -66,7 +45,7 @@ class Model:
         self.params = params
         self.p = params.constants()
         self.geom = GroundGeometry.from_ground(params.groundp.ground)
-        self.ground_table = self.geom.table()
+        self.ground_table = self.geom.table
         #: An external force [Fx, Fy] (N) on the torso's centre of mass, a generalized force
         #: on x0, y0 (the env's pushes; zero otherwise).
         self.push = np.zeros(2)
@@ -188,13 +167,7 @@ def substep(model: Model, q, qd, gcstate, moments, h: float, tableau: Tableau = 
     return yq, yv, new_gc, e * (us_q[0] + us_q[1]), e * (us_v[0] + us_v[1])
 
 
-#: A substep across which a penalty branch switches is redone in pieces on a grid of
-#: ``sim_dt / 2**REFINE_DEPTH``: switching instants are resolved to that cell, and the error
-#: control shortens pieces down to one cell.
-REFINE_DEPTH = 10
-#: The error control's tolerance (J): a piece is kept when its estimated energy error
-#: (:func:`energy_error`) is at most this, or when it is one cell long.
-ENERGY_TOL = 0.6
+
 
 
 def _flat_modes(modes: tuple) -> np.ndarray:
@@ -241,15 +214,15 @@ def anchor_at_start(model: Model, q, qd, gcstate) -> np.ndarray:
 def _switch_cell(model: Model, q, qd, gcstate, moments, start, end, yq, yv, h: float,
                  cells: int) -> int:
     """The cell (0 .. cells-1) of a piece of ``cells`` cells from (q, qd) to (yq, yv) in
-    which the first branch switch is estimated to lie (:func:`_shared.switch_fraction`)."""
+    which the first branch switch is estimated to lie (:func:`stepping.switch_fraction`)."""
     kn, gp = model.params.knees, model.params.groundp
     qdd = acceleration(model, q, qd, moments, gcstate, start)
     ta = dynamics.tip_accelerations(q, qd, qdd, model.params.robot)
-    u = _shared.switch_fraction(q, qd, qdd, _tip_states(model, q, qd), ta, yq, yv,
+    u = stepping.switch_fraction(q, qd, qdd, _tip_states(model, q, qd), ta, yq, yv,
                                 _tip_states(model, yq, yv), _flat_modes(start),
                                 _flat_modes(end), gcstate, h, kn.kk, kn.bk, kn.min,
                                 kn.max, gp.ky, gp.by, gp.kx, gp.bx, gp.mus, model.ground_table)
-    return _shared.switch_cell(u, cells)
+    return stepping.switch_cell(u, cells)
 
 
 def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
@@ -266,7 +239,7 @@ def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
       the last cell of the first);
     - otherwise a piece whose estimated energy error (:func:`energy_error`) exceeds
       ``energy_tol`` is split, the first part as long as the step-size rule proposes
-      (:func:`biped_env.physics.shared.piece_after_rejection`); a piece of one cell is always kept;
+      (:func:`biped_env.physics.stepping.piece_after_rejection`); a piece of one cell is always kept;
     - a piece that is kept sets the next proposal (``piece_after_acceptance``); the
       proposal starts at a whole substep and is carried from substep to substep.
 
@@ -274,8 +247,8 @@ def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
     the call, as the compiled backend reads them when its simulator is made).
     ``counts``: a dict that receives the numbers of substep solves and rejections.
     """
-    depth = REFINE_DEPTH if depth is None else depth
-    energy_tol = ENERGY_TOL if energy_tol is None else energy_tol
+    depth = stepping.REFINE_DEPTH if depth is None else depth
+    energy_tol = stepping.ENERGY_TOL if energy_tol is None else energy_tol
     ncells = 2 ** depth
     cell = model.params.sim_dt / ncells
     pref = ncells
@@ -302,10 +275,10 @@ def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
             if k == cells - 1:
                 if err > 1.0 and cells > 1:
                     rejects += 1
-                    pref = _shared.piece_after_rejection(cells, err)
+                    pref = stepping.piece_after_rejection(cells, err)
                     k = pref - 1
                 else:
-                    pref = _shared.piece_after_acceptance(cells, err, ncells)
+                    pref = stepping.piece_after_acceptance(cells, err, ncells)
             if k < cells - 1:
                 stack += [cells - k - 1, k + 1]
             else:

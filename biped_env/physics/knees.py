@@ -1,4 +1,5 @@
-"""Knee-angle limiter (report 2.3, B.1 Knee stopper).
+"""Knee-angle limiter (report 2.3, B.1 Knee stopper) on both knees, as numpy arrays, for
+the reference integrator: the law is :func:`biped_env.physics.penalties.knee_law`.
 
 Below ``knees.min`` a spring-damper moment ``kk (min - gamma) - bk gammadot``, kept >= 0, is
 added to the knee moment; above ``knees.max`` the moment ``kk (max - gamma) - bk gammadot``,
@@ -10,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from biped_env.physics.params import Knees
+from biped_env.physics.penalties import knee_law
 
 
 def knee_moments(gamma: np.ndarray, gammadot: np.ndarray, knees: Knees,
@@ -26,19 +28,10 @@ def knee_moments(gamma: np.ndarray, gammadot: np.ndarray, knees: Knees,
     db = np.zeros(2)
     branch = [0, 0]
     for i in range(2):
-        if mode is not None:
-            side = mode[i]
-        else:
-            side = 0
-            if gamma[i] < knees.min:
-                if knees.kk * (knees.min - gamma[i]) - knees.bk * gammadot[i] > 0.0:
-                    side = -1
-            elif gamma[i] > knees.max:
-                if knees.kk * (knees.max - gamma[i]) - knees.bk * gammadot[i] < 0.0:
-                    side = 1
+        m, side = knee_law(float(gamma[i]), float(gammadot[i]), knees.kk, knees.bk, knees.min,
+                           knees.max, mode is None, 0 if mode is None else int(mode[i]))
         if side:
-            limit = knees.min if side < 0 else knees.max
-            moments[i] = knees.kk * (limit - gamma[i]) - knees.bk * gammadot[i]
+            moments[i] = m
             dk[i], db[i] = -knees.kk, -knees.bk
         branch[i] = side
     return moments, dk, db, tuple(branch)

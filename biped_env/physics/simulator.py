@@ -15,9 +15,9 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from biped_env.physics import shared as _shared
+from biped_env.physics import stepping
 from biped_env.physics import integrator
-from biped_env.physics.shared import DIVERGED_POSITION, DIVERGED_SPEED  # noqa: F401  (one definition)
+from biped_env.physics.stepping import DIVERGED_POSITION, DIVERGED_SPEED  # noqa: F401  (one definition)
 from biped_env.physics.params import BipedParams
 
 
@@ -92,7 +92,7 @@ class SimState:
 
 def is_diverged(q: np.ndarray, qd: np.ndarray) -> bool:
     """True for a non-finite state, or one past the divergence bounds (q, qd of shape (7,))."""
-    return _shared.is_diverged(np.asarray(q, dtype=np.float64), np.asarray(qd, dtype=np.float64))
+    return stepping.is_diverged(np.asarray(q, dtype=np.float64), np.asarray(qd, dtype=np.float64))
 
 
 _KERNEL = None
@@ -123,16 +123,17 @@ class Simulator:
         self.backend = backend
         self._model = integrator.Model(params)
         if backend == "compiled":
-            _kernel = _compiled()
+            _compiled()   # compile (or load) the kernel now, not at the first step
             self._p = np.array(params.constants(), dtype=np.float64)
-            self._cfg = _kernel.make_cfg(params)
+            from biped_env.physics.compiled.layout import make_cfg
+            self._cfg = make_cfg(params)
             self._ground = self._model.ground_table   # the table the kernel reads
             self._sensor_out = np.empty(6)
 
     @property
     def ground_table(self) -> np.ndarray:
-        """The ground as the (5, N) table of :func:`biped_env.physics.shared.ground_table` (rows x, y,
-        arc length, tangent x, tangent y), which the shared health check reads."""
+        """The ground as the (5, N) table of :func:`biped_env.physics.groundtable.ground_table` (rows x, y,
+        arc length, tangent x, tangent y), which the env's health rule reads."""
         return self._model.ground_table
 
     @property
@@ -147,7 +148,7 @@ class Simulator:
         """The external force (N) on the torso's centre of mass over the next steps, a
         generalized force on x0, y0 that enters b exactly in either backend (0, 0: none)."""
         if self.backend == "compiled":
-            from biped_env.physics.compiled.kernel import CFG_PUSH_X, CFG_PUSH_Y
+            from biped_env.physics.compiled.layout import CFG_PUSH_X, CFG_PUSH_Y
             self._cfg[CFG_PUSH_X], self._cfg[CFG_PUSH_Y] = fx, fy
         self._model.push[0], self._model.push[1] = fx, fy
 

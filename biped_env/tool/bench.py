@@ -154,11 +154,12 @@ def kernel_regimes(sim_dt: float | None, seed: int = 0, n: int = 1000) -> dict:
     - ``flight``: high above the ground, knees free (RK3 substeps).
     """
     from biped_env.physics.compiled import kernel as _kernel
+    from biped_env.physics.compiled import layout
     from biped_env.physics import scenarios
     from biped_env.physics.params import make_params
 
     def kargs(prm):
-        return np.array(prm.constants()), _kernel.make_cfg(prm), _kernel.make_ground(prm)
+        return np.array(prm.constants()), layout.make_cfg(prm), layout.make_ground(prm)
 
     def state(prm):
         i = prm.initstate

@@ -26,12 +26,16 @@ closure), so an entry is found, or not, exactly as with ``cache=True``.
 
 from __future__ import annotations
 
+import ast
+import hashlib
+import importlib.util
 import os
 import stat
 import tempfile
 import warnings
 from typing import Any
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from numba.core import caching as _caching
 from numba.core import config as _config
@@ -231,3 +235,55 @@ def cached(jit: Callable[..., Any], **options: Any) -> Callable[[Callable], Any]
 
 
 __all__ = ["cached", "enable_cache", "CompileCacheWarning", "RobustFunctionCache", "temp_root"]
+
+
+def source_files(*modules: str) -> list[Path]:
+    """The source files compiled into entry points defined by ``modules`` (dotted names): those
+    modules' files and the files of every ``biped_env`` module they import, directly or through
+    each other, found by reading their import statements; package ``__init__`` files (which
+    hold no compiled code) are left out. Sorted by module name."""
+    found: dict[str, Path] = {}
+    todo = list(modules)
+    while todo:
+        name = todo.pop()
+        if name in found:
+            continue
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.origin is None or not spec.origin.endswith(".py"):
+            continue
+        path = Path(spec.origin)
+        if path.name != "__init__.py":
+            found[name] = path
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text())):
+            names: list[str] = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    parts = package.split(".")
+                    base = ".".join(parts[:len(parts) - node.level + 1] + ([base] if base else []))
+                names = [base] + [f"{base}.{a.name}" for a in node.names]
+            for candidate in names:
+                if candidate.startswith("biped_env.") and candidate not in found and _is_module(candidate):
+                    todo.append(candidate)
+    return [found[k] for k in sorted(found)]
+
+
+def _is_module(name: str) -> bool:
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def sources_hash(paths: Sequence[Path]) -> str:
+    """sha256 over the given source files' names (within the package) and bytes (hex)."""
+    root = Path(__file__).resolve().parents[2]
+    h = hashlib.sha256()
+    for path in paths:
+        path = Path(path).resolve()
+        h.update((path.relative_to(root).as_posix() if path.is_relative_to(root) else path.name).encode())
+        h.update(Path(path).read_bytes())
+    return h.hexdigest()

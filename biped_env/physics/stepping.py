@@ -1,102 +1,60 @@
-"""Per-env rules of the biped env as pure functions: ground lookup, health, reward, observation.
+"""The rules of a simulator step that both integrators (the reference one in
+:mod:`biped_env.physics.integrator` and the compiled one) share, written once: the Rosenbrock
+tableau, the refinement grid and the energy tolerance, where in a piece a penalty branch
+switches, how long the next piece is, the work of the held moments, and when a state has
+diverged.
 
-Both envs compute these the same way, operation for operation: the single env
-(:class:`biped_env.envs.env.FiveLinkBipedEnv`) calls them as plain Python, and the vector env
-(:class:`biped_env.envs.vector.FiveLinkBipedVectorEnv`) has them compiled into its numba kernel
-(:mod:`biped_env.physics.compiled.kernel`). They are ordinary Python functions, written in the subset numba
-compiles; the kernel registers each one in :data:`JITABLE` with
-``numba.extending.register_jitable``, so that this module does not import numba.
-
-The ground is passed as a ``ground_table`` (5, N) float64 array, rows
-``[x, y, s, tx, ty]``: the ground points (m), each point's arc length from the first (m), and
-the unit tangent of the segment that starts at the point (the last column repeats the last
-segment's); :func:`ground_table` builds it. Arrays are numpy float64 arrays throughout.
+The functions are written in the subset numba compiles (:data:`JITABLE`); the reference
+integrator calls them as plain Python, the kernel compiles them. ``REFINE_DEPTH`` and
+``ENERGY_TOL`` are read when a simulator is made (the compiled backend) or at each step (the
+reference backend).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
+
+from biped_env.physics.groundtable import arc_length_at, tip_frame
+
+
+@dataclass(frozen=True)
+class Tableau:
+    """A Rosenbrock-W method in the form
+
+        (I/(gamma h) - J) u_i = F(y + sum_j a_ij u_j) + sum_j (c_ij / h) u_j,
+        y_next = y + sum_i m_i u_i.
+    """
+    name: str
+    gamma: float
+    a: tuple
+    c: tuple
+    m: tuple
+
+
+_G2 = 1.0 + 1.0 / math.sqrt(2.0)
+#: Linearly implicit Euler (order 1).
+LIE = Tableau("lie", 1.0, ((),), ((),), (1.0,))
+#: ROS2 (Verwer et al. 1999): order 2 for any J, L-stable; Heun's method where J = 0.
+ROS2 = Tableau("ros2", _G2, ((), (1.0 / _G2,)), ((), (-2.0 / _G2,)),
+               (1.5 / _G2, 0.5 / _G2))
+TABLEAUS = {t.name: t for t in (LIE, ROS2)}
+
+#: A substep across which a penalty branch switches is redone in pieces on a grid of
+#: ``sim_dt / 2**REFINE_DEPTH``: switching instants are resolved to that cell, and the error
+#: control shortens pieces down to one cell.
+REFINE_DEPTH = 10
+#: The error control's tolerance (J): a piece is kept when its estimated energy error
+#: (:func:`energy_error`) is at most this, or when it is one cell long.
+ENERGY_TOL = 0.6
 
 #: Above these the state is called diverged (m/s or rad/s; m or rad): far past anything a
 #: fall reaches, well before overflow.
 DIVERGED_SPEED = 1.0e4
+
 DIVERGED_POSITION = 1.0e4
-
-#: Rows of :func:`link_points`'s output that must stay above the ground: hip, left knee,
-#: right knee.
-JOINTS_ABOVE_GROUND = (2, 3, 5)
-
-
-def ground_table(x: np.ndarray, y: np.ndarray, s: np.ndarray, tx: np.ndarray,
-                 ty: np.ndarray) -> np.ndarray:
-    """Pack a ground polyline (points ``x``, ``y`` and arc lengths ``s``, shape (N,); segment
-    tangents ``tx``, ``ty``, shape (N-1,)) into the (5, N) table the functions here read."""
-    n = x.shape[0]
-    table = np.empty((5, n))
-    table[0], table[1], table[2] = x, y, s
-    table[3, :n - 1], table[4, :n - 1] = tx, ty
-    table[3, n - 1], table[4, n - 1] = tx[n - 2], ty[n - 2]
-    return table
-
-
-def ground_segment(table: np.ndarray, row: int, v: float, hint: int) -> int:
-    """Index k of the last column with ``table[row, k] <= v``, kept in [0, N-2]; NaN gives N-2.
-
-    ``table[row]`` (N,) is ascending (row 0, ground x, or row 2, arc length). The same index
-    as ``numpy.searchsorted(table[row], v, side="right") - 1`` clipped to [0, N-2]. ``hint``
-    (-1 for none) is a guess, tried with its right and left neighbours before a bisection.
-    """
-    n = table.shape[1]
-    last = n - 2
-    if 0 <= hint <= last:
-        k = hint
-        if (k == 0 or table[row, k] <= v) and (k == last or v < table[row, k + 1]):
-            return k
-        k = hint + 1
-        if k <= last and table[row, k] <= v and (k == last or v < table[row, k + 1]):
-            return k
-        k = hint - 1
-        if k >= 0 and (k == 0 or table[row, k] <= v) and v < table[row, k + 1]:
-            return k
-    if v != v:
-        return last
-    lo, hi = 0, n
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if table[row, mid] <= v:
-            lo = mid + 1
-        else:
-            hi = mid
-    return min(max(lo - 1, 0), last)
-
-
-def ground_height(table: np.ndarray, xw: float) -> float:
-    """Height (m) of the ground at world x ``xw`` (m); the end segments extend beyond."""
-    k = ground_segment(table, 0, xw, -1)
-    return table[1, k] + (xw - table[0, k]) * table[4, k] / table[3, k]
-
-
-def joint_below_ground(points: np.ndarray, table: np.ndarray) -> bool:
-    """True if the hip or a knee is at or below the ground; ``points`` (7, 2) as
-    :func:`biped_env.physics.dynamics.link_points` returns them (m)."""
-    for idx in JOINTS_ABOVE_GROUND:
-        if points[idx, 1] <= ground_height(table, points[idx, 0]):
-            return True
-    return False
-
-
-def is_healthy(q: np.ndarray, points: np.ndarray, table: np.ndarray, z_low: float,
-               z_high: float, angle_low: float, angle_high: float) -> bool:
-    """The env's health rule: the torso's height above the ground under it,
-    y0 - ground(x0) with (x0, y0) = q[0:2], in (z_low, z_high) (m); the torso angle
-    alpha = q[2] in (angle_low, angle_high) (rad); hip and knees above the ground. (On the
-    default flat ground at height 0 the height is y0 itself, as Walker2d-v5's.)"""
-    z = q[1] - ground_height(table, q[0])
-    return (z_low < z < z_high and angle_low < q[2] < angle_high
-            and not joint_below_ground(points, table))
-
 
 def is_diverged(q: np.ndarray, qd: np.ndarray) -> bool:
     """True for a non-finite state, or one past the divergence bounds; q, qd (7,)."""
@@ -108,62 +66,6 @@ def is_diverged(q: np.ndarray, qd: np.ndarray) -> bool:
             return True
     return False
 
-
-def reward_terms(x_velocity: float, action: np.ndarray, healthy: bool,
-                 forward_reward_weight: float, ctrl_cost_weight: float,
-                 healthy_reward: float) -> tuple[float, float, float, float]:
-    """``(reward, reward_forward, reward_ctrl, reward_survive)`` as Walker2d-v5: the forward
-    speed (m/s) weighted, the squared clipped action (4,) weighted, the survive bonus while
-    healthy; the reward is their sum."""
-    squares = 0.0
-    for i in range(action.shape[0]):
-        squares += action[i] * action[i]
-    reward_forward = forward_reward_weight * x_velocity
-    reward_ctrl = -ctrl_cost_weight * squares
-    reward_survive = healthy_reward if healthy else 0.0
-    reward = reward_forward + reward_ctrl + reward_survive
-    return reward, reward_forward, reward_ctrl, reward_survive
-
-
-def observation(q: np.ndarray, qd: np.ndarray, touch: np.ndarray, exclude_x0: bool,
-                out: np.ndarray) -> None:
-    """The observation [q, qd, s_L, s_R] (16,), or without x0 (15,), into ``out``."""
-    start = 1 if exclude_x0 else 0
-    j = 0
-    for i in range(start, 7):
-        out[j] = q[i]
-        j += 1
-    for i in range(7):
-        out[j] = qd[i]
-        j += 1
-    out[j] = touch[0]
-    out[j + 1] = touch[1]
-
-
-def tip_frame(table: np.ndarray, x: float, y: float, vx: float, vy: float, hint: int):
-    """A tip at (x, y) moving at (vx, vy) in the frame of the ground segment under it:
-    ``(k, tx, ty, s_tip, yp, xpd, ypd)``, the segment's index (``hint`` as for
-    :func:`ground_segment`) and unit tangent, the arc length of the tip's foot point, its
-    distance above the segment and its rates along and away from it (m, m/s)."""
-    k = ground_segment(table, 0, x, hint)
-    tx = table[3, k]
-    ty = table[4, k]
-    relx = x - table[0, k]
-    rely = y - table[1, k]
-    xp = tx * relx + ty * rely
-    yp = -ty * relx + tx * rely
-    xpd = tx * vx + ty * vy
-    ypd = -ty * vx + tx * vy
-    return k, tx, ty, table[2, k] + xp, yp, xpd, ypd
-
-
-def arc_length_at(table: np.ndarray, xw: float, hint: int) -> float:
-    """Arc length (m) of the ground point at world x ``xw`` (``hint`` as for
-    :func:`ground_segment`)."""
-    k = ground_segment(table, 0, xw, hint)
-    return table[2, k] + (xw - table[0, k]) / table[3, k]
-
-
 def _crossing(g0: float, g1: float, best: float) -> float:
     """The smaller of ``best`` and the zero (as a fraction) of the line from g0 to g1."""
     if g0 != g1:
@@ -171,7 +73,6 @@ def _crossing(g0: float, g1: float, best: float) -> float:
         if 0.0 <= u < best:
             return u
     return best
-
 
 def switch_fraction(q0: np.ndarray, qd0: np.ndarray, qdd0: np.ndarray, tv0: np.ndarray,
                     ta0: np.ndarray, q1: np.ndarray, qd1: np.ndarray, tv1: np.ndarray,
@@ -274,7 +175,6 @@ def switch_fraction(q0: np.ndarray, qd0: np.ndarray, qdd0: np.ndarray, tv0: np.n
         return 0.5
     return best
 
-
 def reads_start_accelerations(modes0: np.ndarray, modes1: np.ndarray) -> bool:
     """Whether :func:`switch_fraction` reads ``qdd0`` and ``ta0`` for the branches
     ``modes0`` -> ``modes1``: a knee leaves its limiter, or a touching tip's normal force
@@ -289,13 +189,11 @@ def reads_start_accelerations(modes0: np.ndarray, modes1: np.ndarray) -> bool:
             return True
     return False
 
-
 def switch_cell(u: float, cells: int) -> int:
     """The cell (0 .. cells-1) of a piece of ``cells`` equal cells in which the fraction
     ``u`` of the piece lies."""
     k = int(math.floor(u * cells))
     return min(max(k, 0), cells - 1)
-
 
 def moment_work(moments: np.ndarray, x0: np.ndarray, x1: np.ndarray) -> float:
     """The work (J) of the joint moments [ML1, MR1, ML2, MR2] (N m), held over a step from the
@@ -306,19 +204,16 @@ def moment_work(moments: np.ndarray, x0: np.ndarray, x1: np.ndarray) -> float:
         w += moments[i] * (x1[3 + i] - x0[3 + i])
     return w
 
-
 #: The error control's step-size rule: the local error estimate of the embedded
 #: first-order solution grows as h**2, so a piece of relative error ``err`` (its estimate
 #: over the tolerance) is scaled by SAFETY / sqrt(err), within [SHRINK_MIN, GROW_MAX].
 SAFETY, SHRINK_MIN, GROW_MAX = 0.9, 0.2, 4.0
-
 
 def piece_after_rejection(cells: int, err: float) -> int:
     """Cells of the next try after a piece of ``cells`` cells failed with relative error
     ``err`` > 1: fewer than ``cells``, at least 1."""
     n = int(cells * max(SHRINK_MIN, SAFETY / math.sqrt(err)))
     return max(1, min(cells - 1, n))
-
 
 def piece_after_acceptance(cells: int, err: float, ncells: int) -> int:
     """The longest piece (cells) to try next after a piece of ``cells`` cells was kept with
@@ -327,8 +222,6 @@ def piece_after_acceptance(cells: int, err: float, ncells: int) -> int:
     return max(1, min(ncells, n))
 
 
-#: The functions compiled code may call (registered by :mod:`biped_env.physics.compiled.kernel`).
-JITABLE = (ground_segment, ground_height, joint_below_ground, is_healthy, is_diverged,
-           reward_terms, observation, tip_frame, arc_length_at, _crossing, switch_fraction,
-           reads_start_accelerations, switch_cell, piece_after_rejection, piece_after_acceptance,
-           moment_work)
+#: The functions compiled code may call (registered by :mod:`biped_env.physics.compiled`).
+JITABLE = (is_diverged, _crossing, switch_fraction, reads_start_accelerations, switch_cell,
+           piece_after_rejection, piece_after_acceptance, moment_work)

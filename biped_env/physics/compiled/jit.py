@@ -1,0 +1,70 @@
+"""numba as the kernel uses it: :func:`njit` with numpy's error model, unmanaged array views
+(:func:`unmanaged`), tuples of short rows, and the registration of the model's pure
+functions (the ``JITABLE`` of :mod:`biped_env.physics.groundtable`,
+:mod:`biped_env.physics.stepping` and :mod:`biped_env.physics.penalties`), which are written
+once in the subset numba compiles and called as plain Python elsewhere."""
+
+from __future__ import annotations
+
+from numba import njit as _numba_njit
+from numba.extending import intrinsic, register_jitable
+from numba.np.arrayobj import make_array, populate_array
+
+from biped_env.physics import groundtable, penalties, stepping
+
+
+def njit(*args, **kwargs):
+    """numba.njit with numpy's error model: a zero pivot gives inf or NaN (the env then
+    reports a diverged step) instead of raising inside the kernel."""
+    kwargs.setdefault("error_model", "numpy")
+    return _numba_njit(*args, **kwargs)
+
+
+@intrinsic
+def unmanaged(typingctx, arr):
+    """A view of ``arr`` without a memory-info pointer: numba does not reference-count it.
+
+    numba increments and decrements (atomically) the reference count of every array argument
+    of every call it cannot prune; in the substep loop that cost as much as the physics. The
+    caller must keep ``arr`` alive while the view is used (here: the kernel's arguments and
+    work arrays, held by the calling frame)."""
+    def codegen(context, builder, signature, args):
+        src = make_array(signature.args[0])(context, builder, value=args[0])
+        dst = make_array(signature.return_type)(context, builder)
+        populate_array(dst, data=src.data, shape=src.shape, strides=src.strides,
+                       itemsize=src.itemsize, meminfo=None)
+        return dst._getvalue()
+    return arr(arr), codegen
+
+
+
+#: The modules whose ``JITABLE`` functions compiled code may call (their names).
+REGISTERED: list[str] = []
+
+
+def register(module) -> None:
+    """Let compiled code call the plain functions of ``module.JITABLE``."""
+    for fn in module.JITABLE:
+        register_jitable(fn)
+    REGISTERED.append(module.__name__)
+
+
+for _module in (groundtable, stepping, penalties):
+    register(_module)
+
+
+@njit
+def as_tuple7(v):
+    return (v[0], v[1], v[2], v[3], v[4], v[5], v[6])
+
+
+@njit
+def as_tuple10(v):
+    return (v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9])
+
+
+
+@njit
+def row_tuple7(V, r):
+    return (V[r, 0], V[r, 1], V[r, 2], V[r, 3], V[r, 4], V[r, 5], V[r, 6])
+
