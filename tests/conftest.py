@@ -1,4 +1,8 @@
-"""Shared helpers of the model tests: random robots and states, seeded."""
+"""Shared helpers of the tests: random robots and states, seeded.
+
+The tree mirrors the packages: tests/physics (and physics/compiled), tests/envs, tests/tool,
+tests/util, tests/baselines, tests/training; the tests at this level cross the layers (fuzzing,
+bad inputs everywhere)."""
 
 from __future__ import annotations
 
@@ -8,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-# the transcription of the report's Appendix A (tests/appendix_a.py) is imported by name
-sys.path.insert(0, str(Path(__file__).parent))
+# the transcription of the report's Appendix A (tests/physics/appendix_a.py) is imported by name
+sys.path.insert(0, str(Path(__file__).parent / "physics"))
 
 
 def random_robot(rng: np.random.Generator) -> dict:

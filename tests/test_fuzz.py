@@ -162,6 +162,7 @@ params_kwargs = st.fixed_dictionaries({}, optional={
 
 @given(kwargs=params_kwargs)
 @fuzz(1000)
+@pytest.mark.slow
 def test_parameters_work_or_raise_value_error(kwargs):
     p = works_or_value_error(make_params, **kwargs)
     if p is not None:
@@ -175,6 +176,7 @@ def test_parameters_work_or_raise_value_error(kwargs):
                                              "ramp", "x_from", "amplitude", "seed", "other"]),
                             st.one_of(number(-1e7, 1e7), number(1e-9, 1.0)), max_size=4))
 @fuzz(800)
+@pytest.mark.slow
 def test_ground_builders_work_or_raise_value_error(name, args):
     out = works_or_value_error(grounds.build, {"builder": name, **args})
     if out is not None:
@@ -252,6 +254,7 @@ def _check_step(env, a) -> None:
 @given(kwargs=settings_kwargs, seed=st.one_of(st.none(), st.integers(-3, 2**64), junk),
        actions=st.lists(action, min_size=1, max_size=6))
 @fuzz(500)
+@pytest.mark.slow
 def test_env_settings_and_actions(kwargs, seed, actions):
     env = works_or_value_error(FiveLinkBipedEnv, **kwargs)
     if env is None:
@@ -267,6 +270,7 @@ def test_env_settings_and_actions(kwargs, seed, actions):
 @given(change=state_change, actions=st.lists(action, min_size=1, max_size=3),
        backend=st.sampled_from(["compiled", "compiled", "compiled", "reference"]))
 @fuzz(800)
+@pytest.mark.slow
 def test_set_state_then_step(change, actions, backend):
     env = _default_env(backend)
     env.reset(seed=0)
@@ -293,6 +297,7 @@ def test_set_state_then_step(change, actions, backend):
        actions=st.lists(st.one_of(st.lists(st.lists(st.floats(-2, 2), min_size=4, max_size=4),
                                            min_size=3, max_size=3).map(np.array), junk), max_size=3))
 @fuzz(500)
+@pytest.mark.slow
 def test_vector_env_seeds_and_actions(seed, actions):
     v = _vector()
     out = works_or_value_error(v.reset, seed=seed)
@@ -383,6 +388,7 @@ def damaged(draw):
 
 @given(case=damaged())
 @fuzz(600)
+@pytest.mark.slow
 def test_damaged_files_load_or_raise_value_error(case):
     name, raw = case
     path = _TMP / f"damaged-{name}"

@@ -414,6 +414,7 @@ def _biped_sim(*args: str, cwd: Path) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.slow
 def test_biped_sim_exits_2_on_damaged_model_and_data_files(model_file, tmp_path):
     paths = _damaged(model_file, tmp_path)
     for name in ("empty", "truncated"):

@@ -5,7 +5,7 @@
 
 :class:`NativeVecEnv` steps all its envs in one compiled call and gives what SB3's
 ``DummyVecEnv`` of ``gym.make`` envs gives with the same seeds and actions, transition for
-transition (``tests/test_training.py`` checks it): observations, rewards (float32, as
+transition (``tests/training/test_training.py`` checks it): observations, rewards (float32, as
 DummyVecEnv stores them), dones, and one info dict per env with the single env's keys,
 ``TimeLimit.truncated`` and, where an episode ended, ``terminal_observation`` (the env is
 then already reset, as SB3 expects). ``seed``, ``set_options``, ``render`` (``"rgb_array"``),

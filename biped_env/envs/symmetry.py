@@ -5,7 +5,7 @@ Swapping the legs exchanges ``betaL <-> betaR`` and ``gammaL <-> gammaR`` (and t
 the touch sensors ``s_L <-> s_R``, the two halves of the contact memory ``gcstate`` and the
 moments ``ML1 <-> MR1``, ``ML2 <-> MR2``; ``x0``, ``y0`` and ``alpha`` (the torso) stay. No
 sign changes: both legs' angles are measured the same way. A state and its mirror, driven by
-mirrored moments, stay mirrors of each other (``tests/test_symmetry.py`` checks this on both
+mirrored moments, stay mirrors of each other (``tests/envs/test_symmetry.py`` checks this on both
 backends and in the vector env).
 
 Every function takes one vector or a batch (the last axis the vector's), returns a new array,

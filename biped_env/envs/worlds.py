@@ -39,7 +39,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from biped_env.util.checks import finite_number, number_range
+from biped_env.util.checks import finite_number, known_fields, number_range
 from biped_env.envs.terrain import u01
 
 RANDOMIZE_KEYS = ("mass", "friction", "ground_stiffness", "motor_strength", "latency",
@@ -76,12 +76,7 @@ def parse_randomize(spec: Any, obs_size: int) -> RandomizeSpec | None:
     """Check ``randomize=`` (None: no randomization); ValueError naming the field."""
     if spec is None:
         return None
-    if not isinstance(spec, Mapping):
-        raise ValueError(f"randomize must be a dict or None, got {type(spec).__name__}")
-    unknown = set(spec) - set(RANDOMIZE_KEYS)
-    if unknown:
-        raise ValueError(f"randomize: unknown key(s) {sorted(map(str, unknown))}; known: "
-                         f"{list(RANDOMIZE_KEYS)}")
+    known_fields("randomize", spec, RANDOMIZE_KEYS, kind="a dict or None")
     out: dict[str, Any] = dict.fromkeys(RANDOMIZE_KEYS)
     if "mass" in spec:
         v = spec["mass"]
@@ -129,11 +124,7 @@ def parse_randomize(spec: Any, obs_size: int) -> RandomizeSpec | None:
 
 def check_randomization(record: Any, obs_size: int) -> dict[str, Any]:
     """Check a randomization record (``info["randomization"]``); returns it normalized."""
-    if not isinstance(record, Mapping):
-        raise ValueError(f"randomization record must be a dict, got {type(record).__name__}")
-    unknown = set(record) - set(RANDOMIZE_KEYS) - {"noise_seed"}
-    if unknown:
-        raise ValueError(f"randomization record: unknown key(s) {sorted(map(str, unknown))}")
+    known_fields("randomization record", record, (*RANDOMIZE_KEYS, "noise_seed"))
     rec: dict[str, Any] = {}
 
     def factors(key, n, allow_zero):
@@ -214,12 +205,7 @@ def parse_pushes(spec: Any, st: float, record: bool = False) -> dict[str, Any] |
     each episode draws (a spec has none: it would be ignored)."""
     if spec is None:
         return None
-    if not isinstance(spec, Mapping):
-        raise ValueError(f"pushes must be a dict or None, got {type(spec).__name__}")
-    unknown = set(spec) - set(PUSH_DEFAULTS) - ({"seed"} if record else set())
-    if unknown:
-        raise ValueError(f"pushes: unknown key(s) {sorted(map(str, unknown))}; known: "
-                         f"{list(PUSH_DEFAULTS)}")
+    known_fields("pushes", spec, (*PUSH_DEFAULTS, *(("seed",) if record else ())), kind="a dict or None")
     s = {**PUSH_DEFAULTS, **spec}
     impulse = number_range("pushes.impulse", s["impulse"], -math.inf, MAX_IMPULSE)
     if impulse[0] < 0:

@@ -18,6 +18,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from biped_env.physics import generated as gen
+from biped_env.util.checks import finite_array
 from biped_env.physics.coordinates import CONSTANTS, COORDINATES  # noqa: F401  (re-exported)
 
 NQ = 7
@@ -36,10 +37,8 @@ def constants(robot: Any, g: float = 9.81) -> np.ndarray:
 
 
 def _vec(name: str, x: Any, n: int) -> np.ndarray:
-    a = np.asarray(x, dtype=np.float64)
-    if a.shape != (n,):
-        raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
-    return a
+    # NaN and inf pass: the model is also evaluated at diverged states
+    return finite_array(name, x, (n,), finite=False)
 
 
 def inertia_matrix(q: Any, robot: Any) -> np.ndarray:

@@ -18,7 +18,6 @@ overflow (a float too large, a ratio that is not finite).
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -27,7 +26,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from biped_env.physics import grounds
-from biped_env.util.checks import finite_number
+from biped_env.util.checks import finite_array, finite_number, known_fields
+from biped_env.util.tomlfile import read_toml
 
 DEFAULTS_FILE = Path(__file__).with_name("bipedparams.toml")
 
@@ -117,19 +117,7 @@ class BipedParams:
 
 def load_toml(path: str | Path) -> dict[str, Any]:
     """Read a parameter file; raise ``ValueError`` with the file name if it is not valid TOML."""
-    path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            text = f.read(MAX_PARAMS_FILE_BYTES + 1)
-        if len(text) > MAX_PARAMS_FILE_BYTES:
-            raise ValueError(f"{path}: parameter file larger than {MAX_PARAMS_FILE_BYTES} bytes")
-        return tomllib.loads(text.decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"{path}: not a valid TOML parameter file (not UTF-8 text: {exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: not a valid TOML parameter file: {exc}") from None
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read parameter file: {exc}") from None
+    return read_toml(path, MAX_PARAMS_FILE_BYTES, "parameter file")
 
 
 _SECTIONS = ("robot", "initstate", "knees", "groundp")
@@ -142,18 +130,7 @@ def defaults_dict() -> dict[str, Any]:
 
 
 def _vector(name: str, value: Any, n: int) -> np.ndarray:
-    try:
-        kind = np.asarray(value).dtype.kind
-        a = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError):
-        kind = ""
-    if kind not in ("i", "u", "f"):  # numbers only: no bools, strings or None
-        raise ValueError(f"{name} must be {n} finite numbers, got {value!r}")
-    if a.shape != (n,):
-        raise ValueError(f"{name} must have shape ({n},), got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite, got {a.tolist()}")
-    return a
+    return finite_array(name, value, (n,))
 
 
 def _scalar(name: str, value: Any) -> float:
@@ -171,12 +148,7 @@ def _merge(section: str, base: Mapping[str, Any], override: Mapping[str, Any] | 
     out = dict(base)
     if override is None:
         return out
-    if not isinstance(override, Mapping):
-        raise ValueError(f"{section} must be a dict of fields, got {type(override).__name__}")
-    unknown = set(override) - set(base)
-    if unknown:
-        raise ValueError(f"{section}: unknown field(s) {sorted(unknown)}; known: {sorted(base)}")
-    out.update(override)
+    out.update(known_fields(section, override, sorted(base), noun="field", kind="a dict of fields"))
     return out
 
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from pathlib import Path
 from typing import Any
 from collections.abc import Mapping
@@ -30,6 +29,7 @@ import numpy as np
 
 from biped_env.util.atomic import atomic_write  # noqa: F401  (the one shared helper; was defined here)
 from biped_env.physics.simulator import SimState
+from biped_env.util.tomlfile import read_toml
 
 #: Largest state file read (bytes); a state file is a few hundred.
 MAX_STATE_FILE_BYTES = 2**20
@@ -111,20 +111,8 @@ def read_state(path: str | os.PathLike) -> dict[str, Any]:
     Raises ``ValueError`` naming the file and what is wrong (not TOML, missing or unknown
     fields, wrong lengths, non-finite values).
     """
-    path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            raw = f.read(MAX_STATE_FILE_BYTES + 1)
-        if len(raw) > MAX_STATE_FILE_BYTES:
-            raise ValueError(f"{path}: larger than {MAX_STATE_FILE_BYTES} bytes; not a state file")
-        doc = tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"{path}: not a valid TOML state file (not UTF-8 text: {exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: not a valid TOML state file: {exc}") from None
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read state file: {exc}") from None
-    return parse_state(doc, str(path))
+    doc = read_toml(path, MAX_STATE_FILE_BYTES, "state file")
+    return parse_state(doc, str(Path(path)))
 
 
 def states_equal(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:

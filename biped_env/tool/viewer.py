@@ -25,6 +25,7 @@ import numpy as np
 
 from biped_env.physics import dynamics
 from biped_env.tool.statefile import write_state
+from biped_env.physics.groundtable import GroundGeometry
 
 #: The slow-motion selector: label -> factor.
 SLOW_MOTION = {"none": 1.0, "2x": 2.0, "5x": 5.0, "10x": 10.0}
@@ -41,8 +42,8 @@ def is_interactive_backend(backend: str) -> bool:
     return name not in _NON_INTERACTIVE and not name.startswith("module://matplotlib_inline")
 
 
-def _ground_height(ground: np.ndarray, x: float) -> float:
-    return float(np.interp(x, ground[0], ground[1]))
+def _ground_height(geom: GroundGeometry, x: float) -> float:
+    return geom.height_at(x)   # the model's lookup: the end segments extend
 
 
 class Viewer:
@@ -86,6 +87,7 @@ class Viewer:
         robot = data.robot
         self._points = np.array([dynamics.link_points(q, robot) for q in data.coordinates])
         self._ground = np.asarray(data.groundp["ground"])
+        self._geom = GroundGeometry.from_ground(np.asarray(self._ground, dtype=np.float64))
         self._camera: float | None = None  # x at the centre of the view (m)
         self._background = None
         self._build(figure)
@@ -231,7 +233,7 @@ class Viewer:
         if self._camera is not None and abs(x - self._camera) <= 0.3 * self.view_width:
             return False
         self._camera = x
-        y = _ground_height(self._ground, x)
+        y = _ground_height(self._geom, x)
         self.ax_anim.set_xlim(x - half, x + half)
         self.ax_anim.set_ylim(y - 0.25, y + 1.95)
         return True
@@ -431,7 +433,7 @@ def gait_picture(data: Any, path: str | os.PathLike, start: float | None = None,
         ax.plot(p[[TOP, HIP], 0], p[[TOP, HIP], 1], color=TORSO_COLOUR, alpha=a, lw=2.5)
     ax.set_xlim(x_lo, x_hi)
     ys = pts[:, :, 1]
-    y_ground = float(np.interp(0.5 * (x_lo + x_hi), g[0], g[1]))
+    y_ground = GroundGeometry.from_ground(np.asarray(g, dtype=np.float64)).height_at(0.5 * (x_lo + x_hi))
     ax.set_ylim(min(float(ys.min()), y_ground) - 0.1, float(ys.max()) + 0.1)
     ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x (m)")

@@ -50,8 +50,8 @@ def number_range(field: str, value: Any, lo_b: float, hi_b: float,
 
 def finite_array(name: str, value: Any, shape: tuple[int, ...], *, finite: bool = True,
                  any_vector_layout: bool = False) -> np.ndarray:
-    """``value`` as a new float64 array of ``shape`` (an entry -1: any length >= 1);
-    ``ValueError`` naming ``name`` otherwise: not numbers (bools, strings and None are not
+    """``value`` as a new float64 array of ``shape`` (an entry -1: any length >= 1, shown as
+    T); ``ValueError`` naming ``name`` otherwise: not numbers (bools, strings and None are not
     numbers), the wrong shape, or (with ``finite``) a NaN or inf.
 
     ``any_vector_layout``: a vector of ``shape = (n,)`` may also come as a row or a column
@@ -61,15 +61,29 @@ def finite_array(name: str, value: Any, shape: tuple[int, ...], *, finite: bool 
         a = np.array(value, dtype=np.float64)
     except (TypeError, ValueError, OverflowError):
         kind = ""
-    want = "(" + ", ".join("N" if n == -1 else str(n) for n in shape) + ("," if len(shape) == 1 else "") + ")"
+    want = "(" + ", ".join("T" if n == -1 else str(n) for n in shape) + ("," if len(shape) == 1 else "") + ")"
     if kind not in ("i", "u", "f"):
-        raise ValueError(f"{name} must be an array of numbers of shape {want}, got {type(value).__name__}"
-                         f"{'' if kind == '' else ' of ' + np.asarray(value).dtype.name}")
+        if len(shape) == 1 and shape[0] != -1:
+            raise ValueError(f"{name} must be {shape[0]} finite numbers, got {value!r}")
+        raise ValueError(f"{name} must be an array of numbers of shape {want}, got {type(value).__name__}")
     if any_vector_layout and len(shape) == 1 and shape[0] != -1 and a.size == shape[0] and a.squeeze().ndim <= 1:
         a = a.reshape(shape)
     if a.ndim != len(shape) or any(n != -1 and a.shape[i] != n for i, n in enumerate(shape)) or (
             a.size == 0 and -1 in shape):
         raise ValueError(f"{name} must have shape {want}, got shape {a.shape}")
     if finite and not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite (no NaN or inf), got {a.tolist() if a.size <= 20 else 'NaN or inf'}")
+        raise ValueError(f"{name} must be finite, got {a.tolist() if a.size <= 20 else 'NaN or inf'}")
     return a
+
+
+def known_fields(where: str, value: Any, known: Any, *, noun: str = "key",
+                 kind: str = "a dict") -> Mapping:
+    """``value`` itself where it is a mapping whose keys are all in ``known``; ``ValueError``
+    naming ``where`` otherwise (``kind``: what it should have been, ``noun``: what its keys
+    are called)."""
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{where} must be {kind}, got {type(value).__name__}")
+    unknown = set(value) - set(known)
+    if unknown:
+        raise ValueError(f"{where}: unknown {noun}(s) {sorted(map(str, unknown))}; known: {list(known)}")
+    return value

@@ -27,7 +27,12 @@ energy_terms = njit(gen.energy)
 def tips(q, qd, pt, J, tv):
     """Tip positions and velocities ``tv`` (8,) = [xL, yL, xR, yR, vxL, vyL, vxR, vyR] and
     the tip Jacobian ``J`` (4, 7) at (q, qd)."""
-    qt = as_tuple7(q)
+    tips_of(as_tuple7(q), qd, pt, J, tv)
+
+
+@njit(inline="always")
+def tips_of(qt, qd, pt, J, tv):
+    """:func:`tips` at the coordinates ``qt`` (a 7-tuple) and speeds ``qd`` (7 numbers)."""
     tip_positions(qt, pt, tv)
     tip_jacobian(qt, pt, J)
     for r in range(4):
@@ -58,13 +63,7 @@ def evaluate(V, iq, iqd, moments, modes, known, fk, gc, ground, cfg, pt, A, b, J
             f[i] = fk[i]
         knee_l, knee_r = fk[4], fk[5]
     else:
-        tip_positions(qt, pt, tv)
-        tip_jacobian(qt, pt, J)
-        for r in range(4):
-            s = 0.0
-            for c in range(7):
-                s += J[r, c] * qdt[c]
-            tv[4 + r] = s
+        tips_of(qt, qdt, pt, J, tv)
         kk, bk, kmin, kmax = cfg[CFG_KK], cfg[CFG_BK], cfg[CFG_KMIN], cfg[CFG_KMAX]
         knee_l, side = knee_law(qt[5], qdt[5], kk, bk, kmin, kmax, False, modes[0])
         knee_r, side = knee_law(qt[6], qdt[6], kk, bk, kmin, kmax, False, modes[1])

@@ -18,6 +18,7 @@ from biped_env.envs.vector import FiveLinkBipedVectorEnv
 ENV_ID = biped_env.ENV_ID
 
 
+@pytest.mark.slow
 def test_backends_give_infos_of_the_same_types_and_values():
     a = gym.make(ENV_ID, backend="compiled")
     b = gym.make(ENV_ID, backend="reference")
@@ -52,6 +53,7 @@ def test_vector_env_lists_only_the_render_mode_it_draws():
     assert "human" in gym.make(ENV_ID).unwrapped.metadata["render_modes"]  # the single env's
 
 
+@pytest.mark.slow
 def test_a_failed_construction_closes_quietly():
     with pytest.raises(ValueError, match="compiled kernel only"):
         FiveLinkBipedVectorEnv(num_envs=2, backend="reference")
@@ -67,6 +69,7 @@ def test_a_failed_construction_closes_quietly():
         proc.stderr
 
 
+@pytest.mark.slow
 def test_module_id_form_imports_the_package():
     code = ("import gymnasium as gym\n"
             "env = gym.make('biped_env:biped_env/FiveLinkBiped-v0')\n"

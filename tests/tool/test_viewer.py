@@ -40,6 +40,7 @@ def click(fig, ax, where=(0.5, 0.5)) -> None:
         fig.canvas.callbacks.process(name, MouseEvent(name, fig.canvas, x, y, button=1))
 
 
+@pytest.mark.slow
 def test_play_pause_stop_buttons(viewer):
     assert not viewer.playing and viewer.time == 0.0
     click(viewer.figure, viewer.buttons["play"].ax)
@@ -54,6 +55,7 @@ def test_play_pause_stop_buttons(viewer):
     assert not viewer.playing and viewer.index == 0
 
 
+@pytest.mark.slow
 def test_many_small_ticks_add_up(viewer):
     viewer.play()
     for _ in range(40):
@@ -61,6 +63,7 @@ def test_many_small_ticks_add_up(viewer):
     assert viewer.time == pytest.approx(0.16)
 
 
+@pytest.mark.slow
 def test_slow_motion_selector(viewer):
     sel = viewer.slow_selector
     assert list(SLOW_MOTION) == [t.get_text() for t in sel.labels] == ["none", "2x", "5x", "10x"]
@@ -77,6 +80,7 @@ def test_slow_motion_selector(viewer):
         viewer.set_slow("3x")
 
 
+@pytest.mark.slow
 def test_play_to_the_end_pauses_and_play_restarts(viewer, run):
     viewer.play()
     viewer.advance(5.0)
@@ -85,6 +89,7 @@ def test_play_to_the_end_pauses_and_play_restarts(viewer, run):
     assert viewer.playing and viewer.index == 0
 
 
+@pytest.mark.slow
 def test_slider_moves_biped_and_cursors(viewer, run):
     viewer.slider.set_val(0.37)
     k = 37
@@ -104,11 +109,13 @@ def test_slider_moves_biped_and_cursors(viewer, run):
     assert viewer.slider.val == pytest.approx(0.47)
 
 
+@pytest.mark.slow
 def test_slider_by_mouse(viewer, run):
     click(viewer.figure, viewer.ax_slider, (0.5, 0.5))
     assert viewer.time == pytest.approx(0.5, abs=0.011)
 
 
+@pytest.mark.slow
 def test_save_state_button_writes_the_state_at_the_current_time(viewer, run, tmp_path):
     viewer.set_time(0.62)
     click(viewer.figure, viewer.buttons["save"].ax)
@@ -124,6 +131,7 @@ def test_save_state_button_writes_the_state_at_the_current_time(viewer, run, tmp
     assert "saved" in viewer.status.get_text()
 
 
+@pytest.mark.slow
 def test_saved_state_resumes(viewer, run, tmp_path):
     viewer.set_time(0.5)
     path = viewer.save_state(tmp_path / "mid.toml")
@@ -131,6 +139,7 @@ def test_saved_state_resumes(viewer, run, tmp_path):
     np.testing.assert_allclose(again.state, run.state[50:81], rtol=0, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_contact_markers_follow_the_touch_sensors(run, tmp_path):
     d = simulate(Constant(), 0.4, terminate_when_unhealthy=False)  # a tip lifts
     v = Viewer(d, state_out=str(tmp_path / "s.toml"))
@@ -142,6 +151,7 @@ def test_contact_markers_follow_the_touch_sensors(run, tmp_path):
         plt.close(v.figure)
 
 
+@pytest.mark.slow
 def test_a_one_sample_run_opens(tmp_path):
     d = simulate(Constant(), 0.0)
     v = Viewer(d, state_out=str(tmp_path / "s.toml"))
@@ -163,6 +173,7 @@ def test_gait_picture(run, tmp_path):
         gait_picture(run, tmp_path / "x.png", start=0.8, stop=0.2)
 
 
+@pytest.mark.slow
 def test_blitted_frames_equal_a_full_redraw(viewer, run):
     canvas = viewer.figure.canvas
     for t in (0.1, 0.55, 0.9):
@@ -173,6 +184,7 @@ def test_blitted_frames_equal_a_full_redraw(viewer, run):
         assert np.array_equal(blitted, full), t
 
 
+@pytest.mark.slow
 def test_snapshot_shows_the_biped(viewer, tmp_path):
     from PIL import Image
     viewer.set_time(0.5)
@@ -184,6 +196,7 @@ def test_snapshot_shows_the_biped(viewer, tmp_path):
     assert a.shape == b.shape and np.count_nonzero(np.any(a != b, axis=-1)) > 200
 
 
+@pytest.mark.slow
 def test_save_state_without_contact_memory_reports_in_the_window(run, tmp_path):
     import dataclasses
     blind = dataclasses.replace(run, gcstate=np.full_like(run.gcstate, np.nan))  # as a report .mat

@@ -18,7 +18,7 @@ import yaml
 
 from training import train as T
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "training" / "policies"
 
 # Tiny settings for each algorithm: a few hundred steps, an 8-unit network, short evaluations.
@@ -320,6 +320,7 @@ def test_target_speed_env_reward_is_the_sum_of_its_terms():
         T.TargetSpeedReward(env, target=0.0)
 
 
+@pytest.mark.slow
 def test_a_short_run_finishes_with_an_evaluation_and_refuses_its_folder_again(tmp_path):
     """No scheduled evaluation (freq beyond the run): the final one still gives the best
     model, the curve and a finite best reward; the same folder is refused, then replaced
@@ -369,6 +370,7 @@ def _native_and_dummy(n: int, seed: int, max_steps: int, target: float | None):
 
 
 @pytest.mark.parametrize("target", [1.3, None])
+@pytest.mark.slow
 def test_native_adapter_gives_the_transitions_of_a_dummy_vec_env(target):
     """Same seeds and actions (large ones, clipped by the env): the same observations,
     rewards, dones, infos (keys, values and types, terminal_observation and
@@ -557,6 +559,7 @@ def test_sweep_values_grid_and_trial_commands():
     assert "| final distance (m) | best eval return | wall (s) |" in S.markdown(rows)
 
 
+@pytest.mark.slow
 def test_sweep_refuses_a_bad_config_before_starting_ray(tmp_path):
     pytest.importorskip("ray.tune")   # without it the sweep says so first (exit 2, the pip line)
     cmd = [sys.executable, "-m", "training.sweep", "--config", str(ROOT / "training/configs/ppo.yaml"),

@@ -28,6 +28,7 @@ def test_free_flight_stays_airborne():
         assert not touch.any() and not force.any()
 
 
+@pytest.mark.slow
 def test_drop_test_statics():
     res = scenarios.drop_test()
     assert abs(res.statics_error) <= 1e-3
@@ -67,6 +68,7 @@ def test_knee_limiter_stiffness_needs_implicit_treatment():
     assert np.all(np.isfinite(qd)) and np.abs(qd).max() < 10
 
 
+@pytest.mark.slow
 def test_refinement_resolves_touchdown():
     """Halving across branch switches: the drop test at 2 ms stays near the 1 ms run."""
     a = scenarios.drop_test(sim_dt=0.002, seconds=0.3)
@@ -74,6 +76,7 @@ def test_refinement_resolves_touchdown():
     assert np.abs(a.coordinates[:, 2:] - b.coordinates[:, 2:]).max() < 5e-4
 
 
+@pytest.mark.slow
 def test_tableaus_agree_in_smooth_contact():
     """LIE (order 1) and ROS2 (order 2) converge to each other as sim_dt shrinks."""
     p = scenarios.drop_params(sim_dt=0.0005)
@@ -171,6 +174,7 @@ def test_reported_diverging_actions_stay_finite():
             break
 
 
+@pytest.mark.slow
 def test_error_control_is_the_same_on_both_backends():
     """Hard explored steps (bang-bang), where the error control and the switches cut
     substeps into many pieces: the compiled step equals the reference step, and so do the

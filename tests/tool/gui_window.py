@@ -1,4 +1,4 @@
-"""The simulator window on a real display, driven by clicks: run by tests/test_gui.py under
+"""The simulator window on a real display, driven by clicks: run by tests/tool/test_gui.py under
 ``xvfb-run`` with ``MPLBACKEND=TkAgg``. Writes run.npz, state.toml and screenshot.png into
 the folder given as the argument, and prints the window's status lines."""
 

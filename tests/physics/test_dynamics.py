@@ -1,11 +1,11 @@
 """Oracle tests of the equations of motion A(q) qdd = b(q, qd, M, F) (report ch. 2, App. A).
 
-- A(q) against the report's Appendix A, transcribed by hand in ``tests/appendix_a.py``;
+- A(q) against the report's Appendix A, transcribed by hand in ``tests/physics/appendix_a.py``;
 - b(q, qd, M, F) against an independent Lagrangian built here with sympy's own mechanics
-  (``sympy.physics.mechanics.LagrangesMethod``) from the point-mass positions of MODEL.md,
+  (``sympy.physics.mechanics.LagrangesMethod``) from the point-mass positions of docs/MODEL.md,
   and against the terms of the report's b that survived text extraction;
-- A symmetric positive definite; leg-tip kinematics against MODEL.md's formulas and finite
-  differences; the report's initial-state facts (MODEL.md).
+- A symmetric positive definite; leg-tip kinematics against docs/MODEL.md's formulas and finite
+  differences; the report's initial-state facts (docs/MODEL.md).
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def test_inertia_matrix_symmetric_positive_definite(rng):
 
 
 def test_inertia_matrix_smallest_eigenvalue_at_initial_state():
-    # MODEL.md: the knee mode makes A nearly singular, 1.1e-3 kg m^2 at the seed's state
+    # docs/MODEL.md: the knee mode makes A nearly singular, 1.1e-3 kg m^2 at the seed's state
     lam = np.linalg.eigvalsh(dynamics.inertia_matrix(DEFAULT.initstate.coordinates, DEFAULT.robot))
     assert lam[0] == pytest.approx(1.1e-3, rel=0.05)
 
@@ -78,7 +78,7 @@ def test_inertia_matrix_smallest_eigenvalue_at_initial_state():
 
 
 def _lagrange_oracle():
-    """Lambdified (A, b) from sympy.physics.mechanics, written from MODEL.md's kinematics."""
+    """Lambdified (A, b) from sympy.physics.mechanics, written from docs/MODEL.md's kinematics."""
     q = me.dynamicsymbols("x0 y0 alpha betaL betaR gammaL gammaR")
     x0, y0, a, bL, bR, cL, cR = q
     l0, l1, l2, r0, r1, r2, m0, m1, m2, g = sp.symbols("l0 l1 l2 r0 r1 r2 m0 m1 m2 g",
@@ -145,6 +145,7 @@ def _consts(robot: dict, g: float) -> np.ndarray:
     return np.concatenate([robot["l"], robot["r"], robot["m"], [g]])
 
 
+@pytest.mark.slow
 def test_rhs_matches_lagrange_oracle(oracle, rng):
     _, b_oracle = oracle
     worst, worst_rel = 0.0, 0.0
@@ -183,7 +184,7 @@ def test_forward_dynamics_solves_the_equations(rng):
 
 
 def test_moments_enter_their_own_coordinates(rng):
-    # MODEL.md: Q = [0, 0, 0, ML1, MR1, ML2, MR2]
+    # docs/MODEL.md: Q = [0, 0, 0, ML1, MR1, ML2, MR2]
     robot = random_robot(rng)
     q, qd = random_q(rng), rng.uniform(-3, 3, 7)
     M = np.array([1.5, -2.0, 3.25, -4.5])
@@ -303,7 +304,7 @@ def test_rhs_gravity_and_force_terms_match_report(rng):
             assert load[Y0] == pytest.approx(FLy + FRy, abs=1e-12)
             # b4 "M_L1 + F_Lx l1 cos(alpha - betaL) + F_Lx l2 cos(alpha - betaL + gammaL)
             # - F_Ly l1 sin(alpha - betaL)": the line is cut off before "- F_Ly l2 sin(psiL)"
-            # (MODEL.md), and no right-leg force acts on betaL.
+            # (docs/MODEL.md), and no right-leg force acts on betaL.
             want4 = (ML1 + FLx * l1 * cos(s["phiL"]) + FLx * l2 * cos(s["psiL"])
                      - FLy * l1 * sin(s["phiL"]) - FLy * l2 * sin(s["psiL"]))
             assert load[BL] == pytest.approx(want4, abs=1e-12)
@@ -334,7 +335,7 @@ def test_rhs_gravity_and_force_terms_match_report(rng):
 
 
 def _model_md_points(q, robot):
-    """Torso, hip, knees, tips and link centres of mass from MODEL.md's formulas."""
+    """Torso, hip, knees, tips and link centres of mass from docs/MODEL.md's formulas."""
     x0, y0, a, bL, bR, cL, cR = q
     l0, l1, l2 = robot["l"]
     r0, r1, r2 = robot["r"]
@@ -400,7 +401,7 @@ def test_tip_accelerations_match_finite_differences(rng):
 
 
 def test_energy_matches_independent_sum(rng):
-    # T from the transcribed Appendix A matrix, V from MODEL.md's centres of mass
+    # T from the transcribed Appendix A matrix, V from docs/MODEL.md's centres of mass
     for robot in _robots(rng, 4):
         for _ in range(25):
             q, qd = random_q(rng), rng.uniform(-3, 3, 7)
@@ -416,7 +417,7 @@ def test_energy_matches_independent_sum(rng):
 
 
 def test_initial_state_facts_of_model_md():
-    # MODEL.md: left tip 1.00 cm below the ground, right 0.03 cm; x = -0.093 and 0.224;
+    # docs/MODEL.md: left tip 1.00 cm below the ground, right 0.03 cm; x = -0.093 and 0.224;
     # energy 102.129 J (ground at y = 0)
     q, qd = DEFAULT.initstate.coordinates, DEFAULT.initstate.speeds
     xL, yL, xR, yR = dynamics.tip_positions(q, DEFAULT.robot)

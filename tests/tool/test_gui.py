@@ -111,6 +111,7 @@ def test_a_long_path_stays_inside_its_field(window):
     assert np.array_equal(beside_data_file(), short)
 
 
+@pytest.mark.slow
 def test_controller_selector_sets_the_additional_parameters(window):
     from baselines.cr import DEFAULT_MODEL_FILE
     radio(window, "cr")
@@ -125,6 +126,7 @@ def test_controller_selector_sets_the_additional_parameters(window):
     assert window.choice.value_selected == "model file"
 
 
+@pytest.mark.slow
 def test_simulate_play_save_load_and_save_state(window, tmp_path):
     type_into(window, "seconds", "1")
     click(window.figure, window.buttons["simulate"].ax)
@@ -155,6 +157,7 @@ def test_simulate_play_save_load_and_save_state(window, tmp_path):
     window.figure.canvas.draw()  # the new viewer draws
 
 
+@pytest.mark.slow
 def test_stop_keeps_what_was_simulated(window, monkeypatch):
     monkeypatch.setattr(gui, "TICK_BUDGET_S", 0.0)  # ten steps a tick
     type_into(window, "seconds", "5")
@@ -170,21 +173,25 @@ def test_stop_keeps_what_was_simulated(window, monkeypatch):
     assert window.data.duration == pytest.approx(0.3) and window.data.meta["stopped"]
 
 
+@pytest.mark.slow
 def test_a_cold_compile_runs_in_the_background(window, monkeypatch):
-    import time
+    import threading
     from biped_env.envs import warmup
     calls = []
+    release = threading.Event()   # the compile ends when the test says so, however busy the host
     monkeypatch.setattr(warmup, "needs_compile", lambda backend="compiled": True)
-    monkeypatch.setattr(warmup, "warm_up", lambda *a, **kw: calls.append(time.sleep(0.3)))
+    monkeypatch.setattr(warmup, "warm_up", lambda *a, **kw: calls.append(release.wait(60)))
     type_into(window, "seconds", "0.2")
     click(window.figure, window.buttons["simulate"].ax)
     assert window.messages[-1].startswith("compiling the simulator once")
     window.poll()
     assert window.busy and window.run is None  # still compiling: the window answers meanwhile
+    release.set()
     run_to_end(window, ticks=10_000_000)
     assert calls and window.messages[-1].startswith("done: simulated 0.20 s")
 
 
+@pytest.mark.slow
 def test_wrong_fields_say_why(window, tmp_path):
     cases = {"seconds": ("abc", "must be a number"),
              "params": ("nothere.toml", "no such parameter file"),
@@ -206,6 +213,7 @@ def test_wrong_fields_say_why(window, tmp_path):
     assert window.messages[-1].startswith("not loaded")
 
 
+@pytest.mark.slow
 def test_gui_command_draws_a_snapshot(tmp_path):
     from biped_env.tool.cli import main
     run = biped_env.simulate(__import__("baselines").PDController(), 0.5)

@@ -429,6 +429,7 @@ def test_switch_frame_detected_per_run():
 
 
 # --- the documented command --------------------------------------------------------------------
+@pytest.mark.slow
 def test_teach_default_command_smoke(tmp_path):
     import subprocess
     import sys

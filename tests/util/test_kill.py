@@ -9,7 +9,7 @@ harness processes that write the same files in a loop, through the same function
 (``baselines.cr.save_model``, the JSON writers' ``atomic_write_text``, training's
 ``write_curve_row``), are killed while they write, most kills landing inside a write.
 
-Run as a script for the figures: ``python tests/test_kill.py [KILLS]``.
+Run as a script for the figures: ``python tests/util/test_kill.py [KILLS]``.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 
 KILLS = 20
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _env() -> dict[str, str]:

@@ -133,7 +133,7 @@ def test_sliding_continues_against_the_motion(direction):
 def test_first_slip_friction_opposes_the_tip_velocity(direction):
     # Stretched 2 cm from its anchor but moving back toward it at 0.1 m/s: the sticking force
     # -kx d - bx x'dot = -200 + 50 exceeds mus Fn = 120, so the tip slips. Kinetic friction
-    # opposes the sliding velocity (Coulomb; MODEL.md "opposing the motion"): +60 N here,
+    # opposes the sliding velocity (Coulomb; docs/MODEL.md "opposing the motion"): +60 N here,
     # not the -60 N of the sticking force's sign, which would push the tip along its motion.
     tip = 0.3 + direction * 0.02
     force, _, anchor, sliding, *_ = _contact([tip, -0.01], [-direction * 0.1, 0.0], 0.3,
@@ -297,6 +297,7 @@ def _run(q0: np.ndarray, groundp: dict, seconds: float):
     return {k: np.array([r[k] for r in rows]) for k in rows[0]}, p
 
 
+@pytest.mark.slow
 def test_standing_foot_across_a_ground_point_stays_put():
     # The right tip stands 0.5 mm left of the ground point x = 0.1 and, loaded, creeps
     # across it. An anchor kept relative to the current segment would jump by 0.1 m there

@@ -83,6 +83,7 @@ def _actions(steps: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize("backend", ["reference", "compiled"])
+@pytest.mark.slow
 def test_a_state_and_its_mirror_stay_mirrors(backend):
     params = make_params()
     sim = Simulator(params, backend)

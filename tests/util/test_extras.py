@@ -15,7 +15,7 @@ import biped_env
 from biped_env.util import extras
 from biped_env.envs import warmup
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 #: Run ``module`` as ``python -m`` with the named modules made unimportable (as if absent).
 BLOCKED_RUN = """
@@ -61,6 +61,7 @@ CASES = [
 
 @pytest.mark.parametrize("blocked, module, args, extra, prog", CASES,
                          ids=[f"{c[1]} {' '.join(c[2][:1])} without {c[0][0]}" for c in CASES])
+@pytest.mark.slow
 def test_a_missing_extra_says_which_to_install(work, blocked, module, args, extra, prog):
     proc = run_without(blocked, module, *args, cwd=work)
     assert proc.returncode == 2, proc.stdout + proc.stderr
@@ -95,6 +96,7 @@ def biped_sim(*args, cwd, env=None):
                           text=True, timeout=600, env={**os.environ, **(env or {})})
 
 
+@pytest.mark.slow
 def test_outputs_checked_before_simulating_and_folders_made(work):
     for args, message in ((("simulate", "--out", "run.csv"), "unknown data file type '.csv'"),
                           (("demo", "--json", "m.txt"), "unknown metrics file type"),
@@ -109,6 +111,7 @@ def test_outputs_checked_before_simulating_and_folders_made(work):
     assert proc.returncode == 0 and (work / "states" / "s.toml").is_file(), proc.stderr
 
 
+@pytest.mark.slow
 def test_demo_makes_its_folder(work):
     proc = biped_sim("demo", "--seconds", "0.2", "--out-dir", "demo/out", "--no-progress", cwd=work)
     assert proc.returncode == 0, proc.stderr

@@ -159,6 +159,7 @@ def _kernel_args(params):
     return (np.array(params.constants()), layout.make_cfg(params), layout.make_ground(params))
 
 
+@pytest.mark.slow
 def test_scenario_exercises_its_case(run):
     name, r = run
     q, gc, touch = r.states[:, :7], r.states[:, 14:], r.touch
@@ -296,6 +297,7 @@ def _edit(path: Path, old: str, new: str) -> None:
     path.write_text(text.replace(old, new))
 
 
+@pytest.mark.slow
 def test_edited_callees_are_never_run_stale(tmp_path):
     """Edit a copy of the generated code and of the ground lookup, which the cached kernel
     calls from other modules: the next process must compile afresh and see it."""

@@ -126,6 +126,7 @@ def test_camera_puts_the_torso_near_the_centre(x0):
 
 
 @pytest.mark.parametrize("speed", [0.5, 4.0])  # m/s: a walk, and a run whose lag hits max_lag
+@pytest.mark.slow
 def test_camera_follows_smoothly_and_keeps_the_torso_in_view(speed):
     params = make_params()
     r = Renderer(params, W, H, "rgb_array", fps=100)

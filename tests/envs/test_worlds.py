@@ -510,6 +510,7 @@ def test_vector_env_world_from_options_ends_with_its_episode():
         _assert_same(native.step(a), oracle.step(a), f"step {k}")
 
 
+@pytest.mark.slow
 def test_single_env_push_ends_with_its_episode():
     for backend in ("compiled", "reference"):
         env = gym.make(ENV_ID, backend=backend).unwrapped

@@ -258,6 +258,7 @@ def test_divergence_ends_with_finite_observation(monkeypatch):
 
 
 @pytest.mark.parametrize("backend", ["compiled", "reference"])
+@pytest.mark.slow
 def test_divergence_past_the_bounds(backend):
     """Speeds past the divergence bound: the step is called diverged on both backends, the
     state and time stay as they were, and the observation is finite."""
@@ -275,6 +276,7 @@ def test_divergence_past_the_bounds(backend):
         np.testing.assert_array_equal(after[k], before[k])
 
 
+@pytest.mark.slow
 def test_compiled_step_equals_reference_step():
     """The compiled env step (one kernel call) against the plain-Python step on the
     reference simulator, from the same state at every step of a falling run with actions

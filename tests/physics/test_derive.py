@@ -15,7 +15,7 @@ import biped_env
 def test_generated_file_is_up_to_date():
     from biped_env.physics import derive
 
-    committed = (Path(biped_env.__file__).parent / "_generated.py").read_text()
+    committed = (Path(biped_env.__file__).parent / "physics" / "generated.py").read_text()
     regenerated = derive.generate()
     # The header names the sympy version that made the file; another version that makes
     # the same code is no difference.
@@ -24,7 +24,7 @@ def test_generated_file_is_up_to_date():
     if regenerated != committed:
         diff = "".join(list(difflib.unified_diff(
             committed.splitlines(keepends=True), regenerated.splitlines(keepends=True),
-            "committed _generated.py", "derive.generate()"))[:60])
+            "committed generated.py", "derive.generate()"))[:60])
         pytest.fail("biped_env/physics/generated.py differs from what `python -m biped_env.physics.derive` "
                     f"makes now; regenerate it and commit:\n{diff}")
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 #: Tour commands that open a window; they are drawn to a file instead.
 WINDOWS = {"gui", "view"}
 

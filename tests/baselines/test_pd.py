@@ -385,6 +385,7 @@ def test_from_env_checks_sample_time():
         PDController.from_env(env)
 
 
+@pytest.mark.slow
 def test_tune_pd_smoke_and_write_round_trip(tmp_path: Path):
     import json
     import subprocess
@@ -420,6 +421,7 @@ def test_search_space_holds_the_shipped_constants():
     assert np.all(x >= tune_pd.LOW) and np.all(x <= tune_pd.HIGH)
 
 
+@pytest.mark.slow
 def test_search_rollout_matches_the_env():
     # tune_pd.run steps the simulator directly; it must give the env's trajectory exactly
     from baselines import tune_pd

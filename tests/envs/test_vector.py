@@ -80,6 +80,7 @@ def _run(native, oracle, steps, seed, mask_resets=False):
 
 
 @pytest.mark.parametrize("mode", list(AutoresetMode))
+@pytest.mark.slow
 def test_each_env_equals_a_single_env(mode):
     native, oracle = _pair(4, mode)
     assert isinstance(native, FiveLinkBipedVectorEnv)
@@ -201,6 +202,7 @@ def test_render_rgb_array():
     native.close()
 
 
+@pytest.mark.slow
 def test_bench_smoke(tmp_path):
     """The benchmark runs end to end with tiny sizes and writes its figures."""
     out = tmp_path / "bench.json"

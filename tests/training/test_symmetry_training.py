@@ -91,6 +91,7 @@ def test_the_mirror_is_taken_in_the_env_units_under_a_normalizer(rng):
                            env.normalize_obs(mirror_observation(raw)), atol=1e-3)
 
 
+@pytest.mark.slow
 def test_training_with_the_mirror_loss_makes_the_policy_more_equivariant():
     env = _venv()
     obs = th.as_tensor(_observations(), dtype=th.float32)
@@ -100,6 +101,7 @@ def test_training_with_the_mirror_loss_makes_the_policy_more_equivariant():
     assert model.mirror_loss(obs).item() < 0.3 * before
 
 
+@pytest.mark.slow
 def test_without_the_mirror_term_the_update_is_ppos():
     kwargs = {"n_steps": 64, "batch_size": 32, "n_epochs": 2, "seed": 3, "device": "cpu",
               "policy_kwargs": {"net_arch": [8, 8]}, "target_kl": 0.5, "clip_range_vf": 0.2}

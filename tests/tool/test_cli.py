@@ -56,6 +56,7 @@ def test_console_script_is_installed():
         assert command in proc.stdout
 
 
+@pytest.mark.slow
 def test_simulate_writes_data_and_prints_the_time_used(work):
     proc = biped_sim("simulate", "--controller", HOLD, "--params", "rest.toml", "--seconds", "0.2",
                      "--out", "short.mat", "--no-progress", cwd=work)
@@ -67,6 +68,7 @@ def test_simulate_writes_data_and_prints_the_time_used(work):
     assert len(run) == 51 and not run.meta["terminated"]
 
 
+@pytest.mark.slow
 def test_simulate_passes_the_extra_file_to_the_controller(work):
     (work / "extra.toml").write_text("action = [0.25, -0.5, 0.0, 0.125]\n")
     biped_sim("simulate", "--controller", CONSTANT, "--extra", "extra.toml", "--seconds", "0.03",
@@ -76,6 +78,7 @@ def test_simulate_passes_the_extra_file_to_the_controller(work):
     assert "--extra extra.toml" in d.meta["controller"]
 
 
+@pytest.mark.slow
 def test_state_then_resume(work):
     proc = biped_sim("state", "run.npz", "--at", "0.3", "--out", "state.toml", cwd=work)
     assert "sample 30" in proc.stdout
@@ -90,6 +93,7 @@ def test_state_then_resume(work):
     np.testing.assert_array_equal(resumed.gcstate[0], run.gcstate[30])
 
 
+@pytest.mark.slow
 def test_view_draws_a_snapshot_headless(work):
     proc = biped_sim("view", "run.npz", "--at", "0.25", "--snapshot", "view.png", cwd=work)
     assert (work / "view.png").stat().st_size > 10_000 and "view.png" in proc.stdout
@@ -97,6 +101,7 @@ def test_view_draws_a_snapshot_headless(work):
     assert proc.returncode == 2 and "--snapshot" in proc.stderr
 
 
+@pytest.mark.slow
 def test_video_gif_and_slow_motion(work):
     from PIL import Image
     biped_sim("video", "run.npz", "--out", "run.gif", "--no-progress", cwd=work)
@@ -118,11 +123,13 @@ def test_video_mp4(work):
         reader.close()
 
 
+@pytest.mark.slow
 def test_picture(work):
     biped_sim("picture", "run.npz", "--out", "gait.png", "--every", "0.25", cwd=work)
     assert (work / "gait.png").stat().st_size > 5_000
 
 
+@pytest.mark.slow
 def test_errors_exit_2_with_a_message(work):
     cases = [
         (("simulate", "--controller", "nosuch", "--seconds", "0.1"), "no controller named 'nosuch'"),
@@ -148,6 +155,7 @@ def test_resuming_from_a_params_file_state_is_refused(work):
 
 
 @pytest.mark.skipif(not has("stable_baselines3"), reason="needs stable-baselines3")
+@pytest.mark.slow
 def test_simulate_an_sb3_model_with_vecnormalize(work):
     import gymnasium as gym
     from stable_baselines3 import PPO
@@ -170,6 +178,7 @@ def test_simulate_an_sb3_model_with_vecnormalize(work):
 
 
 @pytest.mark.skipif(not has("baselines.cr"), reason="needs the clustered-regression controller")
+@pytest.mark.slow
 def test_teach_and_simulate_the_taught_model(work):
     biped_sim("simulate", "--controller", HOLD, "--params", "rest.toml", "--seconds", "1.5",
               "--out", "teachme.npz", cwd=work)
@@ -188,12 +197,14 @@ def test_teach_and_simulate_the_taught_model(work):
 
 
 @pytest.mark.skipif(not has("baselines.pd"), reason="needs the PD controller")
+@pytest.mark.slow
 def test_simulate_pd_by_name(work):
     biped_sim("simulate", "--controller", "pd", "--seconds", "0.1", "--out", "pd.npz", cwd=work)
     d = load(work / "pd.npz")
     assert len(d) == 11 and d.meta["controller"] == "pd"
 
 
+@pytest.mark.slow
 def test_demo_writes_data_gif_and_metrics(work):
     out = work / "demo"
     out.mkdir()
@@ -208,6 +219,7 @@ def test_demo_writes_data_gif_and_metrics(work):
 
 
 @pytest.mark.skipif(not has("baselines.pd"), reason="needs the PD controller")
+@pytest.mark.slow
 def test_the_policy_names_agree_with_evaluate(work):
     """pd-PRESET in biped-sim, a taught model file in baselines.evaluate: one set of names."""
     biped_sim("simulate", "--controller", "pd-teach", "--seconds", "0.1", "--out", "pdt.npz", cwd=work)
@@ -221,6 +233,7 @@ def test_the_policy_names_agree_with_evaluate(work):
     assert type(policy).__name__ == "ClusteredRegressionController"
 
 
+@pytest.mark.slow
 def test_simulate_a_varied_world_and_replay_it(work):
     biped_sim("simulate", "--controller", "pd", "--seconds", "0.5", "--terrain", "stairs",
               "--randomize", '{"mass": 0.1, "latency": [0, 1]}', "--pushes",

@@ -79,6 +79,7 @@ def _run_mini(root: Path, **paths: Path | None) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_falls_back_to_the_user_cache_then_a_temporary_folder(mini):
     blocker = _blocked(mini)
     (mini / "src" / "minipkg" / "__pycache__").write_text("")  # the package folder: unwritable
@@ -99,6 +100,7 @@ def test_falls_back_to_the_user_cache_then_a_temporary_folder(mini):
     assert again["hits"] == 1 and again["misses"] == 0
 
 
+@pytest.mark.slow
 def test_a_temporary_folder_others_can_write_is_not_used(mini):
     blocker = _blocked(mini)
     (mini / "src" / "minipkg" / "__pycache__").write_text("")
@@ -150,6 +152,7 @@ def test_a_numba_without_the_internals_uses_its_own_cache_guarded(monkeypatch):
 
 @pytest.mark.parametrize("damage", ["empty index", "truncated index", "garbage index",
                                     "empty data", "truncated data", "garbage data"])
+@pytest.mark.slow
 def test_a_damaged_entry_is_rebuilt(mini, damage):
     cache = mini / "cache"
     first = _run_mini(mini, NUMBA_CACHE_DIR=cache)
@@ -167,6 +170,7 @@ def test_a_damaged_entry_is_rebuilt(mini, damage):
     assert again["hits"] == 1 and again["misses"] == 0 and not again["warnings"]
 
 
+@pytest.mark.slow
 def test_an_unreadable_index_is_a_warning_not_an_error(mini):
     cache = mini / "cache"
     _run_mini(mini, NUMBA_CACHE_DIR=cache)
