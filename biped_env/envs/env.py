@@ -384,7 +384,7 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
     # -- health -------------------------------------------------------------------------
     @property
     def is_healthy(self) -> bool:
-        """The health rule (:func:`biped_env.physics.shared.is_healthy`) at the current state."""
+        """The health rule (:func:`biped_env.envs.rules.is_healthy`) at the current state."""
         q = self._x[0:7]
         c = self.config
         points = dynamics.link_points(q, self.params.robot)
@@ -445,7 +445,7 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
                             std[None, :])
 
     def _step_compiled(self, action):
-        """The whole step in one compiled call (:func:`biped_env.physics.compiled.kernel.env_step`): the
+        """The whole step in one compiled call (:func:`biped_env.envs.compiled.env_step`): the
         same operations as :meth:`_step_reference`, on the compiled simulator."""
         from biped_env.envs import compiled as K
         a = self._as_action(action)

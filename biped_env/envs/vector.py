@@ -37,7 +37,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
     Each env gives the same observations, rewards, terminations, truncations and infos as a
     ``gym.make("biped_env/FiveLinkBiped-v0", backend="compiled")`` env in a
     ``gymnasium.vector.SyncVectorEnv`` with the same seeds and actions: the same kernel does
-    the physics and the same functions (:mod:`biped_env.physics.shared`) the health check, the
+    the physics and the same functions (:mod:`biped_env.envs.rules`) the health check, the
     reward and the observation; the reset noise comes from each env's own generator,
     seeded ``seed + i`` by ``reset(seed=seed)``.
 

@@ -37,7 +37,7 @@ def substep(q, qd, gc, moments, modes, no_penalty, fk, retry, K, D, h, ground, c
     """One substep of ``h`` from (q, qd) with the branches ``modes`` frozen, into (yq, yv):
     Ralston's RK3 where no penalty force is active (``integrator._rk3``), else ROS2 with the
     penalty Jacobian K, D (``integrator.substep``); ``fk`` (6,): the penalty forces at the
-    start (see :func:`_evaluate`).
+    start (see :func:`.evaluate.evaluate`).
 
     ``retry``: the same start as the previous call, with a shorter h: the first stage's
     evaluation, which does not depend on h, is kept (RK3: KQ[0], KV[0]; ROS2: A0, b0).
@@ -243,19 +243,19 @@ def step_alloc(x, moments, p, cfg, ground):
 
 @njit(inline="always")
 def end_branches(work, iwork):
-    """Views of :func:`_advance`'s work arrays: the branches (NMODES,) and tip forces (4,)
+    """Views of :func:`advance`'s work arrays: the branches (NMODES,) and tip forces (4,)
     decided at the end of its last accepted piece."""
     return iwork[IW_END:IW_END + NMODES], work[W_F_END:W_F_END + 4]
 
 
 @njit
 def advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
-    """:func:`_step` on the work arrays ``work``, ``iwork``, which the caller keeps alive.
+    """:func:`step_alloc` on the work arrays ``work``, ``iwork``, which the caller keeps alive.
     Returns True where the last accepted piece left the contact memory as it was: then the
-    branches and tip forces decided at its end (:func:`_end_branches`) are those of the new
-    state, as :func:`_sensors` would decide them.
+    branches and tip forces decided at its end (:func:`end_branches`) are those of the new
+    state, as :func:`sensors_alloc` would decide them.
 
-    Every array used below is an unmanaged view (see :func:`_unmanaged`), so that passing
+    Every array used below is an unmanaged view (see :func:`.jit.unmanaged`), so that passing
     it to the stage functions costs no reference counting."""
     x, moments = unmanaged(x_in), unmanaged(moments_in)
     cfg, ground = unmanaged(cfg_in), unmanaged(ground_in)

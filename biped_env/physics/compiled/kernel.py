@@ -26,7 +26,7 @@ What differs is only how it is computed:
   numba's allocator), passed as unmanaged views (no reference counting), and the stage
   functions are inlined into the step (numba ``inline="always"``): a call passing a dozen
   arrays cost as much as a Cholesky. The exception is a tip's contact law
-  (:func:`_leg_contact`, scalars in and out), called where it is used: inlined at its call
+  (:func:`biped_env.physics.penalties.contact_law`, scalars in and out), called where it is used: inlined at its call
   sites it made the first compile a third longer (23 s against 17 s here) for no
   measurable speed.
 

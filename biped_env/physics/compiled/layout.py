@@ -75,6 +75,6 @@ W_F_END = W_SMALL + 6 * SMALL_ROW
 #: numbers of substep solves and of rejected pieces of the last call.
 (IW_START, IW_END, IW_PIV, IW_HINTS, IW_STACK, IW_SOLVES, IW_REJECTS,
  NIWORK_STEP) = offsets(0, NMODES, NMODES, 7, 2, NSTACK, 1, 1)
-#: float64 work of the sensors (:func:`biped_env.physics.compiled.advance.sensors_at`): the
+#: float64 work of the sensors (:func:`biped_env.physics.compiled.advance.sensors_alloc`): the
 #: tip Jacobian, tip positions and velocities, forces, knee moments, segment tangents.
 (WS_J, WS_TV, WS_FORCE, WS_KNEE, WS_SEGT, NWORK_SENSE) = offsets(0, 28, 8, 4, 2, 4)

@@ -90,7 +90,7 @@ def lu_factor(W, piv):
 
 @njit
 def lu_solve(W, piv, B, rb, X, r):
-    """X[r] = W^-1 B[rb] with the factors of :func:`_lu_factor`."""
+    """X[r] = W^-1 B[rb] with the factors of :func:`lu_factor`."""
     n = 7
     for i in range(n):
         X[r, i] = B[rb, i]
