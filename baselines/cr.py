@@ -54,6 +54,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 from biped_env.util.atomic import atomic_write
+from biped_env.util.checks import finite_array
 from biped_env.util.npz import check_mat, read_npz
 from biped_env.envs.env import DEFAULT_MAX_TORQUE  # moment of a full action (N m), the env's default
 
@@ -125,22 +126,6 @@ class DataProp:
     outputvariance: np.ndarray
 
 
-def _as_array(where: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
-    """``value`` as a float64 array of ``shape``; a vector may come as a row or a column
-    (Matlab stores both). ``ValueError`` naming ``where`` otherwise."""
-    try:
-        a = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError):
-        raise ValueError(f"{where} must be numeric, got {type(value).__name__}") from None
-    if len(shape) == 1 and a.size == shape[0] and a.squeeze().ndim <= 1:
-        a = a.reshape(shape)
-    if a.shape != shape:
-        raise ValueError(f"{where} must have shape {shape}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{where} must be finite (no NaN or inf)")
-    return a
-
-
 def _get(obj: Any, name: str, where: str) -> Any:
     if isinstance(obj, Mapping):
         if name not in obj:
@@ -154,8 +139,8 @@ def _get(obj: Any, name: str, where: str) -> Any:
 def as_local_model(m: LocalModel | Mapping[str, Any], where: str = "model") -> LocalModel:
     """Check a local model given as a :class:`LocalModel`, a dict or a struct with the
     fields of Table 3.2; raise ``ValueError`` saying which field is wrong."""
-    cu0 = _as_array(f"{where}.Cu0", _get(m, "Cu0", where), (INPUT_SIZE,))
-    cy0 = _as_array(f"{where}.Cy0", _get(m, "Cy0", where), (OUTPUT_SIZE,))
+    cu0 = finite_array(f"{where}.Cu0", _get(m, "Cu0", where), (INPUT_SIZE,), any_vector_layout=True)
+    cy0 = finite_array(f"{where}.Cy0", _get(m, "Cy0", where), (OUTPUT_SIZE,), any_vector_layout=True)
     try:
         pxx = np.array(_get(m, "Pxx0", where), dtype=np.float64)
         rxu = np.array(_get(m, "Rxu0", where), dtype=np.float64)
@@ -169,9 +154,9 @@ def as_local_model(m: LocalModel | Mapping[str, Any], where: str = "model") -> L
     n = pxx.shape[0]
     if n == 0:
         rxu, ryz = rxu.reshape(0, INPUT_SIZE), ryz.reshape(OUTPUT_SIZE, 0)
-    pxx = _as_array(f"{where}.Pxx0", pxx, (n, n))
-    rxu = _as_array(f"{where}.Rxu0", rxu, (n, INPUT_SIZE))
-    ryz = _as_array(f"{where}.Ryz0", ryz, (OUTPUT_SIZE, n))
+    pxx = finite_array(f"{where}.Pxx0", pxx, (n, n))
+    rxu = finite_array(f"{where}.Rxu0", rxu, (n, INPUT_SIZE))
+    ryz = finite_array(f"{where}.Ryz0", ryz, (OUTPUT_SIZE, n))
     if n:
         ev = np.linalg.eigvalsh(0.5 * (pxx + pxx.T))
         if ev.min() < -1e-12 * np.abs(ev).max():
@@ -184,7 +169,7 @@ def as_dataprop(d: DataProp | Mapping[str, Any], where: str = "dataprop") -> Dat
     out = {}
     for name in DATAPROP_FIELDS:
         size = INPUT_SIZE if name.startswith("input") else OUTPUT_SIZE
-        out[name] = _as_array(f"{where}.{name}", _get(d, name, where), (size,))
+        out[name] = finite_array(f"{where}.{name}", _get(d, name, where), (size,), any_vector_layout=True)
         if name.endswith("variance") and np.any(out[name] <= 0):
             raise ValueError(f"{where}.{name} must be positive, got {out[name].tolist()}")
     return DataProp(**out)
@@ -382,7 +367,7 @@ def _metric_factor(weight: np.ndarray | None) -> np.ndarray | None:
     """L with weight = L L^T, so squared weighted distances are Euclidean after @ L."""
     if weight is None:
         return None
-    w = _as_array("cluster_weight", weight, (INPUT_SIZE, INPUT_SIZE))
+    w = finite_array("cluster_weight", weight, (INPUT_SIZE, INPUT_SIZE))
     ev, vec = np.linalg.eigh(0.5 * (w + w.T))
     if np.any(ev < -1e-12 * max(1.0, np.abs(ev).max())):
         raise ValueError("cluster_weight must be positive semi-definite")
@@ -617,7 +602,7 @@ class ClusteredRegressionController:
             raise ValueError(f"sigma2 must be a positive number, got {sigma2!r}")
         self.sigma2 = float(sigma2)
         H1 = DEFAULT_H1 if H1 is None else H1
-        self.H1 = _as_array("H1", H1, (INPUT_SIZE, INPUT_SIZE))
+        self.H1 = finite_array("H1", H1, (INPUT_SIZE, INPUT_SIZE))
         if isinstance(max_torque, bool) or not (np.isfinite(max_torque) and max_torque > 0):
             raise ValueError(f"max_torque must be a positive number (N m), got {max_torque!r}")
         self.max_torque = float(max_torque)

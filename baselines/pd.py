@@ -75,7 +75,9 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from biped_env.envs.env import DEFAULT_MAX_TORQUE
 from biped_env.physics.params import load_toml
+from biped_env.util.checks import finite_array, finite_number
 
 from ._switch import STATE_SWITCH, new_step
 
@@ -126,28 +128,6 @@ class PDParams:
                 "cycle": {f.name: getattr(self.cycle, f.name) for f in fields(Cycle)}}
 
 
-def _number(name: str, v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a number, got {v!r}")
-    v = float(v)
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {v}")
-    return v
-
-
-def _array(name: str, v: Any, shape: tuple[int, ...]) -> np.ndarray:
-    try:
-        a = np.array(v, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError):
-        raise ValueError(f"{name} must be an array of numbers of shape {shape}, got {v!r}") from None
-    if a.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite, got {a.tolist()}")
-    a.setflags(write=False)
-    return a
-
-
 def presets() -> list[str]:
     """Names of the presets in pdparams.toml (alternative designed constants)."""
     return sorted(load_toml(DEFAULTS_FILE).get("presets", {}))
@@ -189,14 +169,15 @@ def make_pdparams(overrides: Mapping[str, Any] | None = None,
     if missing:
         raise ValueError(f"PD parameters: cycle constant(s) {sorted(missing)} missing")
 
-    st = _number("st", d["st"])
+    st = finite_number("st", d["st"])
     if st <= 0:
         raise ValueError(f"st must be positive, got {st}")
-    P = _array("P", d["P"], (4, 4))
-    D = _array("D", d["D"], (4, 4))
+    ref, P, D = (finite_array(k, d[k], shape) for k, shape in (("ref", (4,)), ("P", (4, 4)), ("D", (4, 4))))
+    for a in (ref, P, D):
+        a.setflags(write=False)  # the constants are shared
     if np.any(P < 0) or np.any(D < 0):
         raise ValueError("P and D gains must be >= 0")
-    c = Cycle(**{f.name: _number(f"cycle.{f.name}", cyc[f.name]) for f in fields(Cycle)})
+    c = Cycle(**{f.name: finite_number(f"cycle.{f.name}", cyc[f.name]) for f in fields(Cycle)})
     if not 0 <= c.gamma_stance_min:
         raise ValueError(f"cycle.gamma_stance_min must be >= 0 (a knee bends one way), "
                          f"got {c.gamma_stance_min}")
@@ -205,7 +186,7 @@ def make_pdparams(overrides: Mapping[str, Any] | None = None,
                          f"cycle.gamma_swing_max ({c.gamma_swing_max})")
     if c.dbeta_min_correction < 0:
         raise ValueError(f"cycle.dbeta_min_correction must be >= 0, got {c.dbeta_min_correction}")
-    return PDParams(st=st, ref=_array("ref", d["ref"], (4,)), P=P, D=D, cycle=c)
+    return PDParams(st=st, ref=ref, P=P, D=D, cycle=c)
 
 
 def load_pdparams(path: str | Path | None = None, preset: str | None = None) -> PDParams:
@@ -272,7 +253,7 @@ class PDController:
     """
 
     def __init__(self, params: PDParams | str | Path | Mapping[str, Any] | None = None,
-                 robot: Any = None, max_torque: float = 50.0, preset: str | None = None):
+                 robot: Any = None, max_torque: float = DEFAULT_MAX_TORQUE, preset: str | None = None):
         if params is None or isinstance(params, (str, Path)):
             params = load_pdparams(params, preset=preset)
         elif isinstance(params, Mapping):
@@ -292,7 +273,7 @@ class PDController:
         if l.shape != (3,) or r.shape != (3,):
             raise ValueError("robot needs l and r of 3 values each (m)")
         self._l1, self._l2, self._r0 = float(l[1]), float(l[2]), float(r[0])
-        mt = _number("max_torque", max_torque)
+        mt = finite_number("max_torque", max_torque)
         if mt <= 0:
             raise ValueError(f"max_torque must be positive, got {mt}")
         self.max_torque = mt

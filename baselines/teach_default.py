@@ -109,6 +109,7 @@ from typing import Any
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from biped_env.envs.env import DEFAULT_MAX_TORQUE
 
 from .cr import (DEFAULT_MODEL_FILE, DEFAULT_SIGMA2, ClusteredRegressionController, DataProp,
                  LocalModel, save_model, teach, teach_runs)
@@ -221,7 +222,7 @@ class Relabel:
     """
 
     def __init__(self, learner: ClusteredRegressionController, expert: Any, beta: float = 0.0,
-                 max_torque: float = 50.0):
+                 max_torque: float = DEFAULT_MAX_TORQUE):
         self.learner, self.expert, self.beta, self.max_torque = learner, expert, beta, max_torque
         self.labels: list[np.ndarray] = []
 

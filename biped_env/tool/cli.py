@@ -484,6 +484,7 @@ DEMO_METRICS = (("time", "s"), ("distance", "m"), ("speed", "m/s"), ("steps", ""
 
 def gait_metrics_of(data: Any) -> dict[str, float]:
     """Gait metrics of a run (:func:`baselines.metrics.gait_metrics`, found on use)."""
+    from biped_env.envs.env import DEFAULT_MAX_TORQUE
     from biped_env.physics import dynamics
     gait_metrics = _baselines_attr("baselines.metrics", "gait_metrics", "the gait metrics")
     T = len(data) - 1  # applied holds: the last row's control was never applied
@@ -492,7 +493,7 @@ def gait_metrics_of(data: Any) -> dict[str, float]:
     tips = np.array([dynamics.tip_positions(q, data.robot) for q in data.coordinates[:T]])
     rates = np.diff(data.coordinates[:, 3:7], axis=0) / data.st
     total_mass = float(data.robot["m"][0] + 2 * data.robot["m"][1] + 2 * data.robot["m"][2])
-    max_torque = float(data.meta.get("max_torque", 50.0))
+    max_torque = float(data.meta.get("max_torque", DEFAULT_MAX_TORQUE))
     return gait_metrics(data.coordinates[:, 0], data.touch[:T], tips[:, [0, 2]], data.controls[:T],
                         rates, data.st, total_mass, data.g, max_torque)
 

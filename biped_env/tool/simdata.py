@@ -20,7 +20,6 @@ Alignment of the rows (T samples, k = 0 .. T-1):
 from __future__ import annotations
 
 import json
-import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -31,6 +30,7 @@ from collections.abc import Callable, Mapping
 import numpy as np
 
 from biped_env.util.atomic import atomic_write
+from biped_env.util.checks import finite_array, finite_number
 from biped_env.util.npz import check_mat, read_npz
 from biped_env.physics.params import BipedParams, load_toml, make_params
 from biped_env.physics.simulator import SimState, Simulator, is_diverged
@@ -51,26 +51,12 @@ class Policy(Protocol):
                 deterministic: bool = True) -> tuple[np.ndarray, Any]: ...
 
 
-def _as_array(name: str, value: Any, shape: tuple) -> np.ndarray:
-    """``value`` as a float64 array of ``shape`` (-1 = any length >= 1), or ValueError."""
-    try:
-        a = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError):
-        raise ValueError(f"{name} must be numeric, got {type(value).__name__}") from None
-    if a.ndim != len(shape) or any(n != -1 and a.shape[i] != n for i, n in enumerate(shape)):
-        want = " x ".join("T" if n == -1 else str(n) for n in shape)
-        raise ValueError(f"{name} must have shape ({want}), got {a.shape}")
-    return a
-
-
 def _as_float(name: str, value: Any) -> float:
+    """One number (a scalar, or an array of one value as the data files store it), finite."""
     a = np.asarray(value)
     if a.size != 1 or not np.issubdtype(a.dtype, np.number):
         raise ValueError(f"{name} must be one number, got {value!r}")
-    v = float(a.reshape(-1)[0])
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {v}")
-    return v
+    return finite_number(name, a.reshape(-1)[0])
 
 
 @dataclass(frozen=True, eq=False)
@@ -112,18 +98,18 @@ class SimulationData:
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen dataclass)
-        state = _as_array("state", self.state, (-1, 16))
+        state = finite_array("state", self.state, (-1, 16), finite=False)
         T = state.shape[0]
         if T < 1:
             raise ValueError("state must have at least one row")
         set_("state", state)
         for name, cols in (("controls", 4), ("gcstate", 4), ("tip_forces", 4)):
-            a = _as_array(name, getattr(self, name), (-1, cols))
+            a = finite_array(name, getattr(self, name), (-1, cols), finite=False)
             if a.shape[0] != T:
                 raise ValueError(f"{name} has {a.shape[0]} rows but state has {T}: every field "
                                  f"needs one row per sample")
             set_(name, a)
-        t = _as_array("t", self.t, (-1,))
+        t = finite_array("t", self.t, (-1,), finite=False)
         if t.shape[0] != T:
             raise ValueError(f"t has {t.shape[0]} values but state has {T} rows")
         set_("t", t)
@@ -150,11 +136,11 @@ class SimulationData:
                              f"{t[k + 1] - t[k]}")
         if not isinstance(self.robot, Mapping) or set(self.robot) != set(_ROBOT):
             raise ValueError(f"robot must be a dict with fields {list(_ROBOT)}")
-        set_("robot", {k: _as_array(f"robot.{k}", np.ravel(self.robot[k]), (3,)) for k in _ROBOT})
+        set_("robot", {k: finite_array(f"robot.{k}", np.ravel(self.robot[k]), (3,), finite=False) for k in _ROBOT})
         want = {"ground", *_GROUND_SCALARS}
         if not isinstance(self.groundp, Mapping) or set(self.groundp) != want:
             raise ValueError(f"groundp must be a dict with fields {sorted(want)}")
-        gp = {"ground": _as_array("groundp.ground", self.groundp["ground"], (2, -1))}
+        gp = {"ground": finite_array("groundp.ground", self.groundp["ground"], (2, -1), finite=False)}
         gp.update({k: _as_float(f"groundp.{k}", self.groundp[k]) for k in _GROUND_SCALARS})
         set_("groundp", gp)
         if not isinstance(self.knees, Mapping) or set(self.knees) != set(_KNEES):
@@ -630,7 +616,7 @@ def open_loop(controls: np.ndarray, *, initstate: Mapping[str, Any] | None = Non
     if unknown:
         raise ValueError(f"open_loop: unknown argument(s) {sorted(unknown)}; parameters are "
                          f"{', '.join(_PARAM_KWARGS)}")
-    c = _as_array("controls", controls, (-1, 4))
+    c = finite_array("controls", controls, (-1, 4), finite=False)
     if c.shape[0] < 1 or not np.all(np.isfinite(c)):
         raise ValueError("controls must have at least one row and be finite")
     params_file = param_kwargs.pop("params_file", None)
