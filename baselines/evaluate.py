@@ -46,6 +46,7 @@ from collections.abc import Callable, Mapping, Sequence
 
 import gymnasium as gym
 import numpy as np
+from biped_env.tool.backend import resolve_backend
 from biped_env.util.atomic import atomic_write_text
 
 from . import metrics
@@ -227,15 +228,6 @@ def load_groundp(path: str | Path) -> dict[str, Any]:
     return dict(d["groundp"]) if "groundp" in d else d
 
 
-def resolve_backend(backend: str | None) -> str | None:
-    """``"auto"``: the compiled simulator backend where available, else the reference one;
-    anything else is passed on (None: the env's default)."""
-    if backend != "auto":
-        return backend
-    from biped_env.physics.simulator import Simulator
-    return "compiled" if "compiled" in Simulator.BACKENDS else "reference"
-
-
 def make_env(seconds: float, groundp: Mapping[str, Any] | None = None,
              noise: float | None = None, sim_dt: float | None = None,
              backend: str | None = None, **kwargs: Any) -> gym.Env:
@@ -325,7 +317,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="reset_noise_scale (default: the env's); 0 starts from the report's initial state")
     ap.add_argument("--sim-dt", type=float, default=None, help="integrator substep (s)")
     ap.add_argument("--backend", type=str, default="auto",
-                    help="simulator backend; auto: compiled where available, else reference")
+                    help="simulator backend; auto: the env's (compiled)")
     ap.add_argument("--healthy-z-range", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
                     help="the env's healthy torso heights y0 (m); they are absolute, so on a long "
                          "slope widen them (e.g. -100 100): falls still end an episode through "

@@ -110,6 +110,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 from biped_env.envs.env import DEFAULT_MAX_TORQUE
+from biped_env.tool.backend import resolve_backend
 
 from .cr import (DEFAULT_MODEL_FILE, DEFAULT_SIGMA2, ClusteredRegressionController, DataProp,
                  LocalModel, save_model, teach, teach_runs)
@@ -168,12 +169,6 @@ class TeachConfig:
             raise ValueError(f"beta must lie in [0, 1], got {self.beta}")
 
 
-def best_backend() -> str:
-    """The fastest simulator backend available ("compiled" where it exists)."""
-    from biped_env.physics.simulator import Simulator
-    return "compiled" if "compiled" in Simulator.BACKENDS else "reference"
-
-
 def pd_controller(preset: str | None = None, params: str | None = None) -> Any:
     """A fresh PD controller: the constants of ``params`` (a pdparams TOML; None: the shipped
     file) with the ``preset`` of pdparams.toml applied under them (None or "": none)."""
@@ -188,7 +183,7 @@ def pd_run(seconds: float, seed: int | None = None, backend: str | None = None,
     drawn with ``seed``. Returns :class:`biped_env.SimulationData`."""
     import biped_env
     return biped_env.simulate(pd_controller(preset, params), seconds, seed=seed,
-                              reset_noise_scale=noise, backend=backend or best_backend())
+                              reset_noise_scale=noise, backend=resolve_backend(backend))
 
 
 @dataclass
@@ -207,7 +202,7 @@ def walk(policy: Any, seconds: float, seed: int | None = None, backend: str | No
     (``seed`` None) or from a noisy start; how long and how fast it walked."""
     import biped_env
     data = biped_env.simulate(policy, seconds, seed=seed, reset_noise_scale=noise,
-                              backend=backend or best_backend(), **env_kwargs)
+                              backend=resolve_backend(backend), **env_kwargs)
     t = data.duration
     d = float(data.state[-1, 0] - data.state[0, 0])
     return Walk(t, d, d / t if t > 0 else 0.0, bool(data.meta.get("terminated", False)))
@@ -258,7 +253,7 @@ def relabelled_run(learner: ClusteredRegressionController, seconds: float, seed:
     import biped_env
     policy = Relabel(learner, pd_controller(preset, params), beta, learner.max_torque)
     data = biped_env.simulate(policy, seconds, seed=seed, reset_noise_scale=noise,
-                              backend=backend or best_backend())
+                              backend=resolve_backend(backend))
     T = _trimmed_rows(data, trim)
     if T < 2:
         return None, data.duration
@@ -277,7 +272,7 @@ def build(cfg: TeachConfig, data: Any = None, log: Callable[[str], Any] = print
           ) -> tuple[list[LocalModel], DataProp, dict[str, Any], Any]:
     """Gather PD data for ``cfg.variant`` and teach; returns ``(model, dataprop, info,
     first_run_data)``, ``info`` saying how the model was made (stored with the model)."""
-    cfg = dataclasses.replace(cfg, backend=cfg.backend or best_backend())
+    cfg = dataclasses.replace(cfg, backend=resolve_backend(cfg.backend))
     cfg.check()
     info: dict[str, Any] = {"config": dataclasses.asdict(cfg)}
     t0 = time.perf_counter()
@@ -377,7 +372,7 @@ def table(cfg: TeachConfig, data: Any = None, noisy_starts: int = 5, seconds: fl
     the controller walks ``seconds`` from the report's initial state and from
     ``noisy_starts`` noisy starts (seeds 501, 502, ...). Returns one dict per row.
     """
-    backend = cfg.backend or best_backend()
+    backend = resolve_backend(cfg.backend)
     if data is None:
         data = pd_run(cfg.seconds, None, backend, preset=cfg.pd_preset, params=cfg.pd_params)
     rows = []
@@ -456,7 +451,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(format_table(table(cfg, data)))
             return 0
         from biped_env.envs.warmup import warm_up
-        warm_up(cfg.backend or best_backend())  # a cold compile said, and done first
+        warm_up(resolve_backend(cfg.backend))  # a cold compile said, and done first
         model, dataprop, info, first = build(cfg, data)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -473,7 +468,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"wrote {save_model(Path(args.out).with_suffix('.mat'), model, dataprop, info)}")
     if args.check > 0:
         ctrl = ClusteredRegressionController(model, dataprop, cfg.sigma2)
-        backend = cfg.backend or best_backend()
+        backend = resolve_backend(cfg.backend)
         w_cr = walk(ctrl, args.check, backend=backend)
         w_pd = walk(pd_controller(cfg.pd_preset, cfg.pd_params), args.check, backend=backend)
         print(json.dumps({"cr": dataclasses.asdict(w_cr), "pd": dataclasses.asdict(w_pd)}))

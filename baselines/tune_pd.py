@@ -464,7 +464,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.workers > 2:
         ap.error("--workers: 2 at most (the machine is shared)")
-    from .evaluate import resolve_backend
+    from biped_env.tool.backend import resolve_backend
     backend = resolve_backend(args.backend)
     known = {s.name: s for s in SCENARIOS}
 

@@ -457,8 +457,8 @@ def test_teach_default_command_smoke(tmp_path):
 
 # --- on PD gait data (slow: simulations) ----------------------------------------------------------
 def _backend() -> str:
-    from baselines.teach_default import best_backend
-    return best_backend()
+    from biped_env.tool.backend import resolve_backend
+    return resolve_backend("auto")
 
 
 #: The PD preset whose gait the shipped model is taught from (teach_default's default).

@@ -191,24 +191,12 @@ def test_schedules_and_noise():
     assert noise().shape == (4,)
 
 
-def test_backend_auto_resolves_to_an_existing_backend():
-    from biped_env.physics.simulator import Simulator
-
-    with pytest.warns(UserWarning) if "compiled" not in Simulator.BACKENDS else _no_warning():
-        out = T.resolve_backend({"backend": "auto"})
-    assert out["backend"] in Simulator.BACKENDS
+def test_backend_auto_resolves_to_the_envs_default():
+    assert T.resolve_backend({"backend": "auto"})["backend"] == "compiled"
+    assert T.resolve_backend({})["backend"] == "compiled"
     assert T.resolve_backend({"backend": "reference"})["backend"] == "reference"
-
-
-class _no_warning:
-    def __enter__(self):
-        import warnings
-        self._cm = warnings.catch_warnings()
-        self._cm.__enter__()
-        warnings.simplefilter("error")
-
-    def __exit__(self, *exc):
-        return self._cm.__exit__(*exc)
+    with pytest.raises(ValueError, match="backend must be auto or one of"):
+        T.resolve_backend({"backend": "fast"})
 
 
 def test_help_lists_every_field():

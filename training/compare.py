@@ -32,6 +32,7 @@ from typing import Any
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from biped_env.tool.backend import resolve_backend
 from biped_env.util.atomic import atomic_savefig, atomic_write_text
 
 #: Columns of the Markdown table: (metric key of baselines.metrics, header, format).
@@ -71,16 +72,6 @@ def load_any_policy(spec: str, env: Any) -> Any:
     return evaluate.load_policy(spec, env)
 
 
-def _resolve_backend(backend: str) -> str:
-    from biped_env.physics.simulator import Simulator
-
-    if backend == "auto":
-        return "compiled" if "compiled" in Simulator.BACKENDS else "reference"
-    if backend not in Simulator.BACKENDS:
-        raise ValueError(f"--backend must be auto or one of {Simulator.BACKENDS}, got {backend!r}")
-    return backend
-
-
 def compare(policies: Sequence[tuple[str, str]], episodes: int = 10, seconds: float = 20.0, seed: int = 0,
             groundp: Mapping[str, Any] | None = None, backend: str = "auto") -> dict[str, Any]:
     """Score each (label, spec) policy with :func:`baselines.evaluate.evaluate` on one env.
@@ -95,7 +86,7 @@ def compare(policies: Sequence[tuple[str, str]], episodes: int = 10, seconds: fl
     labels = [label for label, _ in policies]
     if len(set(labels)) != len(labels):
         raise ValueError(f"policy labels must differ, got {labels}; name them with LABEL=SPEC")
-    env = evaluate.make_env(seconds, groundp, backend=_resolve_backend(backend))
+    env = evaluate.make_env(seconds, groundp, backend=resolve_backend(backend))
     base = env.unwrapped
     steps = int(round(seconds / base.params.st))
     results, rollouts = {}, {}
@@ -260,7 +251,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=20.0, help="episode length (s)")
     ap.add_argument("--seed", type=int, default=0, help="reset seed of the first episode")
     ap.add_argument("--groundp", type=str, default=None, help="TOML file with the ground's fields")
-    ap.add_argument("--backend", type=str, default="auto", help="simulator backend; auto: compiled if it exists")
+    ap.add_argument("--backend", type=str, default="auto", help="simulator backend; auto: the env's (compiled)")
     ap.add_argument("--out", type=str, required=True, help="report folder")
     args = ap.parse_args(argv)
     command = shlex.join(["python", "-m", "training.compare", *(sys.argv[1:] if argv is None else argv)])
@@ -268,7 +259,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     require("matplotlib", "drawing the comparison's plots")  # before any episode is run
     try:
         from biped_env.envs.warmup import warm_up
-        warm_up(_resolve_backend(args.backend))  # a cold compile said, and done first
+        warm_up(resolve_backend(args.backend))  # a cold compile said, and done first
         from baselines.evaluate import load_groundp
         groundp = load_groundp(args.groundp) if args.groundp else None
         specs = [parse_policy_spec(p) for p in args.policy]
@@ -277,7 +268,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     table = write_report(Path(args.out), comparison, args.seconds, command,
-                         {**vars(args), "backend_used": _resolve_backend(args.backend)})
+                         {**vars(args), "backend_used": resolve_backend(args.backend)})
     print(table)
     print(f"report: {args.out}/results.md")
     return 0

@@ -45,7 +45,6 @@ import shlex
 import subprocess
 import sys
 import time
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -223,18 +222,11 @@ def apply_overrides(cfg: dict[str, Any], env_kwargs: Sequence[str], sets: Sequen
 
 
 def resolve_backend(env_kwargs: dict[str, Any]) -> dict[str, Any]:
-    """Replace ``backend: auto`` by the fastest simulator backend that exists."""
-    from biped_env.physics.simulator import Simulator
+    """A copy of ``env_kwargs`` with ``backend`` resolved (``auto`` or none: the env's
+    default; :func:`biped_env.tool.backend.resolve_backend`)."""
+    from biped_env.tool.backend import resolve_backend as resolve
 
-    env_kwargs = dict(env_kwargs)
-    if env_kwargs.get("backend", "auto") == "auto":
-        if "compiled" in Simulator.BACKENDS:
-            env_kwargs["backend"] = "compiled"
-        else:
-            warnings.warn("backend 'compiled' is not available; training on the (slow) 'reference' backend",
-                          stacklevel=2)
-            env_kwargs["backend"] = "reference"
-    return env_kwargs
+    return {**env_kwargs, "backend": resolve(env_kwargs.get("backend"))}
 
 
 def check_env_kwargs(env_kwargs: Mapping[str, Any]) -> None:
