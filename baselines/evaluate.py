@@ -2,16 +2,11 @@
 
 Any object with SB3's ``predict(observation, state, episode_start, deterministic) ->
 (action, state)`` is rolled out on ``biped_env/FiveLinkBiped-v0`` and scored with
-:mod:`baselines.metrics`. Policies are named by:
-
-- a registry name (:data:`POLICIES`): ``pd`` (:class:`baselines.pd.PDController`),
-  ``pd-NAME`` (the same with the preset NAME of pdparams.toml, e.g. ``pd-teach``), ``cr``
-  (``baselines.cr.ClusteredRegressionController``, where that module exists);
-- ``module:Class``, a class built with ``from_env(env)`` if it has one, else without
-  arguments;
-- a path to an SB3 model ``.zip``, loaded with PPO, SAC, TD3, A2C or DDPG (whichever
-  fits), with a VecNormalize pickle beside it if there is one (``vecnormalize.pkl``,
-  ``<stem>_vecnormalize.pkl`` or ``<stem>.pkl``) to normalize its observations.
+:mod:`baselines.metrics`. Policies are named as every tool names them
+(:func:`biped_env.tool.policies.load_policy`): ``pd``, ``pd-PRESET`` (a preset of
+pdparams.toml, e.g. ``pd-teach``), ``cr``, a taught clustered-regression model
+``.npz``/``.mat``, ``module:Class``, or an SB3 model ``.zip`` with its VecNormalize
+statistics (and its run's config, for a model that :mod:`training.train` saved).
 
 Command line (the metrics of each policy are printed as a table and written to --json):
 
@@ -34,7 +29,6 @@ table, at the top level or under [groundp]), e.g. ``ground = {builder = "slope",
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import math
 import sys
@@ -47,17 +41,11 @@ from collections.abc import Callable, Mapping, Sequence
 import gymnasium as gym
 import numpy as np
 from biped_env.tool.backend import resolve_backend
+from biped_env.tool.policies import load_policy  # noqa: F401  (every tool's loader, by its old name here)
 from biped_env.util.atomic import atomic_write_text
 
 from . import metrics
 
-#: Registry of named policies: name -> ("module:attribute", keyword arguments).
-POLICIES: dict[str, tuple[str, dict[str, Any]]] = {
-    "pd": ("baselines.pd:PDController", {}),
-    "cr": ("baselines.cr:ClusteredRegressionController", {}),
-}
-#: SB3 algorithms tried, in order, for a model zip.
-SB3_ALGOS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
 ENV_ID = "biped_env/FiveLinkBiped-v0"
 
 # Metrics shown in the table, with their units.
@@ -79,90 +67,6 @@ class Rollout:
     rewards: np.ndarray
     terminated: bool
     st: float
-
-
-class NormalizedObsPolicy:
-    """Wraps an SB3 model whose observations were normalized by VecNormalize."""
-
-    def __init__(self, model: Any, vecnormalize: Any):
-        self.model = model
-        self.vecnormalize = vecnormalize
-        self.observation_space = model.observation_space
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        obs = self.vecnormalize.normalize_obs(np.asarray(observation))
-        return self.model.predict(obs, state=state, episode_start=episode_start,
-                                  deterministic=deterministic)
-
-
-def _vecnormalize_beside(path: Path) -> Path | None:
-    for cand in (path.with_name("vecnormalize.pkl"), path.with_name(f"{path.stem}_vecnormalize.pkl"),
-                 path.with_suffix(".pkl")):
-        if cand.is_file():
-            return cand
-    return None
-
-
-def load_sb3(path: str | Path) -> Any:
-    """An SB3 model from a zip (trying :data:`SB3_ALGOS`), wrapped with the VecNormalize
-    statistics beside it if present."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"policy file {path} does not exist")
-    from biped_env.util.extras import require
-    sb3 = require("stable_baselines3", "an SB3 model")
-    errors = []
-    model = None
-    for name in SB3_ALGOS:
-        try:
-            model = getattr(sb3, name).load(str(path), device="cpu")
-            break
-        except Exception as exc:  # wrong algorithm: SB3 raises various errors
-            errors.append(f"{name}: {type(exc).__name__}: {exc}")
-    if model is None:
-        raise ValueError(f"{path}: not loadable as any of {SB3_ALGOS}:\n  " + "\n  ".join(errors))
-    vn_path = _vecnormalize_beside(path)
-    if vn_path is None:
-        return model
-    import pickle
-    with open(vn_path, "rb") as f:
-        vn = pickle.load(f)
-    vn.training = False
-    return NormalizedObsPolicy(model, vn)
-
-
-def load_policy(spec: str, env: gym.Env) -> Any:
-    """The policy named by ``spec`` (see the module docstring), built for ``env``."""
-    if spec.endswith(".zip") or Path(spec).suffix == ".zip":
-        return load_sb3(spec)
-    if Path(spec).suffix.lower() in (".npz", ".mat"):
-        # a taught clustered-regression model, as biped-sim simulate --controller takes it
-        from .cr import ClusteredRegressionController
-        if not Path(spec).is_file():
-            raise ValueError(f"{spec}: no such model file")
-        return ClusteredRegressionController.from_env(env, spec)
-    target, kwargs = POLICIES.get(spec, (spec, {}))
-    if spec.startswith("pd-") and spec not in POLICIES:
-        from .pd import presets
-        if spec[3:] not in presets():
-            raise ValueError(f"unknown policy {spec!r}: pdparams.toml has the PD presets "
-                             f"{presets()}")
-        target, kwargs = "baselines.pd:PDController", {"preset": spec[3:]}
-    if ":" not in target:
-        raise ValueError(f"unknown policy {spec!r}: use one of {sorted(POLICIES)}, "
-                         f"module:Class, or a path to an SB3 .zip")
-    mod_name, attr = target.split(":", 1)
-    try:
-        mod = importlib.import_module(mod_name)
-    except ModuleNotFoundError as exc:
-        raise ValueError(f"policy {spec!r} needs module {mod_name}, which is not available ({exc})") from None
-    try:
-        cls = getattr(mod, attr)
-    except AttributeError:
-        raise ValueError(f"policy {spec!r}: module {mod_name} has no {attr}") from None
-    if hasattr(cls, "from_env"):
-        return cls.from_env(env, **kwargs)
-    return cls(**kwargs)
 
 
 def _obs_size(policy: Any) -> int:

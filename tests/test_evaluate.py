@@ -112,7 +112,7 @@ def test_load_policy_registry_and_errors():
     assert isinstance(evaluate.load_policy("baselines.pd:PDController", env), PDController)
     with pytest.raises(ValueError, match="unknown policy"):
         evaluate.load_policy("nope", env)
-    with pytest.raises(ValueError, match="does not exist"):
+    with pytest.raises(ValueError, match="no such model file"):
         evaluate.load_policy("missing/model.zip", env)
     if importlib.util.find_spec("baselines.cr") is None:
         with pytest.raises(ValueError, match="not available"):
@@ -129,7 +129,8 @@ def test_sb3_zip_with_vecnormalize(tmp_path: Path):
     model.save(tmp_path / "model.zip")
     venv.save(str(tmp_path / "vecnormalize.pkl"))
     policy = evaluate.load_policy(str(tmp_path / "model.zip"), env)
-    assert isinstance(policy, evaluate.NormalizedObsPolicy)
+    from biped_env.tool.policies import SB3Policy
+    assert isinstance(policy, SB3Policy) and policy.obs_normalizer is not None
     res = evaluate.evaluate(policy, env, episodes=1)
     assert res["episodes"][0]["time"] > 0
 

@@ -465,7 +465,7 @@ def test_presets():
     from baselines import evaluate
     env = evaluate.make_env(0.1)
     assert evaluate.load_policy("pd-teach", env).params.cycle == p.cycle
-    with pytest.raises(ValueError, match="PD presets"):
+    with pytest.raises(ValueError, match="unknown PD preset"):
         evaluate.load_policy("pd-ice", env)
 
 

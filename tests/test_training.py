@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import yaml
 
+from biped_env.tool.policies import vecnormalize_path
 from training import train as T
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -214,9 +215,9 @@ def test_vecnormalize_found_beside_each_kind_of_model(tmp_path):
     for name in ("best_model.zip", "best_model_vecnormalize.pkl", "model_1000_steps.zip",
                  "model_vecnormalize_1000_steps.pkl"):
         (tmp_path / name).write_bytes(b"")
-    assert T._vecnormalize_path(tmp_path / "best_model.zip").name == "best_model_vecnormalize.pkl"
-    assert T._vecnormalize_path(tmp_path / "model_1000_steps.zip").name == "model_vecnormalize_1000_steps.pkl"
-    assert T._vecnormalize_path(tmp_path / "other.zip") is None
+    assert vecnormalize_path(tmp_path / "best_model.zip").name == "best_model_vecnormalize.pkl"
+    assert vecnormalize_path(tmp_path / "model_1000_steps.zip").name == "model_vecnormalize_1000_steps.pkl"
+    assert vecnormalize_path(tmp_path / "other.zip") is None
 
 
 # --------------------------------------------------------------------------------------
@@ -637,7 +638,7 @@ def test_a_symmetric_residual_run_trains_and_loads_as_a_residual_policy(tmp_path
     load_policy gives back a policy that adds PD's action."""
     import gymnasium as gym
 
-    from training.residual import ResidualPolicy
+    from biped_env.tool.policies import ResidualPolicy
     run_dir = tmp_path / "sym"
     run_train("ppo", run_dir, timesteps=384,
               extra=["mirror_coef=0.5", "residual={policy: pd, scale: 0.2}"])

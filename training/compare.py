@@ -6,9 +6,11 @@
 Every policy is scored by the rollout evaluation tool (:mod:`baselines.evaluate`, its gait
 metrics from :mod:`baselines.metrics`) on the same env: ``--episodes`` episodes of
 ``--seconds`` from the report's initial state with the env's reset noise, reset seeds
-``seed, seed + 1, ...``. A policy is ``pd``, ``cr``, ``module:Class``, or a model ``.zip``
-saved by :mod:`training.train` (loaded with its config and VecNormalize statistics); give it a
-label with ``LABEL=SPEC``. The report folder receives:
+``seed, seed + 1, ...``. A policy is named as in every tool
+(:func:`biped_env.tool.policies.load_policy`): ``pd``, ``pd-PRESET``, ``cr``, a taught model
+``.npz``/``.mat``, ``module:Class``, or a model ``.zip`` (one saved by :mod:`training.train`
+loads with its run's config and VecNormalize statistics); give it a label with
+``LABEL=SPEC``. The report folder receives:
 
 - ``results.md``: the Markdown table (mean +- std over episodes; ``survived`` counts the
   episodes that lasted the whole ``--seconds``);
@@ -33,6 +35,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 from biped_env.tool.backend import resolve_backend
+from biped_env.tool.policies import load_policy
 from biped_env.util.atomic import atomic_savefig, atomic_write_text
 
 #: Columns of the Markdown table: (metric key of baselines.metrics, header, format).
@@ -59,19 +62,6 @@ def parse_policy_spec(text: str) -> tuple[str, str]:
     return text, text
 
 
-def load_any_policy(spec: str, env: Any) -> Any:
-    """A policy with ``predict`` for ``spec``: a zip from :mod:`training.train` (its config
-    beside it) through :func:`training.train.load_policy`; anything else through
-    :func:`baselines.evaluate.load_policy`."""
-    from baselines import evaluate
-
-    if spec.endswith(".zip"):
-        from .train import _config_path, load_policy
-        if _config_path(Path(spec)) is not None:
-            return load_policy(spec)
-    return evaluate.load_policy(spec, env)
-
-
 def compare(policies: Sequence[tuple[str, str]], episodes: int = 10, seconds: float = 20.0, seed: int = 0,
             groundp: Mapping[str, Any] | None = None, backend: str = "auto") -> dict[str, Any]:
     """Score each (label, spec) policy with :func:`baselines.evaluate.evaluate` on one env.
@@ -91,7 +81,7 @@ def compare(policies: Sequence[tuple[str, str]], episodes: int = 10, seconds: fl
     steps = int(round(seconds / base.params.st))
     results, rollouts = {}, {}
     for label, spec in policies:
-        policy = load_any_policy(spec, env)
+        policy = load_policy(spec, env)
         res = evaluate.evaluate(policy, env, episodes, seed)
         res["spec"] = spec
         res["survived"] = int(sum(1 for ep in res["episodes"]
@@ -246,7 +236,7 @@ def write_report(out: Path, comparison: Mapping[str, Any], seconds: float, comma
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m training.compare", description=__doc__.split("\n\n")[0])
     ap.add_argument("--policy", action="append", required=True, metavar="[LABEL=]SPEC",
-                    help="pd, cr, module:Class or RUN/best_model.zip; repeat to compare")
+                    help="pd, pd-PRESET, cr, MODEL.npz, module:Class or RUN/best_model.zip; repeat to compare")
     ap.add_argument("--episodes", type=int, default=10, help="episodes per policy (reset seeds seed, seed + 1, ...)")
     ap.add_argument("--seconds", type=float, default=20.0, help="episode length (s)")
     ap.add_argument("--seed", type=int, default=0, help="reset seed of the first episode")

@@ -17,20 +17,15 @@ its memory, and the memory follows the observations the agent also sees.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
+from biped_env.tool.policies import DEFAULT_RESIDUAL_SCALE, check_residual_scale
+from biped_env.tool.policies import ResidualPolicy as _Residual
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 #: Default bound of the correction, in action units (0.3 of a full moment).
-DEFAULT_SCALE = 0.3
-
-
-def _check_scale(scale: Any) -> None:
-    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale) \
-            or not 0 < scale <= 2:
-        raise ValueError(f"scale must be a number in (0, 2], got {scale!r}")
+DEFAULT_SCALE = DEFAULT_RESIDUAL_SCALE
 
 
 class ResidualPD(VecEnvWrapper):
@@ -43,7 +38,7 @@ class ResidualPD(VecEnvWrapper):
                  pd_preset: str | None = None, max_torque: float | None = None):
         from baselines.pd import PDController
 
-        _check_scale(scale)
+        check_residual_scale(scale)
         shape = venv.observation_space.shape
         if shape not in ((16,), (15,)) or venv.action_space.shape != (4,):
             raise ValueError(f"ResidualPD needs the biped's envs (observation of 16 or 15 values, "
@@ -95,27 +90,19 @@ class ResidualPD(VecEnvWrapper):
         return obs, rewards, dones, infos
 
 
-class ResidualPolicy:
+class ResidualPolicy(_Residual):
     """A trained residual model as a policy of the env itself (SB3's ``predict``), so that
     the evaluation tools score it like PD: the action is PD's plus ``scale`` times the
-    learned correction, limited to [-1, 1] as :class:`ResidualPD` does. ``learned``: a
-    policy with ``predict`` (e.g. :class:`training.train.LearnedPolicy`); the state that
-    ``predict`` takes and returns is PD's memory."""
+    learned correction, limited to [-1, 1] as :class:`ResidualPD` does
+    (:class:`biped_env.tool.policies.ResidualPolicy` with PD under it; the policy loader
+    builds that one from a run's config). ``learned``: a policy with ``predict`` (e.g.
+    :class:`biped_env.tool.policies.SB3Policy`); the state that ``predict`` takes and
+    returns is PD's memory."""
 
     def __init__(self, learned: Any, scale: float = DEFAULT_SCALE, pd_params: Any = None,
                  pd_preset: str | None = None, max_torque: float | None = None):
         from baselines.pd import PDController
 
-        _check_scale(scale)
         kwargs = {} if max_torque is None else {"max_torque": max_torque}
         self.pd = PDController(pd_params, preset=pd_preset, **kwargs)
-        self.learned = learned
-        self.scale = float(scale)
-        self.name = f"residual-pd:{getattr(learned, 'name', 'learned')}"
-
-    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        pd_action, memory = self.pd.predict(observation, state, episode_start)
-        correction, _ = self.learned.predict(observation, None, episode_start, deterministic)
-        total = np.clip(pd_action + self.scale * np.asarray(correction, dtype=np.float64), -1.0, 1.0)
-        return total.astype(np.float32), memory
+        super().__init__(learned, self.pd, scale, name=f"residual-pd:{getattr(learned, 'name', 'learned')}")

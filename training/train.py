@@ -26,7 +26,8 @@ A run folder (``--run-dir``, default ``runs/<algo>_s<seed>_<time>``) holds:
 
 :func:`load_policy` turns a saved model (with its VecNormalize statistics and config found
 beside it) back into an object with SB3's ``predict`` that takes the env's full observation,
-so that the evaluation tool scores it like the PD and clustered-regression controllers.
+so that the evaluation tool scores it like the PD and clustered-regression controllers (the
+loader of every tool, :mod:`biped_env.tool.policies`).
 """
 
 from __future__ import annotations
@@ -39,7 +40,6 @@ import datetime as _dt
 import inspect
 import json
 import os
-import pickle
 import platform
 import shlex
 import subprocess
@@ -52,6 +52,7 @@ from collections.abc import Callable, Mapping, Sequence
 
 import gymnasium as gym
 import numpy as np
+from biped_env.tool.policies import SB3Policy, load_sb3, run_config_path
 from biped_env.util.atomic import atomic_path, atomic_savefig, atomic_write_bytes, atomic_write_text
 
 try:
@@ -762,99 +763,20 @@ def train(args: Args) -> Path:
 # --------------------------------------------------------------------------------------
 # Loading a trained policy for evaluation
 # --------------------------------------------------------------------------------------
-class LearnedPolicy:
-    """A trained SB3 model behind SB3's ``predict`` interface, taking the env's observation.
-
-    It applies the saved VecNormalize observation statistics (without updating them) and
-    drops x0 when the model was trained without it, so it can be scored on the default env
-    (16 observations) like the PD and clustered-regression controllers.
-
-    model: the SB3 model; obs_normalizer: a VecNormalize (statistics only) or None;
-    exclude_x0: whether the model's observation leaves out x0 (15 values).
-    """
-
-    def __init__(self, model: Any, obs_normalizer: Any | None, exclude_x0: bool, name: str = "learned"):
-        self.model = model
-        self.obs_normalizer = obs_normalizer
-        self.exclude_x0 = bool(exclude_x0)
-        self.name = name
-        self.n_obs = int(model.observation_space.shape[0])
-
-    def _prepare(self, observation: np.ndarray) -> np.ndarray:
-        obs = np.asarray(observation, dtype=np.float64)
-        if obs.shape[-1] == self.n_obs + 1 and self.exclude_x0:
-            obs = obs[..., 1:]
-        if obs.shape[-1] != self.n_obs:
-            raise ValueError(f"observation has {obs.shape[-1]} values; this policy takes {self.n_obs}"
-                             f"{' (or the full 16 with x0, which it drops)' if self.exclude_x0 else ''}")
-        if self.obs_normalizer is not None:
-            obs = self.obs_normalizer.normalize_obs(obs)
-        return obs
-
-    def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        """Normalized action(s) in [-1, 1]^4 for observation(s) of shape (16,) or (n, 16)
-        (or 15 without x0); ``state`` is passed through (the MLP policies keep none)."""
-        return self.model.predict(self._prepare(observation), state, episode_start, deterministic)
+#: A trained model as a policy of the env (the one SB3 policy of every tool).
+LearnedPolicy = SB3Policy
 
 
-def _vecnormalize_path(model_path: Path) -> Path | None:
-    """The statistics saved beside a model: ``<stem>_vecnormalize.pkl`` (best/final),
-    ``model_vecnormalize_<N>_steps.pkl`` (checkpoints), or ``vecnormalize.pkl``."""
-    stem = model_path.stem
-    candidates = [model_path.with_name(f"{stem}_vecnormalize.pkl")]
-    if stem.endswith("_steps") and "_" in stem:
-        prefix, rest = stem.split("_", 1)
-        candidates.append(model_path.with_name(f"{prefix}_vecnormalize_{rest}.pkl"))
-    candidates.append(model_path.with_name("vecnormalize.pkl"))
-    return next((c for c in candidates if c.is_file()), None)
-
-
-def _config_path(model_path: Path) -> Path | None:
-    for c in (model_path.with_name("config.yaml"), model_path.parent.parent / "config.yaml"):
-        if c.is_file():
-            return c
-    return None
-
-
-def load_policy(path: str | os.PathLike, device: str = "cpu") -> LearnedPolicy:
-    """Load a model saved by :func:`train` (a ``.zip``) with its config and VecNormalize
-    statistics found beside it (in a checkpoint folder, the run folder above).
-
-    The algorithm and the observation choice come from ``config.yaml``. Only load files
-    you trust: SB3 zips and the statistics are pickles.
-    """
-    from stable_baselines3 import PPO, SAC, TD3
-
-    _need_yaml()
+def load_policy(path: str | os.PathLike, device: str = "cpu") -> Any:
+    """Load a model saved by :func:`train` (a ``.zip``) with its run's config and
+    VecNormalize statistics (in a checkpoint folder, the run folder above):
+    :func:`biped_env.tool.policies.load_sb3`, for a model that belongs to a run. A
+    residual run gives a :class:`biped_env.tool.policies.ResidualPolicy` with PD under it.
+    Only load files you trust: SB3 zips and the statistics are pickles."""
     model_path = Path(path)
-    if not model_path.is_file():
-        raise ValueError(f"policy file {str(model_path)!r} does not exist")
-    cfg_path = _config_path(model_path)
-    if cfg_path is None:
+    if model_path.is_file() and run_config_path(model_path) is None:
         raise ValueError(f"no config.yaml beside {str(model_path)!r}: it says the algorithm and observation")
-    with open(cfg_path) as fh:
-        cfg = yaml.safe_load(fh)
-    algo = cfg.get("algo")
-    if algo not in ALGOS:
-        raise ValueError(f"{cfg_path}: algo must be one of {ALGOS}, got {algo!r}")
-    model = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo].load(str(model_path), device=device)
-    normalizer = None
-    vn_path = _vecnormalize_path(model_path)
-    if vn_path is not None:
-        with open(vn_path, "rb") as fh:
-            normalizer = pickle.load(fh)  # statistics only: no venv is attached
-    elif cfg.get("normalize") is not None:
-        raise ValueError(f"the config of {str(model_path)!r} uses VecNormalize but no statistics were found "
-                         f"beside it (expected {model_path.stem}_vecnormalize.pkl)")
-    exclude = bool((cfg.get("env_kwargs") or {}).get("exclude_current_positions_from_observation", False))
-    learned = LearnedPolicy(model, normalizer, exclude, name=f"{algo}:{model_path.name}")
-    residual = cfg.get("residual")
-    if residual is not None:
-        from .residual import DEFAULT_SCALE, ResidualPolicy
-        return ResidualPolicy(learned, scale=float(residual.get("scale", DEFAULT_SCALE)),
-                              pd_preset=residual.get("preset"))
-    return learned
+    return load_sb3(model_path, device=device)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -10,20 +10,13 @@
     biped-sim demo                                # PD gait, 20 s: data, GIF and gait metrics
     biped-sim gui                                 # the report's simulator window
 
-Controllers (``--controller``):
-
-- a name of the entry-point group ``biped_env.controllers`` (``pd``, ``cr``), so that this
-  package never imports the controllers' package itself;
-- ``module:attribute``, a class or factory importable from ``module``;
-- a path: an SB3 model ``.zip`` (PPO, SAC, TD3, A2C or DDPG, whichever loads; VecNormalize
-  statistics beside it, ``vecnormalize.pkl`` or ``<stem>_vecnormalize.pkl``, normalize its
-  observations), or a taught clustered-regression model (``.npz`` / ``.mat``), given to the
-  ``cr`` controller.
-
-A controller class is built with ``cls.from_env(env[, extra])`` where it has ``from_env``
-(``env`` is the env the run will use, so the controller can take its robot, ``st`` and
-``max_torque``), else ``cls([extra])``; ``extra`` is the ``--extra FILE`` path, the
-counterpart of the report's "Additional parameters" file (pdparams.m, crcparams.m).
+Controllers (``--controller``) are named as every tool names a policy
+(:mod:`biped_env.tool.policies`): ``pd``, ``pd-PRESET``, ``cr`` (the entry-point group
+``biped_env.controllers``, so that this package never imports the controllers' package
+itself), ``module:Class``, an SB3 model ``.zip`` (with its VecNormalize statistics and, in a
+training run's folder, its config) or a taught clustered-regression model (``.npz`` /
+``.mat``). ``--extra FILE`` is the counterpart of the report's "Additional parameters" file
+(pdparams.m, crcparams.m), given to the controller.
 """
 
 from __future__ import annotations
@@ -34,16 +27,11 @@ import json
 import math
 import sys
 import time
-from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 from collections.abc import Sequence
 
 import numpy as np
-
-CONTROLLER_GROUP = "biped_env.controllers"
-SB3_ALGOS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
-
 
 class CommandError(Exception):
     """An error the user can act on: printed without a traceback, exit status 2."""
@@ -79,147 +67,14 @@ def check_output(path: str | Path, suffixes: Sequence[str], what: str) -> Path:
 
 
 # -- controllers ------------------------------------------------------------------------------
-class SB3Policy:
-    """An SB3 model as a policy on the env's full 16-value observation.
-
-    Observations go through VecNormalize statistics if given, and lose x0 where the model
-    was trained without it (an observation space of 15).
-    """
-
-    def __init__(self, model: Any, normalizer: Any = None, description: str = "sb3"):
-        self.model = model
-        self.normalizer = normalizer
-        shape = getattr(getattr(model, "observation_space", None), "shape", None) or (16,)
-        if tuple(shape) not in ((15,), (16,)):
-            raise ValueError(f"the model's observation space has shape {tuple(shape)}; this env "
-                             f"gives 16 values (15 without x0)")
-        self.drop_x0 = tuple(shape) == (15,)
-        self.description = description
-
-    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        obs = np.asarray(observation, dtype=np.float64)
-        if self.drop_x0 and obs.shape[-1] == 16:
-            obs = obs[..., 1:]
-        if self.normalizer is not None:
-            obs = self.normalizer.normalize_obs(obs)
-        return self.model.predict(obs, state=state, episode_start=episode_start,
-                                  deterministic=deterministic)
-
-
-def _vecnormalize_beside(path: Path) -> Path | None:
-    for cand in (path.with_name("vecnormalize.pkl"), path.with_name(f"{path.stem}_vecnormalize.pkl")):
-        if cand.is_file():
-            return cand
-    return None
-
-
-def load_sb3(path: str | Path) -> SB3Policy:
-    """An SB3 model ``.zip`` (trying :data:`SB3_ALGOS`) with the VecNormalize statistics
-    beside it, if any. Only load files you trust: both are pickles."""
-    path = Path(path)
-    if not path.is_file():
-        raise CommandError(f"{path}: no such model file")
-    sb3 = _require("stable_baselines3", "an SB3 model")
-    errors = []
-    for name in SB3_ALGOS:
-        try:
-            model = getattr(sb3, name).load(str(path), device="cpu")
-            break
-        except Exception as exc:  # a zip of another algorithm: SB3 raises various errors
-            errors.append(f"{name}: {type(exc).__name__}: {exc}")
-    else:
-        raise CommandError(f"{path}: not loadable as an SB3 model of {', '.join(SB3_ALGOS)}:\n  "
-                           + "\n  ".join(errors))
-    normalizer = None
-    vn = _vecnormalize_beside(path)
-    if vn is not None:
-        import pickle
-        with open(vn, "rb") as f:
-            normalizer = pickle.load(f)  # statistics only; no venv is attached
-        normalizer.training = False
-    return SB3Policy(model, normalizer, description=f"{type(model).__name__}:{path.name}"
-                     + (f" + {vn.name}" if vn else ""))
-
-
-def _sb3_env_kwargs(path: Path) -> dict[str, Any]:
-    """max_torque from a training run's config.yaml beside the model, if there is one."""
-    for cfg in (path.with_name("config.yaml"), path.parent.parent / "config.yaml"):
-        if cfg.is_file():
-            try:
-                import yaml
-                with open(cfg) as f:
-                    doc = yaml.safe_load(f) or {}
-            except Exception:
-                return {}
-            kw = (doc.get("env_kwargs") or {}) if isinstance(doc, dict) else {}
-            return {"max_torque": float(kw["max_torque"])} if "max_torque" in kw else {}
-    return {}
-
-
-def controller_names() -> dict[str, Any]:
-    """The installed named controllers: entry points of the group ``biped_env.controllers``."""
-    return {ep.name: ep for ep in entry_points(group=CONTROLLER_GROUP)}
-
-
-def _load_named(name: str) -> Any:
-    eps = controller_names()
-    if name not in eps:
-        raise CommandError(f"no controller named {name!r} is installed (entry-point group "
-                           f"{CONTROLLER_GROUP}: {sorted(eps) or 'none'}); install the project "
-                           f"with `pip install -e .`, or give module:Class or a model file")
-    try:
-        return eps[name].load()
-    except (ImportError, AttributeError) as exc:
-        raise CommandError(f"controller {name!r} ({eps[name].value}) cannot be loaded: {exc}") from None
-
-
-def _build(factory: Any, env: Any, extra: str | None) -> Any:
-    args = () if extra is None else (extra,)
-    try:
-        if hasattr(factory, "from_env"):
-            return factory.from_env(env, *args)
-        return factory(*args)
-    except ValueError as exc:
-        raise CommandError(f"cannot build the controller: {exc}") from None
-
-
-def is_sb3_path(spec: str) -> bool:
-    return Path(spec).suffix.lower() == ".zip"
-
-
 def load_controller(spec: str, env: Any, extra: str | None = None) -> Any:
-    """The policy named by ``spec`` (see the module docstring), built for ``env``."""
-    path = Path(spec)
-    if path.suffix.lower() == ".zip":
-        if extra is not None:
-            raise CommandError("--extra does not apply to an SB3 model")
-        return load_sb3(path)
-    if path.suffix.lower() in (".npz", ".mat"):
-        if not path.is_file():
-            raise CommandError(f"{path}: no such model file")
-        if extra is not None:
-            raise CommandError("give a taught model either as --controller FILE or as "
-                               "--controller cr --extra FILE, not both")
-        return _build(_load_named("cr"), env, str(path))
-    if spec.startswith("pd-") and spec not in controller_names():
-        # a preset of pdparams.toml (pd-teach), the names baselines.evaluate takes
-        factory = _load_named("pd")
-        try:
-            return factory.from_env(env, extra, preset=spec[3:])
-        except ValueError as exc:
-            raise CommandError(f"cannot build the controller {spec!r}: {exc}") from None
-    if spec in controller_names() or (":" not in spec and not path.exists()):
-        return _build(_load_named(spec), env, extra)
-    if ":" in spec:
-        mod_name, attr = spec.split(":", 1)
-        try:
-            factory = getattr(importlib.import_module(mod_name), attr)
-        except (ImportError, AttributeError) as exc:
-            raise CommandError(f"controller {spec!r} cannot be imported: {exc}") from None
-        return _build(factory, env, extra)
-    raise CommandError(f"{spec}: not a controller; give a name ({', '.join(sorted(controller_names()))}), "
-                       f"module:Class, an SB3 .zip or a taught model .npz/.mat")
+    """The policy named by ``spec`` (:func:`biped_env.tool.policies.load_policy`), built for
+    ``env``; ``CommandError`` for a bad name or file."""
+    from biped_env.tool.policies import load_policy
+    try:
+        return load_policy(spec, env, extra)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
 
 
 # -- shared helpers ---------------------------------------------------------------------------
@@ -258,8 +113,12 @@ def prepare_run(controller: str, params: str | None = None, extra: str | None = 
 
     ns = argparse.Namespace(params=params, max_torque=max_torque, backend=backend)
     kw = _env_kwargs(ns)
-    if is_sb3_path(controller) and "max_torque" not in kw:
-        kw.update(_sb3_env_kwargs(Path(controller)))
+    if "max_torque" not in kw:
+        from biped_env.tool.policies import run_env_kwargs
+        try:
+            kw.update(run_env_kwargs(controller))
+        except ValueError as exc:
+            raise CommandError(str(exc)) from None
     init = None
     if initstate:
         try:
