@@ -69,44 +69,29 @@ class Rollout:
     st: float
 
 
-def _obs_size(policy: Any) -> int:
-    space = getattr(policy, "observation_space", None)
-    if space is not None and getattr(space, "shape", None):
-        return int(space.shape[0])
-    return 16
-
-
 def rollout(policy: Any, env: gym.Env, seed: int | None = None,
             options: Mapping[str, Any] | None = None) -> Rollout:
     """Run one episode of ``policy`` on ``env`` (a FiveLinkBiped env with the full 16-value
-    observation) until it terminates or is truncated. A policy whose observation space has
-    15 values gets the observation without x0."""
-    base = env.unwrapped
-    drop_x0 = _obs_size(policy) == 15
+    observation) until it terminates or is truncated, through the loop of every tool
+    (:class:`biped_env.tool.rollout.Episode`: a policy whose observation space has 15
+    values gets the observation without x0)."""
+    from biped_env.tool.rollout import Episode
+
     obs, info = env.reset(seed=seed, options=dict(options) if options else None)
     if obs.shape != (16,):
         raise ValueError("rollout needs the env's full observation (exclude_current_positions_"
                          "from_observation=False)")
+    ep = Episode(policy, env, obs)
     qs, qds, touch, moments, rewards = [obs[:7]], [obs[7:14]], [obs[14:16]], [], []
-    state = None
-    start = np.ones((1,), dtype=bool)
-    terminated = False
-    while True:
-        o = obs[1:] if drop_x0 else obs
-        action, state = policy.predict(o[None, :], state=state, episode_start=start,
-                                       deterministic=True)
-        start = np.zeros((1,), dtype=bool)
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(-1, 4)[0], -1.0, 1.0)
-        obs, r, terminated, truncated, info = env.step(a)
-        qs.append(obs[:7])
-        qds.append(obs[7:14])
-        touch.append(obs[14:16])
-        moments.append(base.max_torque * a)
+    while not ep.done:
+        m, r, _ = ep.step()
+        qs.append(ep.obs[:7])
+        qds.append(ep.obs[7:14])
+        touch.append(ep.obs[14:16])
+        moments.append(m)
         rewards.append(r)
-        if terminated or truncated:
-            break
     return Rollout(np.array(qs), np.array(qds), np.array(touch), np.array(moments).reshape(-1, 4),
-                   np.array(rewards), bool(terminated), float(base.params.st))
+                   np.array(rewards), ep.terminated, float(env.unwrapped.params.st))
 
 
 def rollout_metrics(ro: Rollout, params: Any, max_torque: float) -> dict[str, float]:

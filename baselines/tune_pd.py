@@ -183,26 +183,38 @@ def _env(kwargs: Mapping[str, Any], seconds: float, backend: str | None):
     return _ENVS[key]
 
 
+class _DirectPD:
+    """The PD controller through its direct API (:meth:`PDController.moments`, float64) as a
+    policy: the objective's rollouts keep its full-precision actions."""
+
+    def __init__(self, ctrl: PDController):
+        self.ctrl = ctrl
+
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        return np.clip(self.ctrl.moments(observation) / self.ctrl.max_torque, -1.0, 1.0), state
+
+
 def run(overrides: Mapping[str, Any], scenario: Scenario, seconds: float,
         backend: str | None = None) -> dict[str, float]:
     """Roll the PD controller with ``overrides`` out in ``scenario`` through the env (its
     reset, rules and end); gait metrics plus ``steady_speed`` (m/s, over the second half)
     and ``fell``."""
+    from biped_env.tool.rollout import Episode
+
     env = _env(scenario.env_kwargs, seconds, backend)
     base = env.unwrapped
     ctrl = PDController.from_env(env, overrides)
     obs, _ = env.reset(seed=scenario.seed)
-    mt = ctrl.max_torque
+    ep = Episode(_DirectPD(ctrl), env, obs)
     qs, touch, moments = [obs[:7]], [obs[14:16]], []
-    terminated = False
-    while True:
-        a = np.clip(ctrl.moments(obs) / mt, -1.0, 1.0)   # what the env applies
-        obs, _, terminated, truncated, _ = env.step(a)
-        qs.append(obs[:7])
-        touch.append(obs[14:16])
-        moments.append(mt * a)
-        if terminated or truncated:
-            break
+    while not ep.done:
+        m, _, _ = ep.step()
+        qs.append(ep.obs[:7])
+        touch.append(ep.obs[14:16])
+        moments.append(m)
+    terminated = ep.terminated
+    mt = ctrl.max_torque
     T = len(moments)
     ro = Rollout(np.array(qs), np.zeros((T + 1, 7)), np.array(touch), np.array(moments),
                  np.zeros(T), bool(terminated), float(base.params.st))

@@ -20,7 +20,7 @@ register(
 
 __version__ = "0.1.0"
 
-_LAZY = {"simulate": "tool.simdata", "load": "tool.simdata", "SimulationData": "tool.simdata"}
+_LAZY = {"simulate": "tool.rollout", "load": "tool.simdata", "SimulationData": "tool.simdata"}
 
 
 def __getattr__(name):

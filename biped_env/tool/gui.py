@@ -24,8 +24,8 @@ one tick of the timer), so the window can be driven without a display (matplotli
 backend, whose timers never fire). A first simulation on a cold cache compiles the simulator
 (:mod:`biped_env.envs.warmup`) in a background thread while the window says so.
 
-:class:`SimulationRun` is the simulation the window runs: the same record as
-:func:`biped_env.simulate`, made a chunk of steps at a time.
+:class:`biped_env.tool.rollout.SimulationRun` is the simulation the window runs: the same
+record as :func:`biped_env.simulate`, made a chunk of steps at a time.
 """
 
 from __future__ import annotations
@@ -34,13 +34,12 @@ import threading
 import time
 from pathlib import Path
 from typing import Any
-from collections.abc import Mapping
 
 import numpy as np
 
 from biped_env.tool import simdata
+from biped_env.tool.rollout import SimulationRun
 from biped_env.tool.simdata import SimulationData
-from biped_env.physics.simulator import SimState, Simulator
 
 #: Seconds of simulation work per timer tick (the window answers between ticks).
 TICK_BUDGET_S = 0.08
@@ -64,115 +63,6 @@ def default_files() -> dict[str, str]:
     except ImportError:
         pass
     return out
-
-
-class SimulationRun:
-    """A simulation of ``policy`` for ``seconds`` done in chunks (:meth:`advance`), recording
-    what :func:`biped_env.simulate` records (the same rows, the same ``meta``), so a window
-    can simulate between its events. ``seed`` and ``env_kwargs`` as :func:`biped_env.simulate`.
-    """
-
-    def __init__(self, policy: Any, seconds: float, *, seed: int | None = None, **env_kwargs: Any):
-        from biped_env.envs.env import FiveLinkBipedEnv
-        seconds = simdata._as_float("seconds", seconds)
-        if seconds < 0:
-            raise ValueError(f"seconds must be >= 0, got {seconds}")
-        if not callable(getattr(policy, "predict", None)):
-            raise ValueError(f"policy must have a predict method, got {type(policy).__name__}")
-        self.policy, self.seconds, self.seed = policy, seconds, seed
-        ini, self.t0 = simdata._split_initstate(env_kwargs.pop("initstate", None))
-        self.env = FiveLinkBipedEnv(initstate=ini, **env_kwargs)
-        base = self.env.unwrapped
-        self.st, self.max_torque = base.st, base.max_torque
-        if seed is None:
-            self.obs, _ = self.env.reset(options={"initstate": {}})
-        else:
-            self.obs, _ = self.env.reset(seed=int(seed))
-        base.set_state({**base.get_state(), "t": self.t0})
-        self.n_steps = int(round(seconds / self.st))
-        self.steps = 0
-        self.terminated = self.diverged = self.stopped = False
-        self.wall = 0.0  # seconds spent in advance (the simulation's time used)
-        self._rnn = None
-        self._rows: dict[str, list] = {"state": [], "gcstate": [], "tip_forces": []}
-        self._controls: list[np.ndarray] = []
-        s0 = base.get_state()
-        touch, forces = Simulator(base.params).sensors(SimState.from_mapping(s0))
-        self._record(s0, touch, forces)
-        self._result: SimulationData | None = None
-
-    def _record(self, s: Mapping[str, Any], touch: np.ndarray, forces: np.ndarray) -> None:
-        self._rows["state"].append(np.concatenate([s["coordinates"], s["speeds"], touch]))
-        self._rows["gcstate"].append(np.array(s["gcstate"], dtype=np.float64))
-        self._rows["tip_forces"].append(np.asarray(forces, dtype=np.float64))
-
-    @property
-    def done(self) -> bool:
-        """Finished: all steps taken, a fall, a divergence or :meth:`stop`."""
-        return self.stopped or self.terminated or self.diverged or self.steps >= self.n_steps
-
-    @property
-    def fraction(self) -> float:
-        """Share of the steps taken (1 when done)."""
-        return 1.0 if self.done or self.n_steps == 0 else self.steps / self.n_steps
-
-    @property
-    def simulated(self) -> float:
-        """Seconds simulated so far."""
-        return (len(self._rows["state"]) - 1) * self.st
-
-    def advance(self, max_steps: int | None = None, budget_s: float | None = None) -> int:
-        """Take up to ``max_steps`` steps, or as many as fit in ``budget_s`` seconds of wall
-        time; returns the steps taken."""
-        base = self.env.unwrapped
-        taken = 0
-        wall = time.perf_counter()
-        while not self.done and (max_steps is None or taken < max_steps):
-            action, moments, self._rnn = simdata._moments_of(self.policy, self.obs, self._rnn,
-                                                              self.steps == 0, self.max_torque)
-            self._controls.append(moments)
-            self.obs, _, terminated, _, info = self.env.step(action)
-            self.steps += 1
-            taken += 1
-            if info["diverged"]:
-                self.diverged = True
-                break
-            self._record(base.get_state(), np.array([info["s_L"], info["s_R"]]), info["tip_forces"])
-            self.terminated = bool(terminated)
-            if budget_s is not None and taken % 10 == 0 and time.perf_counter() - wall >= budget_s:
-                break
-        self.wall += time.perf_counter() - wall
-        return taken
-
-    def stop(self) -> None:
-        """End the run here; :meth:`result` holds what was simulated."""
-        self.stopped = True
-
-    def result(self) -> SimulationData:
-        """The record (once done; the env is closed then)."""
-        if not self.done:
-            raise ValueError("the simulation is still running")
-        if self._result is None:
-            T = len(self._rows["state"])
-            controls = self._controls[:T]
-            if len(controls) < T:  # the controller's answer to the last state, never applied
-                controls.append(simdata._moments_of(self.policy, self.obs, self._rnn, self.steps == 0,
-                                                    self.max_torque)[1])
-            p = self.env.unwrapped.params
-            meta = {"controller": simdata._describe(self.policy), "max_torque": self.max_torque,
-                    "seconds": self.seconds, "terminated": self.terminated, "diverged": self.diverged,
-                    "stopped": self.stopped, "seed": self.seed, "backend": self.env.unwrapped.backend,
-                    "wall_time_s": self.wall}
-            self._result = SimulationData(
-                state=np.array(self._rows["state"]), controls=np.array(controls),
-                gcstate=np.array(self._rows["gcstate"]), t=self.t0 + self.st * np.arange(T), st=self.st,
-                robot={k: getattr(p.robot, k) for k in ("l", "r", "m")},
-                groundp={"ground": p.groundp.ground,
-                         **{k: getattr(p.groundp, k) for k in ("ky", "by", "kx", "bx", "mus", "muk")}},
-                knees={k: getattr(p.knees, k) for k in ("kk", "bk", "min", "max")}, g=p.g,
-                sim_dt=p.sim_dt, tip_forces=np.array(self._rows["tip_forces"]), meta=meta)
-            self.env.close()
-        return self._result
 
 
 class SimulatorWindow:
@@ -437,8 +327,8 @@ class SimulatorWindow:
         self._timer.stop()
         data = run.result()
         data.meta["controller"] = run.label
-        end = ("stopped" if run.stopped else "the robot fell" if run.terminated
-               else "the simulation diverged" if run.diverged else "done")
+        end = ("stopped" if run.stopped else "the simulation diverged" if run.diverged
+               else "the robot fell" if run.terminated else "done")
         rate = data.duration / run.wall if run.wall > 0 else float("inf")
         self._draw_progress(run.fraction, f"{data.duration:.2f} / {run.seconds:g} s")
         self._show_data(data, None)

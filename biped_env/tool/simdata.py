@@ -1,9 +1,11 @@
-"""The report's simulation data (ch. 4): simulate a policy, save and load the data.
+"""The report's simulation data (ch. 4): the record of a run, its files and its replay.
 
-:func:`simulate` runs any policy with SB3's ``predict`` on the env and records, per sample
-time ``st``, the *Biped model* block's output and input as the report's ``data`` structure
-does. :class:`SimulationData` holds the record; :meth:`SimulationData.save` writes it as
+:class:`SimulationData` holds, per sample time ``st``, the *Biped model* block's output and
+input as the report's ``data`` structure does; :meth:`SimulationData.save` writes it as
 ``.npz`` (numpy) or ``.mat`` (Matlab, the report's field names) and :func:`load` reads either.
+:func:`open_loop` (and :meth:`SimulationData.replay`) applies recorded controls again.
+:func:`simulate`, which runs a policy and records it, lives in :mod:`biped_env.tool.rollout`
+with the loop every tool runs (it is importable from here too).
 
 Alignment of the rows (T samples, k = 0 .. T-1):
 
@@ -21,10 +23,9 @@ from __future__ import annotations
 
 import json
 import os
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 from collections.abc import Callable, Mapping
 
 import numpy as np
@@ -42,13 +43,6 @@ _ROBOT = ("l", "r", "m")
 _GROUND_SCALARS = ("ky", "by", "kx", "bx", "mus", "muk")
 _KNEES = ("kk", "bk", "min", "max")
 _PARAM_KWARGS = ("robot", "knees", "groundp", "g", "st", "sim_dt", "params_file")
-
-
-class Policy(Protocol):
-    """Anything with SB3's ``predict``: PD, CR, a trained SB3 model."""
-
-    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]: ...
 
 
 def _as_float(name: str, value: Any) -> float:
@@ -149,6 +143,19 @@ class SimulationData:
         if not isinstance(self.meta, Mapping):
             raise ValueError("meta must be a dict")
         set_("meta", dict(self.meta))
+
+    @classmethod
+    def of_run(cls, params: BipedParams, *, state: Any, controls: Any, gcstate: Any, t: Any,
+               tip_forces: Any, meta: Mapping[str, Any]) -> SimulationData:
+        """The record of a run with the model ``params`` (its robot, ground, knees, g, st,
+        sim_dt) and the rows given (lists of rows or arrays)."""
+        return cls(state=np.array(state), controls=np.array(controls), gcstate=np.array(gcstate),
+                   t=np.asarray(t, dtype=np.float64), st=params.st,
+                   robot={k: getattr(params.robot, k) for k in _ROBOT},
+                   groundp={"ground": params.groundp.ground,
+                            **{k: getattr(params.groundp, k) for k in _GROUND_SCALARS}},
+                   knees={k: getattr(params.knees, k) for k in _KNEES}, g=params.g,
+                   sim_dt=params.sim_dt, tip_forces=np.array(tip_forces), meta=dict(meta))
 
     # -- views ----------------------------------------------------------------------------
     def __len__(self) -> int:
@@ -467,141 +474,6 @@ def _split_initstate(initstate: Mapping[str, Any] | None) -> tuple[dict | None, 
     return ini, _as_float("initstate.t", t0)
 
 
-def _progress_bar(total: int, enabled: bool):
-    if not enabled:
-        return None
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return None
-    return tqdm(total=total, unit="step", desc="simulating", disable=None, leave=False)
-
-
-def _moments_of(policy: Policy, obs: np.ndarray, rnn_state: Any, first: bool,
-                max_torque: float) -> tuple[np.ndarray, np.ndarray, Any]:
-    action, rnn_state = policy.predict(obs, state=rnn_state, episode_start=np.array([first]),
-                                       deterministic=True)
-    a = np.asarray(action, dtype=np.float64)
-    if a.size != 4:
-        raise ValueError(f"the policy returned an action of shape {a.shape}; the env takes 4 values "
-                         f"(normalized moments [ML1, MR1, ML2, MR2])")
-    a = a.reshape(4)
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"the policy returned a non-finite action {a.tolist()}")
-    return a, max_torque * np.clip(a, -1.0, 1.0), rnn_state
-
-
-def simulate(policy: Policy, seconds: float, *, seed: int | None = None, progress: bool = False,
-             world: Mapping[str, Any] | None = None, **env_kwargs: Any) -> SimulationData:
-    """Simulate ``policy`` on ``biped_env/FiveLinkBiped-v0`` for ``seconds`` (s) and record it.
-
-    ``policy``: anything with SB3's ``predict(observation, state, episode_start,
-    deterministic) -> (action, state)`` returning the env's normalized action; a policy with
-    memory resets it where ``episode_start`` is true (the first call of the run).
-    ``env_kwargs``: the env's arguments (robot, initstate, knees, groundp, g, st, sim_dt,
-    params_file, max_torque, backend, ...). ``initstate`` may carry ``t``, the time the
-    record starts at (a state file's time, when resuming).
-
-    The run starts exactly at ``initstate`` (the report's initial state by default), without
-    the env's reset noise, unless ``seed`` is given: then the env resets with that seed and
-    its ``reset_noise_scale``. It stops after ``round(seconds / st)`` steps, or where the env
-    terminates (a fall, unless ``terminate_when_unhealthy=False``; a diverging state always).
-    ``progress`` shows a tqdm progress bar when tqdm is installed and stderr is a terminal.
-
-    Varied worlds: ``terrain``, ``randomize`` and ``pushes`` (the env's arguments) draw the
-    run's world; ``world`` (the records ``{"terrain", "randomization", "pushes"}``, any of
-    them, as a run's ``meta["world"]`` holds them) replays one bit for bit. The run's
-    records are in ``meta["world"]``; ``groundp`` and ``robot`` hold its ground and masses.
-
-    Returns T = steps + 1 rows (fewer after a fall); row 0 is the initial state.
-    """
-    from biped_env.envs.env import FiveLinkBipedEnv
-
-    seconds = _as_float("seconds", seconds)
-    if seconds < 0:
-        raise ValueError(f"seconds must be >= 0, got {seconds}")
-    if not callable(getattr(policy, "predict", None)):
-        raise ValueError(f"policy must have a predict(observation, state, episode_start, deterministic) "
-                         f"method, got {type(policy).__name__}")
-    if seed is not None:
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ValueError(f"seed must be a non-negative whole number or None, got {seed!r}")
-        seed = int(seed)
-    ini, t0 = _split_initstate(env_kwargs.pop("initstate", None))
-    env = FiveLinkBipedEnv(initstate=ini, **env_kwargs)
-    try:
-        base = env.unwrapped
-        st, max_torque = base.st, base.max_torque
-        world = dict(world or {})
-        unknown = set(world) - {"terrain", "randomization", "pushes"}
-        if unknown:
-            raise ValueError(f"world: unknown record(s) {sorted(unknown)}; known: terrain, "
-                             f"randomization, pushes")
-        if seed is None:
-            obs, info = env.reset(options={"initstate": {}, **world})
-        else:
-            obs, info = env.reset(seed=seed, options=world or None)
-        records = {k: info[k] for k in ("terrain", "randomization", "pushes") if k in info}
-        base.set_state({**base.get_state(), "t": t0})
-        n_steps = int(round(seconds / st))
-        s0 = base.get_state()
-        states, controls, gcs, ts, forces = [], [], [], [], []
-        touch0, forces0 = Simulator(base.params).sensors(SimState.from_mapping(s0))
-
-        def record(s: Mapping[str, Any], touch: np.ndarray, f: np.ndarray) -> None:
-            states.append(np.concatenate([s["coordinates"], s["speeds"], touch]))
-            gcs.append(np.array(s["gcstate"], dtype=np.float64))
-            ts.append(t0 + len(ts) * st)
-            forces.append(np.asarray(f, dtype=np.float64))
-
-        record(s0, touch0, forces0)
-        bar = _progress_bar(n_steps, progress)
-        terminated = diverged = False
-        rnn_state = None
-        wall = time.perf_counter()
-        try:
-            for k in range(n_steps):
-                action, moments, rnn_state = _moments_of(policy, obs, rnn_state, k == 0, max_torque)
-                controls.append(moments)
-                obs, _, terminated, _, info = env.step(action)  # float64: exactly what is recorded
-                if bar is not None:
-                    bar.update(1)
-                if info["diverged"]:
-                    diverged = True
-                    break
-                record(base.get_state(), np.array([info["s_L"], info["s_R"]]), info["tip_forces"])
-                if terminated:
-                    break
-            if len(controls) < len(states):
-                # the controller's output at the last sample: computed, never applied
-                controls.append(_moments_of(policy, obs, rnn_state, n_steps == 0, max_torque)[1])
-            else:
-                controls = controls[:len(states)]
-        finally:
-            if bar is not None:
-                bar.close()
-        wall = time.perf_counter() - wall
-        meta = {"controller": _describe(policy), "max_torque": max_torque, "seconds": seconds,
-                "terminated": bool(terminated), "diverged": diverged, "seed": seed,
-                "backend": base.backend, "wall_time_s": wall}
-        if records:
-            meta["world"] = records
-        p = base.params
-        return SimulationData(
-            state=np.array(states), controls=np.array(controls), gcstate=np.array(gcs),
-            t=np.array(ts), st=st, robot={k: getattr(p.robot, k) for k in _ROBOT},
-            groundp={"ground": p.groundp.ground, **{k: getattr(p.groundp, k) for k in _GROUND_SCALARS}},
-            knees={k: getattr(p.knees, k) for k in _KNEES}, g=p.g, sim_dt=p.sim_dt,
-            tip_forces=np.array(forces), meta=meta)
-    finally:
-        env.close()
-
-
-def _describe(policy: Any) -> str:
-    name = getattr(policy, "description", None)
-    return str(name) if name else f"{type(policy).__module__}.{type(policy).__qualname__}"
-
-
 def open_loop(controls: np.ndarray, *, initstate: Mapping[str, Any] | None = None,
               backend: str = "reference", **param_kwargs: Any) -> SimulationData:
     """Apply recorded ``controls`` (N, 4) (N m), one row per ``st``, open loop.
@@ -647,15 +519,18 @@ def open_loop(controls: np.ndarray, *, initstate: Mapping[str, Any] | None = Non
     used = used[:len(states)]
     while len(used) < len(states):
         used.append(used[-1])
-    T = len(states)
-    return SimulationData(
-        state=np.array(states), controls=np.array(used), gcstate=np.array(gcs),
-        t=t0 + params.st * np.arange(T), st=params.st,
-        robot={k: getattr(params.robot, k) for k in _ROBOT},
-        groundp={"ground": params.groundp.ground, **{k: getattr(params.groundp, k) for k in _GROUND_SCALARS}},
-        knees={k: getattr(params.knees, k) for k in _KNEES}, g=params.g, sim_dt=params.sim_dt,
-        tip_forces=np.array(forces), meta={"controller": "open loop (recorded controls)",
-                                           "diverged": diverged, "backend": backend})
+    return SimulationData.of_run(
+        params, state=states, controls=used, gcstate=gcs, t=t0 + params.st * np.arange(len(states)),
+        tip_forces=forces, meta={"controller": "open loop (recorded controls)", "diverged": diverged,
+                                 "backend": backend})
 
 
-__all__ = ["SimulationData", "simulate", "open_loop", "load", "tip_forces_of", "FORMAT_VERSION"]
+def __getattr__(name: str) -> Any:
+    # simulate lives with the loop (biped_env.tool.rollout), which imports this module
+    if name == "simulate":
+        from biped_env.tool.rollout import simulate
+        return simulate
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = ["SimulationData", "open_loop", "load", "tip_forces_of", "FORMAT_VERSION"]
