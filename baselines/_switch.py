@@ -21,7 +21,14 @@ switch (a new step begins), also shared by both controllers.
 
 from __future__ import annotations
 
+from typing import Any
+from collections.abc import Mapping
+
 import numpy as np
+
+#: The switch signal's values (crcparams.m's ``initswitch``): 1 while the left leg swings.
+LEFT_SWINGS = 1
+RIGHT_SWINGS = 0
 
 #: Index permutation of the 16-value state that swaps the legs.
 STATE_SWITCH = np.array([0, 1, 2, 4, 3, 6, 5, 7, 8, 9, 11, 10, 13, 12, 15, 14])
@@ -67,3 +74,96 @@ def new_step(lifted, count, s_sw, s_st, ahead):
     lifted = lifted + (1.0 - lifted) * (1.0 - s_sw)
     switch = lifted * (count >= 2) * s_st * ahead
     return lifted, count, switch
+
+
+class SwitchDetector:
+    """The Detect switch block (B.3; the same rule as the PD controller's Phase block, B.2).
+
+    The switch signal is 1 while the left leg swings and 0 while the right leg swings. A new
+    step begins when the swinging leg, having left the ground in this step, has touched down
+    for two samples while the stance leg is down and the swinging tip lies ahead (+x) of the
+    stance tip; then the signal toggles, so the legs are switched once at the start of each
+    double support phase. An episode starting in double support (the report's initial
+    state) keeps ``initswitch``: the swinging leg has not left the ground yet.
+
+    ``robot``: link lengths for the tip positions, an object or dict with ``l`` (3,) (m);
+    None: bipedparams' robot. Memory, one row per env (:attr:`memory`, shape (n_envs, 3)):
+    ``[switch, lifted (the swinging leg has left the ground in this step), samples the
+    swinging leg has touched since]``.
+    """
+
+    MEMORY_SIZE = 3
+
+    def __init__(self, n_envs: int = 1, initswitch: int = LEFT_SWINGS, robot: Any = None):
+        if isinstance(initswitch, bool) or initswitch not in (LEFT_SWINGS, RIGHT_SWINGS):
+            raise ValueError(f"initswitch must be 1 (left leg swings) or 0 (right), got {initswitch!r}")
+        self.initswitch = int(initswitch)
+        if robot is None:
+            from biped_env.physics.params import make_params
+            robot = make_params().robot
+        lengths = np.asarray(robot["l"] if isinstance(robot, Mapping) else robot.l, dtype=np.float64)
+        if lengths.shape != (3,) or not np.all(np.isfinite(lengths)):
+            raise ValueError(f"robot.l must be 3 finite link lengths (m), got {lengths.tolist()}")
+        self._l1, self._l2 = float(lengths[1]), float(lengths[2])
+        self.memory = self.fresh(n_envs)
+
+    def fresh(self, n_envs: int) -> np.ndarray:
+        """Memory rows (n_envs, 3) of a new episode."""
+        m = np.zeros((n_envs, self.MEMORY_SIZE))
+        m[:, 0] = self.initswitch
+        return m
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Start a new episode in every env, or in those where ``mask`` (n_envs,) is true."""
+        if mask is None:
+            self.memory = self.fresh(self.memory.shape[0])
+        else:
+            self.memory[np.asarray(mask, dtype=bool)] = self.fresh(1)[0]
+
+    def _tip_x(self, q: np.ndarray, leg: int) -> np.ndarray:
+        """Tip x relative to the hip (m) of leg 0 (left) or 1 (right), q (E, 7)."""
+        phi = q[:, 2] - q[:, 3 + leg]
+        return -self._l1 * np.sin(phi) - self._l2 * np.sin(phi + q[:, 5 + leg])
+
+    def step(self, obs: np.ndarray) -> np.ndarray:
+        """Advance by one sample with the states (n_envs, 16); return the switch signal
+        (n_envs,) that holds for this sample (1: the left leg swings)."""
+        obs = np.asarray(obs, dtype=np.float64)
+        m = self.memory
+        left = m[:, 0] > 0.5
+        sensors = obs[:, 14:16] > 0.5
+        s_sw = np.where(left, sensors[:, 0], sensors[:, 1])
+        s_st = np.where(left, sensors[:, 1], sensors[:, 0])
+        x_l, x_r = self._tip_x(obs, 0), self._tip_x(obs, 1)
+        ahead = np.where(left, x_l > x_r, x_r > x_l)
+        m[:, 1], m[:, 2], switch = new_step(m[:, 1], m[:, 2], s_sw, s_st, ahead)
+        toggle = switch > 0.5
+        m[:, 0] = np.where(toggle, 1.0 - m[:, 0], m[:, 0])
+        m[:, 1:3] = np.where(toggle[:, None], 0.0, m[:, 1:3])
+        return m[:, 0].copy()
+
+
+def detect_switch(state: np.ndarray, initswitch: int = LEFT_SWINGS, robot: Any = None) -> np.ndarray:
+    """The switch signal (T,) along a trajectory of states (T, 16), row 0 the episode's
+    first sample: 1 where the left leg swings, 0 where the right one does."""
+    state = np.asarray(state, dtype=np.float64)
+    det = SwitchDetector(1, initswitch, robot)
+    return np.array([det.step(row[None])[0] for row in state])
+
+
+def to_left_swings(state: np.ndarray, switch: np.ndarray) -> np.ndarray:
+    """States (T, 16) in the "left leg swings" frame: legs switched where switch is 0."""
+    state = np.asarray(state, dtype=np.float64)
+    right = np.asarray(switch) < 0.5
+    out = state.copy()
+    out[right] = switch_legs_state(state[right])
+    return out
+
+
+def moments_to_left_swings(moments: np.ndarray, switch: np.ndarray) -> np.ndarray:
+    """Moments (T, 4) in the "left leg swings" frame (the switch is its own inverse)."""
+    moments = np.asarray(moments, dtype=np.float64)
+    right = np.asarray(switch) < 0.5
+    out = moments.copy()
+    out[right] = switch_legs_moments(moments[right])
+    return out

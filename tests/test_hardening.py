@@ -401,7 +401,7 @@ def test_save_model_keeps_the_previous_model_when_the_save_fails(model_file, tmp
         fh.write(b"PK\x03\x04 half a model")
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(cr.np, "savez", failing_savez)
+    monkeypatch.setattr(np, "savez", failing_savez)  # what cr.save_model calls
     with pytest.raises(OSError, match="No space left"):
         cr.save_model(path, model, dp)
     assert path.read_bytes() == before
@@ -470,7 +470,8 @@ def test_json_writers_go_through_the_atomic_helper():
     # every writer of the tools names the shared helper (no write_text / open(..., "w") left)
     root = TESTS.parent
     files = ["biped_env/tool/cli.py", "baselines/evaluate.py", "baselines/tune_pd.py",
-             "training/compare.py", "training/train.py", "baselines/cr.py", "biped_env/tool/simdata.py",
+             "training/compare.py", "training/train.py", "training/records.py", "baselines/cr/files.py",
+             "biped_env/tool/simdata.py",
              "training/bench.py", "training/sweep.py", "training/threads.py"]
     for name in files:
         text = (root / name).read_text()

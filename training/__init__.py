@@ -7,7 +7,7 @@ makes SB3's VecEnv over the native vector env (:mod:`training.native`); torch an
 imported on first use.
 """
 
-_LAZY = {"load_policy": "train", "LearnedPolicy": "train", "make_vec_env": "native",
+_LAZY = {"load_policy": "loading", "LearnedPolicy": "loading", "make_vec_env": "native",
          "NativeVecEnv": "native"}
 
 

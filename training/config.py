@@ -1,0 +1,244 @@
+"""The training config: read a YAML config (``training/configs/<algo>.yaml``), apply the
+command line's overrides, check every key and build what SB3 takes from it (schedules,
+policy kwargs with torch classes, action noise). Nothing from a config is ever ``eval``-ed."""
+
+from __future__ import annotations
+
+import copy
+import inspect
+import os
+from pathlib import Path
+from typing import Any
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+try:
+    import yaml
+except ImportError:  # the train extra is missing: main() says which before doing anything
+    yaml = None
+
+ALGOS = ("ppo", "sac", "td3")
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+
+#: ``policy_kwargs.activation_fn`` names -> torch module class names (looked up in torch.nn).
+ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU",
+               "gelu": "GELU", "silu": "SiLU"}
+#: ``policy_kwargs.optimizer_class`` names -> torch.optim class names.
+OPTIMIZERS = {"adam": "Adam", "adamw": "AdamW", "rmsprop": "RMSprop"}
+
+#: Top-level keys of a config file, with their meaning (checked: an unknown key is an error).
+CONFIG_KEYS = {
+    "algo": "ppo, sac or td3 (must match --algo)",
+    "env_kwargs": "keyword arguments of gym.make; backend: auto picks 'compiled' when it exists",
+    "max_episode_steps": "episode length of the training envs (env steps of st = 10 ms)",
+    "forward_speed_target": "m/s, or null: the forward reward peaks at this torso speed (TargetSpeedReward)",
+    "n_envs": "number of training envs",
+    "vec_env": "dummy (one process), subproc (one process per env) or native (the compiled vector env)",
+    "normalize": "VecNormalize kwargs (norm_obs, norm_reward, clip_obs, clip_reward), or null for none",
+    "policy": "SB3 policy name, e.g. MlpPolicy",
+    "policy_kwargs": "net_arch (list or dict of lists), activation_fn (a name), log_std_init, ...",
+    "hyperparams": "the algorithm's constructor arguments; a schedule is {schedule: linear, initial, final}",
+    "action_noise": "TD3/SAC exploration noise: {type: normal|ornstein_uhlenbeck, sigma}, or null",
+    "eval": "freq (env steps), episodes, max_episode_steps, deterministic",
+    "checkpoint": "freq (env steps) of checkpoints, 0 for none",
+    "mirror_coef": "PPO only: weight of the mirror loss pulling the policy towards left-right "
+                   "equivariance (training.symmetry.MirrorPPO); 0 or null for plain PPO",
+    "residual": "null, or {policy: pd, scale: 0.3, preset: null}: the agent learns a bounded "
+                "correction added to the PD controller's action (training.residual.ResidualPD)",
+}
+#: The keys of ``residual`` (checked).
+RESIDUAL_KEYS = ("policy", "scale", "preset")
+#: The keys of the mappings under ``eval`` and ``checkpoint`` (checked likewise).
+EVAL_KEYS = ("freq", "episodes", "max_episode_steps", "deterministic")
+CHECKPOINT_KEYS = ("freq",)
+NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon", "norm_obs_keys")
+
+
+def _need_yaml() -> None:
+    if yaml is None:
+        from biped_env.util.extras import MissingExtra
+        raise MissingExtra("yaml", "training")
+
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """``"key=value"`` -> (key, value), the value read by ``yaml.safe_load`` (never eval)."""
+    _need_yaml()
+    if "=" not in text:
+        raise ValueError(f"expected key=value, got {text!r}")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    if not key:
+        raise ValueError(f"empty key in {text!r}")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError as exc:
+        raise ValueError(f"cannot read the value of {key!r} as YAML ({raw!r}): {exc}") from None
+    return key, value
+
+
+def load_config(algo: str, path: str | os.PathLike | None = None) -> dict[str, Any]:
+    """Read a YAML config (default: the shipped one of ``algo``) and check its keys."""
+    _need_yaml()
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    path = Path(path) if path is not None else CONFIG_DIR / f"{algo}.yaml"
+    if not path.is_file():
+        raise ValueError(f"config file {str(path)!r} does not exist")
+    with open(path) as fh:
+        cfg = yaml.safe_load(fh) or {}
+    if not isinstance(cfg, dict):
+        raise ValueError(f"config {str(path)!r} must be a YAML mapping, got {type(cfg).__name__}")
+    unknown = set(cfg) - set(CONFIG_KEYS)
+    if unknown:
+        raise ValueError(f"config {str(path)!r}: unknown key(s) {sorted(unknown)}; known: {sorted(CONFIG_KEYS)}")
+    if cfg.get("algo", algo) != algo:
+        raise ValueError(f"config {str(path)!r} is for algo {cfg['algo']!r}, not {algo!r}")
+    cfg["algo"] = algo
+    return cfg
+
+
+def apply_overrides(cfg: dict[str, Any], env_kwargs: Sequence[str], sets: Sequence[str]) -> dict[str, Any]:
+    """A copy of ``cfg`` with ``--env-kwargs k=v`` and ``--set a.b=v`` applied."""
+    cfg = copy.deepcopy(cfg)
+    for text in env_kwargs:
+        key, value = parse_assignment(text)
+        cfg.setdefault("env_kwargs", {})[key] = value
+    for text in sets:
+        key, value = parse_assignment(text)
+        parts = key.split(".")
+        if parts[0] not in CONFIG_KEYS:
+            raise ValueError(f"--set {key}: unknown config key {parts[0]!r}; known: {sorted(CONFIG_KEYS)}")
+        node = cfg
+        for p in parts[:-1]:
+            if node.get(p) is None:
+                node[p] = {}
+            if not isinstance(node[p], dict):
+                raise ValueError(f"--set {key}: {p!r} is not a mapping in the config")
+            node = node[p]
+        node[parts[-1]] = value
+    return cfg
+
+
+def resolve_backend(env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """A copy of ``env_kwargs`` with ``backend`` resolved (``auto`` or none: the env's
+    default; :func:`biped_env.tool.backend.resolve_backend`)."""
+    from biped_env.tool.backend import resolve_backend as resolve
+
+    return {**env_kwargs, "backend": resolve(env_kwargs.get("backend"))}
+
+
+def check_env_kwargs(env_kwargs: Mapping[str, Any]) -> None:
+    """Raise ValueError for a key that ``FiveLinkBipedEnv`` does not take."""
+    from biped_env.envs.env import FiveLinkBipedEnv
+
+    known = set(inspect.signature(FiveLinkBipedEnv.__init__).parameters) - {"self"}
+    unknown = set(env_kwargs) - known
+    if unknown:
+        raise ValueError(f"env_kwargs: unknown key(s) {sorted(unknown)}; FiveLinkBipedEnv takes {sorted(known)}")
+
+
+def make_schedule(value: Any, name: str) -> Any:
+    """A number stays a number; ``{schedule: linear, initial, final}`` becomes SB3's LinearSchedule."""
+    if not isinstance(value, Mapping):
+        return value
+    from stable_baselines3.common.utils import LinearSchedule
+
+    kind = value.get("schedule")
+    if kind == "linear":
+        # SB3 calls it with progress_remaining going from 1 to 0 over training.
+        return LinearSchedule(float(value["initial"]), float(value.get("final", 0.0)), 1.0)
+    if kind == "constant":
+        return float(value["initial"])
+    raise ValueError(f"{name}: schedule must be 'linear' or 'constant', got {kind!r}")
+
+
+def build_policy_kwargs(pk: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Map the config's structured policy_kwargs to SB3's (names -> torch classes)."""
+    import torch
+
+    out = dict(pk or {})
+    if "activation_fn" in out:
+        name = out["activation_fn"]
+        if name not in ACTIVATIONS:
+            raise ValueError(f"policy_kwargs.activation_fn must be one of {sorted(ACTIVATIONS)}, got {name!r}")
+        out["activation_fn"] = getattr(torch.nn, ACTIVATIONS[name])
+    if "optimizer_class" in out:
+        name = out["optimizer_class"]
+        if name not in OPTIMIZERS:
+            raise ValueError(f"policy_kwargs.optimizer_class must be one of {sorted(OPTIMIZERS)}, got {name!r}")
+        out["optimizer_class"] = getattr(torch.optim, OPTIMIZERS[name])
+    arch = out.get("net_arch")
+    if arch is not None and not isinstance(arch, (list, dict)):
+        raise ValueError(f"policy_kwargs.net_arch must be a list of layer sizes or a dict of lists, got {arch!r}")
+    return out
+
+
+def algo_class(algo: str) -> Any:
+    """The SB3 class of ``algo``."""
+    import stable_baselines3 as sb3
+    return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
+
+
+def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
+    """Raise ValueError, naming the valid names, for an unknown hyperparameter (one the
+    algorithm's constructor does not take) or an unknown key under eval, checkpoint or
+    normalize; called before the run folder is made."""
+    takes = set(inspect.signature(algo_class(algo).__init__).parameters) - {"self"}
+    settable = sorted(takes - {"env", "policy", "policy_kwargs", "seed", "device", "tensorboard_log",
+                               "verbose", "_init_setup_model", "action_noise"})
+    unknown = sorted(set(cfg.get("hyperparams") or {}) - takes)
+    if unknown:
+        raise ValueError(f"hyperparams: unknown key(s) {unknown} for {algo.upper()}; valid: {settable}")
+    mirror = cfg.get("mirror_coef")
+    if mirror is not None:
+        if isinstance(mirror, bool) or not isinstance(mirror, (int, float)) or not mirror >= 0 \
+                or mirror == float("inf"):
+            raise ValueError(f"mirror_coef must be a finite number >= 0 or null, got {mirror!r}")
+        if mirror > 0 and algo != "ppo":
+            raise ValueError(f"mirror_coef: the mirror loss is built into PPO's update; {algo.upper()} "
+                             f"takes none (set it to 0 or null)")
+    residual = cfg.get("residual")
+    if residual is not None:
+        if not isinstance(residual, Mapping) or residual.get("policy") != "pd":
+            raise ValueError(f"residual must be null or a mapping with policy: pd (and scale, preset), "
+                             f"got {residual!r}")
+    for key, valid in (("eval", EVAL_KEYS), ("checkpoint", CHECKPOINT_KEYS), ("normalize", NORMALIZE_KEYS),
+                       ("residual", RESIDUAL_KEYS)):
+        value = cfg.get(key)
+        if value is None:
+            continue
+        if not isinstance(value, Mapping):
+            raise ValueError(f"{key} must be a mapping of {list(valid)}, got {value!r}")
+        unknown = sorted(set(value) - set(valid))
+        if unknown:
+            raise ValueError(f"{key}: unknown key(s) {unknown}; valid: {list(valid)}")
+
+
+def build_hyperparams(algo: str, hp: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The algorithm's constructor kwargs, with schedules and SB3's tuple arguments built."""
+    out = {}
+    for key, value in dict(hp or {}).items():
+        if key in ("learning_rate", "clip_range", "clip_range_vf"):
+            value = make_schedule(value, f"hyperparams.{key}")
+        elif key == "train_freq" and isinstance(value, list):
+            value = tuple(value)  # e.g. [1, episode]
+        out[key] = value
+    for forbidden in ("env", "policy", "policy_kwargs", "seed", "device", "tensorboard_log", "verbose"):
+        if forbidden in out:
+            raise ValueError(f"hyperparams.{forbidden}: set it elsewhere (command line or its own config key)")
+    return out
+
+
+def build_action_noise(spec: Mapping[str, Any] | None, n_actions: int):
+    """SB3 action noise from ``{type: normal|ornstein_uhlenbeck, sigma}``, or None."""
+    if spec is None:
+        return None
+    from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+
+    kinds = {"normal": NormalActionNoise, "ornstein_uhlenbeck": OrnsteinUhlenbeckActionNoise}
+    kind = spec.get("type")
+    if kind not in kinds:
+        raise ValueError(f"action_noise.type must be one of {sorted(kinds)}, got {kind!r}")
+    sigma = float(spec["sigma"])
+    return kinds[kind](mean=np.zeros(n_actions), sigma=sigma * np.ones(n_actions))
