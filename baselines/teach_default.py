@@ -39,61 +39,9 @@ data (:func:`biped_env.load`) for the first run; ``--data-out FILE`` saves it.
 The shipped ``baselines/pdmodel.npz`` stores the command that made it (see
 :func:`baselines.cr.load_model_info`).
 
-Record: walking time against the variant and Nop, n, sigma2, measured with
-``python -m baselines.teach_default --table`` (PD constants of commit 8d35fdc, 100 s of PD
-gait at 0.497 m/s, compiled backend; epochs 10, clustering seed 0). "walked" is the time
-before a fall from the report's initial state, of 60 s; "noisy starts" are 5 starts with
-the env's reset noise (5e-3). PD itself walks 60 s from the initial state at 0.497 m/s.
-
-| variant | starti | Nop | n | sigma2 | walked (s) | speed (m/s) | noisy starts: mean walked (s) | noisy starts walking 60 s |
-|---|---|---|---|---|---|---|---|---|
-| report | 2001 | 10 | 6 | 0.02 | 2.1 | 0.546 | 1.2 | 0 |
-| report | 2001 | 10 | 6 | 0.05 | 2.59 | 0.463 | 1.9 | 0 |
-| report | 2001 | 10 | 6 | 0.1 | 1.93 | 0.362 | 2.3 | 0 |
-| report | 2001 | 20 | 8 | 0.02 | 1.02 | 0.571 | 0.8 | 0 |
-| report | 2001 | 20 | 8 | 0.05 | 0.77 | 0.476 | 0.9 | 0 |
-| report | 2001 | 20 | 8 | 0.1 | 0.77 | 0.411 | 12.8 | 1 |
-| report | 2001 | 40 | 10 | 0.02 | 0.29 | 0.501 | 0.3 | 0 |
-| report | 2001 | 40 | 10 | 0.05 | 0.23 | 0.612 | 0.2 | 0 |
-| report | 2001 | 40 | 10 | 0.1 | 0.22 | 0.610 | 0.2 | 0 |
-| report | 1 | 10 | 6 | 0.02 | 1 | 0.157 | 1.1 | 0 |
-| report | 1 | 10 | 6 | 0.05 | 1.04 | 0.139 | 1.2 | 0 |
-| report | 1 | 10 | 6 | 0.1 | 1.02 | 0.122 | 1.2 | 0 |
-| report | 1 | 20 | 8 | 0.02 | 0.35 | 0.721 | 0.5 | 0 |
-| report | 1 | 20 | 8 | 0.05 | 0.33 | 0.697 | 0.6 | 0 |
-| report | 1 | 20 | 8 | 0.1 | 0.88 | 0.793 | 0.9 | 0 |
-| report | 1 | 40 | 10 | 0.02 | 0.4 | 0.513 | 0.3 | 0 |
-| report | 1 | 40 | 10 | 0.05 | 0.59 | 0.960 | 0.3 | 0 |
-| report | 1 | 40 | 10 | 0.1 | 0.34 | 0.596 | 0.3 | 0 |
-| runs | 2001 | 10 | 6 | 0.02 | 1.56 | 0.687 | 1.8 | 0 |
-| runs | 2001 | 10 | 6 | 0.05 | 1.57 | 0.700 | 1.8 | 0 |
-| runs | 2001 | 10 | 6 | 0.1 | 1.59 | 0.693 | 1.6 | 0 |
-| runs | 2001 | 20 | 8 | 0.02 | 1.42 | 0.760 | 25.3 | 2 |
-| runs | 2001 | 20 | 8 | 0.05 | 23.51 | 0.516 | 16.2 | 1 |
-| runs | 2001 | 20 | 8 | 0.1 | 28.94 | 0.550 | 10.1 | 0 |
-| runs | 2001 | 40 | 10 | 0.02 | 1.23 | 0.083 | 1.4 | 0 |
-| runs | 2001 | 40 | 10 | 0.05 | 1.32 | 0.137 | 1.5 | 0 |
-| runs | 2001 | 40 | 10 | 0.1 | 1.47 | 0.245 | 1.4 | 0 |
-| dagger | 2001 | 10 | 6 | 0.05 | 20.8 | 0.511 | 29.8 | 1 |
-| dagger | 2001 | 20 | 8 | 0.05 | 60 | 0.485 | 60 | 5 |
-| dagger | 2001 | 40 | 10 | 0.05 | 60 | 0.496 | 60 | 5 |
-| dagger | 2001 | 20 | 8 | 0.02 | 60 | 0.496 | 60 | 5 |
-| dagger | 2001 | 20 | 8 | 0.1 | 60 | 0.496 | 48.1 | 4 |
-
-What limits the report's recipe here (same PD data): not the one-step fit, whose held-out
-R^2 is 0.997 to 0.998 on every moment. (1) ``starti = 2001`` leaves the start-up transient
-out, so the report's initial state lies far from every operating point (H1 cost 4.0 to the
-nearest centre, against a median of 0.07 along the taught gait) and the first moments are
-wrong at once (hip moments 27 and -22 N m where PD gives 3 and 5). (2) Closed loop, small
-errors lead to states PD never visits, where the local linear models extrapolate: taught
-from the start (``starti = 1``), the first moments are near PD's, but within 0.05 s the
-front tip lifts (a contact state absent from PD's gait), the hip moments turn against
-PD's (-43 and +50 N m where PD gives +39 and -36) and saturate; started mid-gait from
-PD's own states, the report's model (Nop 20, n 8) falls within 0.6 to 1.1 s. Behind both:
-PD's moments depend on its references, memory it ramps sample by sample in each phase,
-which the state does not show, and each error compounds (behaviour cloning's classic
-failure). Noisy PD runs widen the data a little; relabelling the states the taught
-controller visits with PD's moments (``dagger``) closes the loop from Nop = 20.
+``--table`` measures the walking time of the taught controller against the variant and
+Nop, n, sigma2 (a Markdown table); the measured table, and why the report's recipe alone
+does not close the loop on this model, are in docs/CR_TEACHING.md.
 """
 
 from __future__ import annotations

@@ -33,54 +33,13 @@ Method, in two stages:
    40 s).
 
 Both stages run on ``--workers`` processes (2 at most; run it nice'd); the rollouts use the
-fastest simulator backend available. Everything is seeded, so a rerun with the same code and
+``--backend`` (auto: the env's, compiled). Everything is seeded, so a rerun with the same code and
 backend gives the same record.
 
-Where the shipped constants come from.
-
-- The defaults of pdparams.toml are this script's one-command form,
-
-      nice -n 10 python -m baselines.tune_pd --evals 2000 --refine 960 --workers 2 \\
-          --record search.json --write
-
-  (``--preset NAME`` writes a preset instead). Record: 2960 evaluations (2000 random + 960
-  strategy) in 1455 s wall on 2 shared cores, compiled backend, sim_dt 1 ms and the halving
-  refinement of that time; best random point cost 0.94 (flat, 10 s: 0.48 m/s); the
-  strategy's best a summed cost of 18.85 over the seven 40 s scenarios, every one walked to
-  the end:
-
-      scenario    speed (m/s)  step (m)  period (s)  L/R length asym.  cost
-      flat        0.492        0.394     0.788       0.007             0.58
-      noise       0.494        0.393     0.786       0.002             0.67
-      uphill      0.326        0.300     0.917       0.004             6.96
-      downhill    0.588        0.464     0.767       0.009             4.55
-      rough       0.496        0.397     0.790       0.004             0.98
-      steps       0.466        0.374     0.804       0.007             1.93
-      stepsdown   0.546        0.425     0.771       0.003             3.17
-
-  (uphill and downhill cost most: the speed follows the slope.) At the current simulator
-  (sim_dt 2 ms, switches placed by their switching functions) they still walk 100 s in all
-  seven scenarios, and down 2 degrees; up 2 degrees they fall at 56 s, on ground rough by
-  +-1 cm at 70 s, on 2 cm steps at 5 s.
-
-- The ``teach`` preset comes from two runs of an earlier version of this script: random
-  search (2000 points, flat ground, 10 s; 56 s wall, best cost 1.92), then the strategy from
-  its best point (1200 evaluations over seven 20 s scenarios, 2552 s wall, best summed cost
-  24.46; compiled backend, 2 shared cores). That version's box had 15 dimensions
-  (dbeta_min_correction fixed at 0.15, dsp_ddbeta in [-0.02, 0.01]), its scenarios were
-  flat, noise (seeds 1 and 2), uphill, downhill, rough and steps, and its slopes ran with a
-  widened absolute torso-height range (the env then tested y0 itself, not the height above
-  the ground), so the current script does not replay those runs. They walk 100 s on flat
-  ground at 0.50 m/s (steps 0.420 m), with the env's reset noise and on slopes of
-  +-1.5 degrees, but fall within seconds on ground rough by +-5 mm, on steps of +-1 cm and
-  up 2 degrees. The clustered-regression controller (``baselines.cr``,
-  ``python -m baselines.teach_default``) is taught from this gait: taught the same way from
-  the defaults' gait it walked 60 s, but at 0.35 m/s beside PD's 0.49, after DAgger rounds
-  whose walks mostly fell within seconds.
-
-The search is deterministic for a given code and backend, but a walk is sensitive to
-rounding over tens of seconds, so a rerun after changes to the simulator may end elsewhere;
-check the gait with ``python -m baselines.evaluate``.
+How the shipped constants (the defaults of pdparams.toml and its ``teach`` preset) were
+found, with the search's record and how the gaits walk, is in docs/PD_TUNING.md. A walk is
+sensitive to rounding over tens of seconds, so after changes to the simulator a rerun may
+end elsewhere; check the gait with ``python -m baselines.evaluate``.
 """
 
 from __future__ import annotations
