@@ -151,19 +151,19 @@ def detect_switch(state: np.ndarray, initswitch: int = LEFT_SWINGS, robot: Any =
     return np.array([det.step(row[None])[0] for row in state])
 
 
+def _switched_where_right(a: np.ndarray, switch: np.ndarray, swap) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float64)
+    right = np.asarray(switch) < 0.5
+    out = a.copy()
+    out[right] = swap(a[right])
+    return out
+
+
 def to_left_swings(state: np.ndarray, switch: np.ndarray) -> np.ndarray:
     """States (T, 16) in the "left leg swings" frame: legs switched where switch is 0."""
-    state = np.asarray(state, dtype=np.float64)
-    right = np.asarray(switch) < 0.5
-    out = state.copy()
-    out[right] = switch_legs_state(state[right])
-    return out
+    return _switched_where_right(state, switch, switch_legs_state)
 
 
 def moments_to_left_swings(moments: np.ndarray, switch: np.ndarray) -> np.ndarray:
     """Moments (T, 4) in the "left leg swings" frame (the switch is its own inverse)."""
-    moments = np.asarray(moments, dtype=np.float64)
-    right = np.asarray(switch) < 0.5
-    out = moments.copy()
-    out[right] = switch_legs_moments(moments[right])
-    return out
+    return _switched_where_right(moments, switch, switch_legs_moments)

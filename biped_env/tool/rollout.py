@@ -26,6 +26,7 @@ from collections.abc import Callable, Mapping
 import numpy as np
 
 from biped_env.physics.simulator import SimState, Simulator
+from biped_env.util.extras import progress_bar
 from biped_env.tool.simdata import SimulationData, _as_float, _split_initstate
 
 #: The records of a varied world (a run's ``meta["world"]``).
@@ -92,16 +93,6 @@ class Episode:
         self.terminated, self.truncated = bool(terminated), bool(truncated)
         self.diverged = bool(info.get("diverged", False))
         return moments, reward, info
-
-
-def _progress_bar(total: int, enabled: bool):
-    if not enabled:
-        return None
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return None
-    return tqdm(total=total, unit="step", desc="simulating", disable=None, leave=False)
 
 
 def _describe(policy: Any) -> str:
@@ -271,7 +262,7 @@ def simulate(policy: Policy, seconds: float, *, seed: int | None = None, progres
     """
     run = SimulationRun(policy, seconds, seed=seed, world=world, **env_kwargs)
     try:
-        bar = _progress_bar(run.n_steps, progress)
+        bar = progress_bar(run.n_steps, progress, "step", "simulating")
         try:
             run.advance(on_step=None if bar is None else bar.update)
         finally:

@@ -55,16 +55,6 @@ def _frames(data: Any, rows: np.ndarray, width: int, height: int, fps: float) ->
         renderer.close()
 
 
-def _bar(total: int, enabled: bool):
-    if not enabled:
-        return None
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return None
-    return tqdm(total=total, unit="frame", desc="rendering", disable=None, leave=False)
-
-
 def write_video(data: Any, path: str | os.PathLike, slow: float = 1.0, fps: float = 25.0,
                 width: int = 480, height: int = 360, start: float | None = None,
                 stop: float | None = None, progress: bool = False) -> dict[str, Any]:
@@ -87,7 +77,8 @@ def write_video(data: Any, path: str | os.PathLike, slow: float = 1.0, fps: floa
     if suffix == ".mp4" and (width % 2 or height % 2):
         raise ValueError(f"an MP4 needs an even width and height, got {width} x {height}")
     rows = frame_indices(data, fps, slow, start, stop)
-    bar = _bar(len(rows), progress)
+    from biped_env.util.extras import progress_bar
+    bar = progress_bar(len(rows), progress, "frame", "rendering")
 
     def frames() -> Iterator[np.ndarray]:
         for f in _frames(data, rows, int(width), int(height), fps):

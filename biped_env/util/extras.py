@@ -72,6 +72,18 @@ def as_missing_extra(exc: BaseException, what: str) -> MissingExtra | None:
     return None
 
 
+def progress_bar(total: int, enabled: bool, unit: str, desc: str) -> Any:
+    """A tqdm progress bar of ``total`` ``unit``s (shown where stderr is a terminal), or
+    None where not ``enabled`` or tqdm (an optional module) is not installed."""
+    if not enabled:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return None
+    return tqdm(total=total, unit=unit, desc=desc, disable=None, leave=False)
+
+
 def run_main(prog: str, main: Callable[[Sequence[str] | None], Any],
              argv: Sequence[str] | None = None, what: str | None = None) -> int:
     """Run an entry point's ``main(argv)``; a missing optional module ends it with
@@ -87,4 +99,4 @@ def run_main(prog: str, main: Callable[[Sequence[str] | None], Any],
     return int(status or 0)
 
 
-__all__ = ["EXTRAS", "MissingExtra", "require", "run_main", "as_missing_extra", "install_line"]
+__all__ = ["EXTRAS", "MissingExtra", "require", "run_main", "as_missing_extra", "install_line", "progress_bar"]
