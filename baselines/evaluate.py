@@ -196,7 +196,7 @@ def _jsonable(o: Any) -> Any:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m baselines.evaluate", description=__doc__.split("\n\n")[0])
     ap.add_argument("--policy", action="append", required=True,
-                    help="pd, cr, module:Class or path/to/model.zip; repeat to compare")
+                    help="pd, pd-PRESET, cr, MODEL.npz, module:Class or path/to/model.zip; repeat to compare")
     ap.add_argument("--seconds", type=float, default=20.0, help="episode length (s)")
     ap.add_argument("--episodes", type=int, default=None,
                     help="episodes per policy (default 10), or per scenario with --suite (default 20)")
