@@ -444,12 +444,15 @@ def _nonneg(text: str) -> float:
 
 
 def _add_run_options(p: argparse.ArgumentParser, seconds: float) -> None:
+    from biped_env.envs.env import DEFAULT_MAX_TORQUE
     from biped_env.physics.simulator import Simulator
     p.add_argument("--controller", default="pd",
-                   help="pd, cr, module:Class, an SB3 model .zip or a taught model .npz/.mat (default pd)")
+                   help="pd, pd-PRESET, cr, module:Class, an SB3 model .zip or a taught model .npz/.mat "
+                        "(default pd)")
     p.add_argument("--seconds", type=_nonneg, default=seconds, help=f"simulation length (s), default {seconds:g}")
     p.add_argument("--max-torque", type=_positive, default=None,
-                   help="moment of a full action (N m); default the env's (50), or a training run's")
+                   help=f"moment of a full action (N m); default the env's ({DEFAULT_MAX_TORQUE:g}), or a "
+                        f"training run's")
     p.add_argument("--backend", choices=Simulator.BACKENDS, default=None, help="simulator backend")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
