@@ -2,16 +2,11 @@
 
 Any object with SB3's ``predict(observation, state, episode_start, deterministic) ->
 (action, state)`` is rolled out on ``biped_env/FiveLinkBiped-v0`` and scored with
-:mod:`baselines.metrics`. Policies are named by:
-
-- a registry name (:data:`POLICIES`): ``pd`` (:class:`baselines.pd.PDController`),
-  ``pd-NAME`` (the same with the preset NAME of pdparams.toml, e.g. ``pd-teach``), ``cr``
-  (``baselines.cr.ClusteredRegressionController``, where that module exists);
-- ``module:Class``, a class built with ``from_env(env)`` if it has one, else without
-  arguments;
-- a path to an SB3 model ``.zip``, loaded with PPO, SAC, TD3, A2C or DDPG (whichever
-  fits), with a VecNormalize pickle beside it if there is one (``vecnormalize.pkl``,
-  ``<stem>_vecnormalize.pkl`` or ``<stem>.pkl``) to normalize its observations.
+:mod:`baselines.metrics`. Policies are named as every tool names them
+(:func:`biped_env.tool.policies.load_policy`): ``pd``, ``pd-PRESET`` (a preset of
+pdparams.toml, e.g. ``pd-teach``), ``cr``, a taught clustered-regression model
+``.npz``/``.mat``, ``module:Class``, or an SB3 model ``.zip`` with its VecNormalize
+statistics (and its run's config, for a model that :mod:`training.train` saved).
 
 Command line (the metrics of each policy are printed as a table and written to --json):
 
@@ -34,7 +29,6 @@ table, at the top level or under [groundp]), e.g. ``ground = {builder = "slope",
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import math
 import sys
@@ -46,17 +40,12 @@ from collections.abc import Callable, Mapping, Sequence
 
 import gymnasium as gym
 import numpy as np
+from biped_env.tool.backend import resolve_backend
+from biped_env.tool.policies import load_policy  # noqa: F401  (every tool's loader, by its old name here)
 from biped_env.util.atomic import atomic_write_text
 
 from . import metrics
 
-#: Registry of named policies: name -> ("module:attribute", keyword arguments).
-POLICIES: dict[str, tuple[str, dict[str, Any]]] = {
-    "pd": ("baselines.pd:PDController", {}),
-    "cr": ("baselines.cr:ClusteredRegressionController", {}),
-}
-#: SB3 algorithms tried, in order, for a model zip.
-SB3_ALGOS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
 ENV_ID = "biped_env/FiveLinkBiped-v0"
 
 # Metrics shown in the table, with their units.
@@ -80,128 +69,29 @@ class Rollout:
     st: float
 
 
-class NormalizedObsPolicy:
-    """Wraps an SB3 model whose observations were normalized by VecNormalize."""
-
-    def __init__(self, model: Any, vecnormalize: Any):
-        self.model = model
-        self.vecnormalize = vecnormalize
-        self.observation_space = model.observation_space
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        obs = self.vecnormalize.normalize_obs(np.asarray(observation))
-        return self.model.predict(obs, state=state, episode_start=episode_start,
-                                  deterministic=deterministic)
-
-
-def _vecnormalize_beside(path: Path) -> Path | None:
-    for cand in (path.with_name("vecnormalize.pkl"), path.with_name(f"{path.stem}_vecnormalize.pkl"),
-                 path.with_suffix(".pkl")):
-        if cand.is_file():
-            return cand
-    return None
-
-
-def load_sb3(path: str | Path) -> Any:
-    """An SB3 model from a zip (trying :data:`SB3_ALGOS`), wrapped with the VecNormalize
-    statistics beside it if present."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"policy file {path} does not exist")
-    from biped_env.util.extras import require
-    sb3 = require("stable_baselines3", "an SB3 model")
-    errors = []
-    model = None
-    for name in SB3_ALGOS:
-        try:
-            model = getattr(sb3, name).load(str(path), device="cpu")
-            break
-        except Exception as exc:  # wrong algorithm: SB3 raises various errors
-            errors.append(f"{name}: {type(exc).__name__}: {exc}")
-    if model is None:
-        raise ValueError(f"{path}: not loadable as any of {SB3_ALGOS}:\n  " + "\n  ".join(errors))
-    vn_path = _vecnormalize_beside(path)
-    if vn_path is None:
-        return model
-    import pickle
-    with open(vn_path, "rb") as f:
-        vn = pickle.load(f)
-    vn.training = False
-    return NormalizedObsPolicy(model, vn)
-
-
-def load_policy(spec: str, env: gym.Env) -> Any:
-    """The policy named by ``spec`` (see the module docstring), built for ``env``."""
-    if spec.endswith(".zip") or Path(spec).suffix == ".zip":
-        return load_sb3(spec)
-    if Path(spec).suffix.lower() in (".npz", ".mat"):
-        # a taught clustered-regression model, as biped-sim simulate --controller takes it
-        from .cr import ClusteredRegressionController
-        if not Path(spec).is_file():
-            raise ValueError(f"{spec}: no such model file")
-        return ClusteredRegressionController.from_env(env, spec)
-    target, kwargs = POLICIES.get(spec, (spec, {}))
-    if spec.startswith("pd-") and spec not in POLICIES:
-        from .pd import presets
-        if spec[3:] not in presets():
-            raise ValueError(f"unknown policy {spec!r}: pdparams.toml has the PD presets "
-                             f"{presets()}")
-        target, kwargs = "baselines.pd:PDController", {"preset": spec[3:]}
-    if ":" not in target:
-        raise ValueError(f"unknown policy {spec!r}: use one of {sorted(POLICIES)}, "
-                         f"module:Class, or a path to an SB3 .zip")
-    mod_name, attr = target.split(":", 1)
-    try:
-        mod = importlib.import_module(mod_name)
-    except ModuleNotFoundError as exc:
-        raise ValueError(f"policy {spec!r} needs module {mod_name}, which is not available ({exc})") from None
-    try:
-        cls = getattr(mod, attr)
-    except AttributeError:
-        raise ValueError(f"policy {spec!r}: module {mod_name} has no {attr}") from None
-    if hasattr(cls, "from_env"):
-        return cls.from_env(env, **kwargs)
-    return cls(**kwargs)
-
-
-def _obs_size(policy: Any) -> int:
-    space = getattr(policy, "observation_space", None)
-    if space is not None and getattr(space, "shape", None):
-        return int(space.shape[0])
-    return 16
-
-
 def rollout(policy: Any, env: gym.Env, seed: int | None = None,
             options: Mapping[str, Any] | None = None) -> Rollout:
     """Run one episode of ``policy`` on ``env`` (a FiveLinkBiped env with the full 16-value
-    observation) until it terminates or is truncated. A policy whose observation space has
-    15 values gets the observation without x0."""
-    base = env.unwrapped
-    drop_x0 = _obs_size(policy) == 15
+    observation) until it terminates or is truncated, through the loop of every tool
+    (:class:`biped_env.tool.rollout.Episode`: a policy whose observation space has 15
+    values gets the observation without x0)."""
+    from biped_env.tool.rollout import Episode
+
     obs, info = env.reset(seed=seed, options=dict(options) if options else None)
     if obs.shape != (16,):
         raise ValueError("rollout needs the env's full observation (exclude_current_positions_"
                          "from_observation=False)")
+    ep = Episode(policy, env, obs)
     qs, qds, touch, moments, rewards = [obs[:7]], [obs[7:14]], [obs[14:16]], [], []
-    state = None
-    start = np.ones((1,), dtype=bool)
-    terminated = False
-    while True:
-        o = obs[1:] if drop_x0 else obs
-        action, state = policy.predict(o[None, :], state=state, episode_start=start,
-                                       deterministic=True)
-        start = np.zeros((1,), dtype=bool)
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(-1, 4)[0], -1.0, 1.0)
-        obs, r, terminated, truncated, info = env.step(a)
-        qs.append(obs[:7])
-        qds.append(obs[7:14])
-        touch.append(obs[14:16])
-        moments.append(base.max_torque * a)
+    while not ep.done:
+        m, r, _ = ep.step()
+        qs.append(ep.obs[:7])
+        qds.append(ep.obs[7:14])
+        touch.append(ep.obs[14:16])
+        moments.append(m)
         rewards.append(r)
-        if terminated or truncated:
-            break
     return Rollout(np.array(qs), np.array(qds), np.array(touch), np.array(moments).reshape(-1, 4),
-                   np.array(rewards), bool(terminated), float(base.params.st))
+                   np.array(rewards), ep.terminated, float(env.unwrapped.params.st))
 
 
 def rollout_metrics(ro: Rollout, params: Any, max_torque: float) -> dict[str, float]:
@@ -225,15 +115,6 @@ def load_groundp(path: str | Path) -> dict[str, Any]:
     from biped_env.physics.params import load_toml
     d = load_toml(path)
     return dict(d["groundp"]) if "groundp" in d else d
-
-
-def resolve_backend(backend: str | None) -> str | None:
-    """``"auto"``: the compiled simulator backend where available, else the reference one;
-    anything else is passed on (None: the env's default)."""
-    if backend != "auto":
-        return backend
-    from biped_env.physics.simulator import Simulator
-    return "compiled" if "compiled" in Simulator.BACKENDS else "reference"
 
 
 def make_env(seconds: float, groundp: Mapping[str, Any] | None = None,
@@ -315,7 +196,7 @@ def _jsonable(o: Any) -> Any:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m baselines.evaluate", description=__doc__.split("\n\n")[0])
     ap.add_argument("--policy", action="append", required=True,
-                    help="pd, cr, module:Class or path/to/model.zip; repeat to compare")
+                    help="pd, pd-PRESET, cr, MODEL.npz, module:Class or path/to/model.zip; repeat to compare")
     ap.add_argument("--seconds", type=float, default=20.0, help="episode length (s)")
     ap.add_argument("--episodes", type=int, default=None,
                     help="episodes per policy (default 10), or per scenario with --suite (default 20)")
@@ -325,7 +206,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="reset_noise_scale (default: the env's); 0 starts from the report's initial state")
     ap.add_argument("--sim-dt", type=float, default=None, help="integrator substep (s)")
     ap.add_argument("--backend", type=str, default="auto",
-                    help="simulator backend; auto: compiled where available, else reference")
+                    help="simulator backend; auto: the env's (compiled)")
     ap.add_argument("--healthy-z-range", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
                     help="the env's healthy torso heights y0 (m); they are absolute, so on a long "
                          "slope widen them (e.g. -100 100): falls still end an episode through "

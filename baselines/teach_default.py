@@ -39,61 +39,9 @@ data (:func:`biped_env.load`) for the first run; ``--data-out FILE`` saves it.
 The shipped ``baselines/pdmodel.npz`` stores the command that made it (see
 :func:`baselines.cr.load_model_info`).
 
-Record: walking time against the variant and Nop, n, sigma2, measured with
-``python -m baselines.teach_default --table`` (PD constants of commit 8d35fdc, 100 s of PD
-gait at 0.497 m/s, compiled backend; epochs 10, clustering seed 0). "walked" is the time
-before a fall from the report's initial state, of 60 s; "noisy starts" are 5 starts with
-the env's reset noise (5e-3). PD itself walks 60 s from the initial state at 0.497 m/s.
-
-| variant | starti | Nop | n | sigma2 | walked (s) | speed (m/s) | noisy starts: mean walked (s) | noisy starts walking 60 s |
-|---|---|---|---|---|---|---|---|---|
-| report | 2001 | 10 | 6 | 0.02 | 2.1 | 0.546 | 1.2 | 0 |
-| report | 2001 | 10 | 6 | 0.05 | 2.59 | 0.463 | 1.9 | 0 |
-| report | 2001 | 10 | 6 | 0.1 | 1.93 | 0.362 | 2.3 | 0 |
-| report | 2001 | 20 | 8 | 0.02 | 1.02 | 0.571 | 0.8 | 0 |
-| report | 2001 | 20 | 8 | 0.05 | 0.77 | 0.476 | 0.9 | 0 |
-| report | 2001 | 20 | 8 | 0.1 | 0.77 | 0.411 | 12.8 | 1 |
-| report | 2001 | 40 | 10 | 0.02 | 0.29 | 0.501 | 0.3 | 0 |
-| report | 2001 | 40 | 10 | 0.05 | 0.23 | 0.612 | 0.2 | 0 |
-| report | 2001 | 40 | 10 | 0.1 | 0.22 | 0.610 | 0.2 | 0 |
-| report | 1 | 10 | 6 | 0.02 | 1 | 0.157 | 1.1 | 0 |
-| report | 1 | 10 | 6 | 0.05 | 1.04 | 0.139 | 1.2 | 0 |
-| report | 1 | 10 | 6 | 0.1 | 1.02 | 0.122 | 1.2 | 0 |
-| report | 1 | 20 | 8 | 0.02 | 0.35 | 0.721 | 0.5 | 0 |
-| report | 1 | 20 | 8 | 0.05 | 0.33 | 0.697 | 0.6 | 0 |
-| report | 1 | 20 | 8 | 0.1 | 0.88 | 0.793 | 0.9 | 0 |
-| report | 1 | 40 | 10 | 0.02 | 0.4 | 0.513 | 0.3 | 0 |
-| report | 1 | 40 | 10 | 0.05 | 0.59 | 0.960 | 0.3 | 0 |
-| report | 1 | 40 | 10 | 0.1 | 0.34 | 0.596 | 0.3 | 0 |
-| runs | 2001 | 10 | 6 | 0.02 | 1.56 | 0.687 | 1.8 | 0 |
-| runs | 2001 | 10 | 6 | 0.05 | 1.57 | 0.700 | 1.8 | 0 |
-| runs | 2001 | 10 | 6 | 0.1 | 1.59 | 0.693 | 1.6 | 0 |
-| runs | 2001 | 20 | 8 | 0.02 | 1.42 | 0.760 | 25.3 | 2 |
-| runs | 2001 | 20 | 8 | 0.05 | 23.51 | 0.516 | 16.2 | 1 |
-| runs | 2001 | 20 | 8 | 0.1 | 28.94 | 0.550 | 10.1 | 0 |
-| runs | 2001 | 40 | 10 | 0.02 | 1.23 | 0.083 | 1.4 | 0 |
-| runs | 2001 | 40 | 10 | 0.05 | 1.32 | 0.137 | 1.5 | 0 |
-| runs | 2001 | 40 | 10 | 0.1 | 1.47 | 0.245 | 1.4 | 0 |
-| dagger | 2001 | 10 | 6 | 0.05 | 20.8 | 0.511 | 29.8 | 1 |
-| dagger | 2001 | 20 | 8 | 0.05 | 60 | 0.485 | 60 | 5 |
-| dagger | 2001 | 40 | 10 | 0.05 | 60 | 0.496 | 60 | 5 |
-| dagger | 2001 | 20 | 8 | 0.02 | 60 | 0.496 | 60 | 5 |
-| dagger | 2001 | 20 | 8 | 0.1 | 60 | 0.496 | 48.1 | 4 |
-
-What limits the report's recipe here (same PD data): not the one-step fit, whose held-out
-R^2 is 0.997 to 0.998 on every moment. (1) ``starti = 2001`` leaves the start-up transient
-out, so the report's initial state lies far from every operating point (H1 cost 4.0 to the
-nearest centre, against a median of 0.07 along the taught gait) and the first moments are
-wrong at once (hip moments 27 and -22 N m where PD gives 3 and 5). (2) Closed loop, small
-errors lead to states PD never visits, where the local linear models extrapolate: taught
-from the start (``starti = 1``), the first moments are near PD's, but within 0.05 s the
-front tip lifts (a contact state absent from PD's gait), the hip moments turn against
-PD's (-43 and +50 N m where PD gives +39 and -36) and saturate; started mid-gait from
-PD's own states, the report's model (Nop 20, n 8) falls within 0.6 to 1.1 s. Behind both:
-PD's moments depend on its references, memory it ramps sample by sample in each phase,
-which the state does not show, and each error compounds (behaviour cloning's classic
-failure). Noisy PD runs widen the data a little; relabelling the states the taught
-controller visits with PD's moments (``dagger``) closes the loop from Nop = 20.
+``--table`` measures the walking time of the taught controller against the variant and
+Nop, n, sigma2 (a Markdown table); the measured table, and why the report's recipe alone
+does not close the loop on this model, are in docs/CR_TEACHING.md.
 """
 
 from __future__ import annotations
@@ -109,6 +57,8 @@ from typing import Any
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from biped_env.envs.env import DEFAULT_MAX_TORQUE
+from biped_env.tool.backend import resolve_backend
 
 from .cr import (DEFAULT_MODEL_FILE, DEFAULT_SIGMA2, ClusteredRegressionController, DataProp,
                  LocalModel, save_model, teach, teach_runs)
@@ -167,12 +117,6 @@ class TeachConfig:
             raise ValueError(f"beta must lie in [0, 1], got {self.beta}")
 
 
-def best_backend() -> str:
-    """The fastest simulator backend available ("compiled" where it exists)."""
-    from biped_env.physics.simulator import Simulator
-    return "compiled" if "compiled" in Simulator.BACKENDS else "reference"
-
-
 def pd_controller(preset: str | None = None, params: str | None = None) -> Any:
     """A fresh PD controller: the constants of ``params`` (a pdparams TOML; None: the shipped
     file) with the ``preset`` of pdparams.toml applied under them (None or "": none)."""
@@ -187,7 +131,7 @@ def pd_run(seconds: float, seed: int | None = None, backend: str | None = None,
     drawn with ``seed``. Returns :class:`biped_env.SimulationData`."""
     import biped_env
     return biped_env.simulate(pd_controller(preset, params), seconds, seed=seed,
-                              reset_noise_scale=noise, backend=backend or best_backend())
+                              reset_noise_scale=noise, backend=resolve_backend(backend))
 
 
 @dataclass
@@ -206,7 +150,7 @@ def walk(policy: Any, seconds: float, seed: int | None = None, backend: str | No
     (``seed`` None) or from a noisy start; how long and how fast it walked."""
     import biped_env
     data = biped_env.simulate(policy, seconds, seed=seed, reset_noise_scale=noise,
-                              backend=backend or best_backend(), **env_kwargs)
+                              backend=resolve_backend(backend), **env_kwargs)
     t = data.duration
     d = float(data.state[-1, 0] - data.state[0, 0])
     return Walk(t, d, d / t if t > 0 else 0.0, bool(data.meta.get("terminated", False)))
@@ -221,7 +165,7 @@ class Relabel:
     """
 
     def __init__(self, learner: ClusteredRegressionController, expert: Any, beta: float = 0.0,
-                 max_torque: float = 50.0):
+                 max_torque: float = DEFAULT_MAX_TORQUE):
         self.learner, self.expert, self.beta, self.max_torque = learner, expert, beta, max_torque
         self.labels: list[np.ndarray] = []
 
@@ -257,7 +201,7 @@ def relabelled_run(learner: ClusteredRegressionController, seconds: float, seed:
     import biped_env
     policy = Relabel(learner, pd_controller(preset, params), beta, learner.max_torque)
     data = biped_env.simulate(policy, seconds, seed=seed, reset_noise_scale=noise,
-                              backend=backend or best_backend())
+                              backend=resolve_backend(backend))
     T = _trimmed_rows(data, trim)
     if T < 2:
         return None, data.duration
@@ -276,7 +220,7 @@ def build(cfg: TeachConfig, data: Any = None, log: Callable[[str], Any] = print
           ) -> tuple[list[LocalModel], DataProp, dict[str, Any], Any]:
     """Gather PD data for ``cfg.variant`` and teach; returns ``(model, dataprop, info,
     first_run_data)``, ``info`` saying how the model was made (stored with the model)."""
-    cfg = dataclasses.replace(cfg, backend=cfg.backend or best_backend())
+    cfg = dataclasses.replace(cfg, backend=resolve_backend(cfg.backend))
     cfg.check()
     info: dict[str, Any] = {"config": dataclasses.asdict(cfg)}
     t0 = time.perf_counter()
@@ -376,7 +320,7 @@ def table(cfg: TeachConfig, data: Any = None, noisy_starts: int = 5, seconds: fl
     the controller walks ``seconds`` from the report's initial state and from
     ``noisy_starts`` noisy starts (seeds 501, 502, ...). Returns one dict per row.
     """
-    backend = cfg.backend or best_backend()
+    backend = resolve_backend(cfg.backend)
     if data is None:
         data = pd_run(cfg.seconds, None, backend, preset=cfg.pd_preset, params=cfg.pd_params)
     rows = []
@@ -455,7 +399,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(format_table(table(cfg, data)))
             return 0
         from biped_env.envs.warmup import warm_up
-        warm_up(cfg.backend or best_backend())  # a cold compile said, and done first
+        warm_up(resolve_backend(cfg.backend))  # a cold compile said, and done first
         model, dataprop, info, first = build(cfg, data)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -472,7 +416,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"wrote {save_model(Path(args.out).with_suffix('.mat'), model, dataprop, info)}")
     if args.check > 0:
         ctrl = ClusteredRegressionController(model, dataprop, cfg.sigma2)
-        backend = cfg.backend or best_backend()
+        backend = resolve_backend(cfg.backend)
         w_cr = walk(ctrl, args.check, backend=backend)
         w_pd = walk(pd_controller(cfg.pd_preset, cfg.pd_params), args.check, backend=backend)
         print(json.dumps({"cr": dataclasses.asdict(w_cr), "pd": dataclasses.asdict(w_pd)}))
