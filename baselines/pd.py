@@ -219,7 +219,7 @@ def initial_memory(params: PDParams) -> np.ndarray:
 
 
 def _tips_rel(q: np.ndarray, l1: float, l2: float, r0: float) -> tuple[float, float]:
-    """Tip x positions relative to x0 (m), [left, right] (MODEL.md's kinematics)."""
+    """Tip x positions relative to x0 (m), [left, right] (docs/MODEL.md's kinematics)."""
     a = q[2]
     hip = -r0 * math.sin(a)
     phl, phr = a - q[3], a - q[4]

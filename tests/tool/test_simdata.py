@@ -259,7 +259,7 @@ def test_wrong_fields_name_what_is_wrong(falling_run, tmp_path):
     T = len(falling_run)
     cases = {
         "missing field.*controls": {"controls": None},
-        r"state must have shape \(N, 16\), got shape \(61, 15\)": {"state": falling_run.state[:, :15]},
+        r"state must have shape \(T, 16\), got shape \(61, 15\)": {"state": falling_run.state[:, :15]},
         r"controls must have shape \(61 x 4\)": {"controls": falling_run.controls[:-1]},
         r"gcstate must have shape \(61 x 4\)": {"gcstate": np.zeros((T, 3))},
         "t has 60 values": {"t": falling_run.t[:-1]},
