@@ -29,7 +29,7 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -457,6 +457,20 @@ def _add_run_options(p: argparse.ArgumentParser, seconds: float) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _data_command(sub: Any, name: str, help: str, func: Callable[[argparse.Namespace], int],
+                  data: str = "data file (.npz or .mat)") -> argparse.ArgumentParser:
+    """A subcommand that reads a run's data file, its first argument."""
+    p = sub.add_parser(name, help=help)
+    p.add_argument("data", help=data)
+    p.set_defaults(func=func)
+    return p
+
+
+def _time_range(p: argparse.ArgumentParser, verb: str) -> None:
+    p.add_argument("--start", type=float, default=None, help=f"first time {verb} (s)")
+    p.add_argument("--stop", type=float, default=None, help=f"last time {verb} (s)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="biped-sim", description="The five-link biped simulation tool: simulate, view, "
@@ -483,45 +497,35 @@ def build_parser() -> argparse.ArgumentParser:
                    help="replay the world (terrain, randomization, pushes) of a saved run")
     p.set_defaults(func=cmd_simulate)
 
-    p = sub.add_parser("view", help="the interactive viewer of a run")
-    p.add_argument("data", help="data file (.npz or .mat)")
+    p = _data_command(sub, "view", "the interactive viewer of a run", cmd_view)
     p.add_argument("--state-out", default="state_t{t:.2f}.toml",
                    help="where Save state writes; {t} is the time (default state_t{t:.2f}.toml)")
     p.add_argument("--at", type=float, default=None, help="start at this time (s)")
     p.add_argument("--snapshot", metavar="PNG", default=None,
                    help="draw the viewer to this image and exit (no window needed)")
     p.add_argument("--dpi", type=_positive, default=100)
-    p.set_defaults(func=cmd_view)
 
-    p = sub.add_parser("video", help="write an animation (.gif or .mp4)")
-    p.add_argument("data", help="data file (.npz or .mat)")
+    p = _data_command(sub, "video", "write an animation (.gif or .mp4)", cmd_video)
     p.add_argument("--out", required=True, help="video file: .gif or .mp4")
     p.add_argument("--slow", type=_positive, default=1.0, help="slow-motion factor (2: half speed)")
     p.add_argument("--fps", type=_positive, default=25.0, help="frames per second (default 25)")
     p.add_argument("--width", type=int, default=480)
     p.add_argument("--height", type=int, default=360)
-    p.add_argument("--start", type=float, default=None, help="first time shown (s)")
-    p.add_argument("--stop", type=float, default=None, help="last time shown (s)")
+    _time_range(p, "shown")
     p.add_argument("--no-progress", action="store_true")
-    p.set_defaults(func=cmd_video)
 
-    p = sub.add_parser("picture", help="a still of the gait: stick figures at intervals")
-    p.add_argument("data", help="data file (.npz or .mat)")
+    p = _data_command(sub, "picture", "a still of the gait: stick figures at intervals", cmd_picture)
     p.add_argument("--out", required=True, help="image file (.png, .svg, .pdf)")
-    p.add_argument("--start", type=float, default=None, help="first time drawn (s)")
-    p.add_argument("--stop", type=float, default=None, help="last time drawn (s)")
+    _time_range(p, "drawn")
     p.add_argument("--every", type=_positive, default=0.1, help="time between figures (s), default 0.1")
     p.add_argument("--dpi", type=_positive, default=120)
-    p.set_defaults(func=cmd_picture)
 
-    p = sub.add_parser("state", help="save the state at a time (the report's Save state)")
-    p.add_argument("data", help="data file (.npz or .mat)")
+    p = _data_command(sub, "state", "save the state at a time (the report's Save state)", cmd_state)
     p.add_argument("--at", type=float, required=True, help="time (s); the nearest sample is taken")
     p.add_argument("--out", default="state.toml", help="state file (default state.toml)")
-    p.set_defaults(func=cmd_state)
 
-    p = sub.add_parser("teach", help="teach the clustered-regression controller from a run")
-    p.add_argument("data", help="data file of a PD run (.npz or .mat)")
+    p = _data_command(sub, "teach", "teach the clustered-regression controller from a run", cmd_teach,
+                        data="data file of a PD run (.npz or .mat)")
     p.add_argument("--out", required=True, help="model file, .npz or .mat")
     p.add_argument("--Nop", type=int, default=20, help="operating points (default 20)")
     p.add_argument("--n", type=int, default=8, help="latent variables per local model (default 8)")
@@ -537,7 +541,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the PD constants the data was made with (default: from the data's record)")
     p.add_argument("--backend", choices=("reference", "compiled"), default=None,
                    help="simulator backend of the dagger and runs variants")
-    p.set_defaults(func=cmd_teach)
 
     p = sub.add_parser("gui", help="the report's simulator window: files, simulate, load, save, view")
     _add_run_options(p, 10.0)

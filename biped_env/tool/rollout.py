@@ -26,6 +26,7 @@ from collections.abc import Callable, Mapping
 import numpy as np
 
 from biped_env.physics.simulator import SimState, Simulator
+from biped_env.util.checks import known_fields
 from biped_env.util.extras import progress_bar
 from biped_env.tool.simdata import SimulationData, _as_float, _split_initstate
 
@@ -119,10 +120,7 @@ class SimulationRun:
                 raise ValueError(f"seed must be a non-negative whole number or None, got {seed!r}")
             seed = int(seed)
         world = dict(world or {})
-        unknown = set(world) - set(WORLD_RECORDS)
-        if unknown:
-            raise ValueError(f"world: unknown record(s) {sorted(unknown)}; known: terrain, "
-                             f"randomization, pushes")
+        known_fields("world", world, WORLD_RECORDS, noun="record")
         self.policy, self.seconds, self.seed = policy, seconds, seed
         ini, self.t0 = _split_initstate(env_kwargs.pop("initstate", None))
         self.env = FiveLinkBipedEnv(initstate=ini, **env_kwargs)
@@ -154,17 +152,9 @@ class SimulationRun:
         self._rows["gcstate"].append(np.array(s["gcstate"], dtype=np.float64))
         self._rows["tip_forces"].append(np.asarray(forces, dtype=np.float64))
 
-    @property
-    def steps(self) -> int:
-        return self.episode.steps
-
-    @property
-    def terminated(self) -> bool:
-        return self.episode.terminated
-
-    @property
-    def diverged(self) -> bool:
-        return self.episode.diverged
+    steps = property(lambda self: self.episode.steps, doc="Steps taken so far.")
+    terminated = property(lambda self: self.episode.terminated, doc="The env terminated the run.")
+    diverged = property(lambda self: self.episode.diverged, doc="The last step diverged.")
 
     @property
     def done(self) -> bool:
