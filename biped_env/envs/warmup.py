@@ -56,13 +56,10 @@ def warm_up(backend: str | None = "compiled", log: Callable[[str], Any] | None =
             **env_kwargs: Any) -> float:
     """Load or compile the env's compiled step now (one reset and one step of an env with
     ``env_kwargs``), saying so through ``log`` first where it compiles. Returns the seconds
-    it took (0 for the reference backend)."""
-    if backend is None:
-        from biped_env.physics.simulator import Simulator
-        backend = "compiled" if "compiled" in Simulator.BACKENDS else "reference"
-    if backend != "compiled":
+    it took (0 for the reference backend). ``backend`` None: the env's default, compiled."""
+    if backend not in (None, "compiled"):
         return 0.0
-    if needs_compile(backend) and log is not None:
+    if needs_compile("compiled") and log is not None:
         log(compile_notice())
     import numpy as np
     from biped_env.envs.env import FiveLinkBipedEnv
