@@ -46,6 +46,11 @@ CONFIG_KEYS = {
                    "equivariance (training.symmetry.MirrorPPO); 0 or null for plain PPO",
     "residual": "null, or {policy: pd, scale: 0.3, preset: null}: the agent learns a bounded "
                 "correction added to the PD controller's action (training.residual.ResidualPD)",
+    "reward_terms": "null, or weights {energy, action_rate} of the gait terms subtracted from the "
+                    "reward (training.reward.GaitReward; 0 switches a term off)",
+    "curriculum": "null, or {up, down, step, start}: each env's terrain difficulty rises by step after "
+                  "an episode of >= up metres, falls after one of < down (training.curriculum; needs "
+                  "env_kwargs.terrain and vec_env: native)",
 }
 #: The keys of ``residual`` (checked).
 RESIDUAL_KEYS = ("policy", "scale", "preset")
@@ -203,6 +208,15 @@ def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
         if not isinstance(residual, Mapping) or residual.get("policy") != "pd":
             raise ValueError(f"residual must be null or a mapping with policy: pd (and scale, preset), "
                              f"got {residual!r}")
+    from .curriculum import check_curriculum
+    from .reward import check_terms
+    check_terms(cfg.get("reward_terms"))
+    if check_curriculum(cfg.get("curriculum")) is not None:
+        if not (cfg.get("env_kwargs") or {}).get("terrain"):
+            raise ValueError("curriculum: the training envs need a terrain (env_kwargs.terrain, e.g. "
+                             "{family: mixed}) whose difficulty it can set")
+        if cfg.get("vec_env", "dummy") != "native":
+            raise ValueError("curriculum: needs vec_env: native (its vector env sets one difficulty per env)")
     for key, valid in (("eval", EVAL_KEYS), ("checkpoint", CHECKPOINT_KEYS), ("normalize", NORMALIZE_KEYS),
                        ("residual", RESIDUAL_KEYS)):
         value = cfg.get(key)

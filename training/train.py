@@ -184,6 +184,10 @@ def train(args: Args) -> Path:
                         monitor_file=str(run_dir / "monitor.csv"), forward_speed_target=target,
                         env_threads=env_threads)
     eval_venv = make_vec_env(env_kwargs, 1, int(ev["max_episode_steps"]), "dummy", forward_speed_target=target)
+    from .reward import GaitReward, check_terms
+    terms = check_terms(cfg.get("reward_terms"))
+    if any(terms.values()):
+        venv, eval_venv = GaitReward(venv, **terms), GaitReward(eval_venv, **terms)
     residual = cfg.get("residual")
     if residual is not None:
         from .residual import DEFAULT_SCALE, ResidualPD
@@ -219,6 +223,10 @@ def train(args: Args) -> Path:
         log_path=str(run_dir), verbose=1 if args.verbose >= 1 else 0,
         callback_on_new_best=SaveVecNormalize(str(run_dir / "best_model_vecnormalize.pkl")),
         curve_path=str(run_dir / "curve.csv"), start_time=t_start)]
+    from .curriculum import TerrainCurriculum, check_curriculum
+    curriculum = check_curriculum(cfg.get("curriculum"))
+    if curriculum is not None:
+        callbacks.append(TerrainCurriculum(n_envs, **curriculum))
     if ckpt_freq > 0:
         callbacks.append(CheckpointCallback(max(ckpt_freq // n_envs, 1), str(run_dir / "checkpoints"),
                                             name_prefix="model", save_vecnormalize=True))
