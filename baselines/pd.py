@@ -252,6 +252,9 @@ class PDController:
     preset: a preset of pdparams.toml (:func:`presets`) applied under ``params``.
     """
 
+    #: The additional-parameter file a tool offers by default (the shipped constants).
+    default_extra_file = DEFAULTS_FILE
+
     def __init__(self, params: PDParams | str | Path | Mapping[str, Any] | None = None,
                  robot: Any = None, max_torque: float = DEFAULT_MAX_TORQUE, preset: str | None = None):
         if params is None or isinstance(params, (str, Path)):

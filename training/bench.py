@@ -48,6 +48,12 @@ CANDIDATES = {
                       "hyperparams.n_epochs=4"],
     "D256_b8192_e4": ["vec_env=native", "n_envs=256", "hyperparams.n_steps=64", "hyperparams.batch_size=8192",
                       "hyperparams.n_epochs=4"],
+    "F256_n32_b8192_e2": ["vec_env=native", "n_envs=256", "hyperparams.n_steps=32", "hyperparams.batch_size=8192",
+                          "hyperparams.n_epochs=2"],
+    "G256_n32_b4096_e1": ["vec_env=native", "n_envs=256", "hyperparams.n_steps=32", "hyperparams.batch_size=4096",
+                          "hyperparams.n_epochs=1"],
+    "H512_n16_b8192_e2": ["vec_env=native", "n_envs=512", "hyperparams.n_steps=16", "hyperparams.batch_size=8192",
+                          "hyperparams.n_epochs=2"],
 }
 #: The PPO config shipped before the native adapter (set over the current ppo.yaml).
 OLD_PPO = ["vec_env=dummy", "n_envs=8", "hyperparams.n_steps=512", "hyperparams.batch_size=256",

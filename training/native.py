@@ -54,7 +54,8 @@ class NativeVecEnv(VecEnv):
                                  f"{forward_speed_target!r}")
             forward_speed_target = target
         env_kwargs = dict(env_kwargs)
-        if env_kwargs.get("backend", "compiled") not in ("compiled", "auto"):
+        from biped_env.tool.backend import resolve_backend
+        if resolve_backend(env_kwargs.get("backend")) != "compiled":
             raise ValueError(f"vec_env native runs the compiled backend only, got backend="
                              f"{env_kwargs['backend']!r}; use vec_env dummy for the reference backend")
         env_kwargs.pop("backend", None)

@@ -55,6 +55,9 @@ class ClusteredRegressionController:
     ``episode_start`` or :meth:`reset`.
     """
 
+    #: The additional-parameter file a tool offers by default (the shipped taught model).
+    default_extra_file = DEFAULT_MODEL_FILE
+
     def __init__(self, model: Sequence[LocalModel | Mapping[str, Any]] | str | PathLike | None = None,
                  dataprop: DataProp | Mapping[str, Any] | None = None,
                  sigma2: float = DEFAULT_SIGMA2, H1: np.ndarray | None = None, *,

@@ -56,8 +56,9 @@ def warm_up(backend: str | None = "compiled", log: Callable[[str], Any] | None =
             **env_kwargs: Any) -> float:
     """Load or compile the env's compiled step now (one reset and one step of an env with
     ``env_kwargs``), saying so through ``log`` first where it compiles. Returns the seconds
-    it took (0 for the reference backend). ``backend`` None: the env's default, compiled."""
-    if backend not in (None, "compiled"):
+    it took (0 for the reference backend). ``backend`` None or ``"auto"``: the env's default,
+    compiled."""
+    if backend not in (None, "auto", "compiled"):
         return 0.0
     if needs_compile("compiled") and log is not None:
         log(compile_notice())

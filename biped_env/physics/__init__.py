@@ -9,6 +9,6 @@ ground contact and the knee limiter (:mod:`.penalties`, with their derivatives i
 two backends (:mod:`.simulator`) and the accuracy scenarios (:mod:`.scenarios`);
 :mod:`.compiled` is the numba kernel of the same algorithm.
 
-May import: :mod:`biped_env.util`, numpy, scipy (and sympy in :mod:`.derive`). Nothing of
-the envs, the tool, the controllers or training.
+May import: :mod:`biped_env.util`, numpy, scipy, numba (in :mod:`.compiled`) and sympy (in
+:mod:`.derive`). Nothing of the envs, the tool, the controllers or training.
 """

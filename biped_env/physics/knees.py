@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from biped_env.physics.params import Knees
-from biped_env.physics.penalties import knee_law
+from biped_env.physics.penalties import knee_derivatives, knee_law
 
 
 def knee_moments(gamma: np.ndarray, gammadot: np.ndarray, knees: Knees,
@@ -30,8 +30,7 @@ def knee_moments(gamma: np.ndarray, gammadot: np.ndarray, knees: Knees,
     for i in range(2):
         m, side = knee_law(float(gamma[i]), float(gammadot[i]), knees.kk, knees.bk, knees.min,
                            knees.max, mode is None, 0 if mode is None else int(mode[i]))
-        if side:
-            moments[i] = m
-            dk[i], db[i] = -knees.kk, -knees.bk
+        moments[i] = m
+        dk[i], db[i] = knee_derivatives(knees.kk, knees.bk, side)
         branch[i] = side
     return moments, dk, db, tuple(branch)

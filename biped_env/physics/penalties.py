@@ -35,8 +35,7 @@ def knee_law(gamma: float, gammadot: float, kk: float, bk: float, kmin: float, k
              decide: bool, m_side: int) -> tuple[float, int]:
     """One knee's limiter moment (N m) at angle ``gamma`` (rad) and rate ``gammadot`` (rad/s),
     and its branch ``side`` (-1 below ``kmin``, 0 off, +1 above ``kmax``): decided here
-    where ``decide``, else ``m_side``. The moment's derivatives on a branch that is on are
-    ``-kk`` by gamma and ``-bk`` by gammadot."""
+    where ``decide``, else ``m_side``. Its derivatives: :func:`knee_derivatives`."""
     if decide:
         side = 0
         if gamma < kmin:
@@ -51,6 +50,14 @@ def knee_law(gamma: float, gammadot: float, kk: float, bk: float, kmin: float, k
         return 0.0, 0
     limit = kmin if side < 0 else kmax
     return kk * (limit - gamma) - bk * gammadot, side
+
+
+def knee_derivatives(kk: float, bk: float, side: int) -> tuple[float, float]:
+    """The derivatives of a knee's limiter moment by gamma and by gammadot on the branch
+    ``side`` (:func:`knee_law`): ``(-kk, -bk)`` where the limiter is on, zeros where off."""
+    if side == 0:
+        return 0.0, 0.0
+    return -kk, -bk
 
 
 def contact_law(ground: np.ndarray, ky: float, by: float, kx: float, bx: float, mus: float,
@@ -146,4 +153,4 @@ def contact_derivatives(tx: float, ty: float, normal_on: float, sign: float, res
 
 
 #: The functions compiled code may call (registered by :mod:`biped_env.physics.compiled`).
-JITABLE = (knee_law, contact_law, contact_derivatives)
+JITABLE = (knee_law, knee_derivatives, contact_law, contact_derivatives)

@@ -156,6 +156,7 @@ def kernel_regimes(sim_dt: float | None, seed: int = 0, n: int = 1000) -> dict:
     from biped_env.physics.compiled import kernel as _kernel
     from biped_env.physics.compiled import layout
     from biped_env.physics import scenarios
+    from biped_env.envs.env import DEFAULT_MAX_TORQUE
     from biped_env.physics.params import make_params
 
     def kargs(prm):
@@ -174,7 +175,7 @@ def kernel_regimes(sim_dt: float | None, seed: int = 0, n: int = 1000) -> dict:
     for k in range(n):
         if k % 60 == 0:
             x = x0 + np.concatenate([rng.uniform(-5e-3, 5e-3, 14), np.zeros(4)])
-        m = rng.uniform(-50.0, 50.0, 4)
+        m = rng.uniform(-DEFAULT_MAX_TORQUE, DEFAULT_MAX_TORQUE, 4)
         xs.append(x.copy())
         ms.append(m)
         _kernel.step(x, m, *args)

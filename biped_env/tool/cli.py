@@ -22,7 +22,6 @@ training run's folder, its config) or a taught clustered-regression model (``.np
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import math
 import sys
@@ -32,6 +31,9 @@ from typing import Any
 from collections.abc import Callable, Sequence
 
 import numpy as np
+
+from biped_env.tool.backend import backend_choices, resolve_backend
+
 
 class CommandError(Exception):
     """An error the user can act on: printed without a traceback, exit status 2."""
@@ -128,7 +130,7 @@ def prepare_run(controller: str, params: str | None = None, extra: str | None = 
         kw["initstate"] = init
     if extra and not Path(extra).is_file():
         raise CommandError(f"{extra}: no such file (additional parameters, --extra)")
-    warm_up(kw.get("backend", "compiled"), log=log)
+    warm_up(resolve_backend(kw.get("backend")), log=log)
     try:
         probe_kw = dict(kw)
         if init is not None:
@@ -266,13 +268,24 @@ def cmd_state(args: argparse.Namespace) -> int:
     return 0
 
 
-def _baselines_attr(module: str, attr: str, what: str) -> Any:
-    """``module.attr`` imported on use; a clear error where that package is missing."""
+#: The entry-point group of the tool's commands that the controllers' package provides: ``teach``
+#: (a module with TeachConfig, build, save_model and REPORT_RECIPE_NOTE) and ``gait_metrics``.
+TOOLS_GROUP = "biped_env.tools"
+
+
+def _tool_attr(name: str, attr: str | None, what: str) -> Any:
+    """The entry point ``name`` of :data:`TOOLS_GROUP` (its ``attr``), loaded on use; a clear
+    error where the package that provides it is missing."""
+    from importlib.metadata import entry_points
+    eps = {ep.name: ep for ep in entry_points(group=TOOLS_GROUP)}
     try:
-        return getattr(importlib.import_module(module), attr)
+        if name not in eps:
+            raise ImportError(f"no entry point {name!r} in the group {TOOLS_GROUP}")
+        obj = eps[name].load()
+        return obj if attr is None else getattr(obj, attr)
     except (ImportError, AttributeError) as exc:
-        raise CommandError(f"{what} needs {module}.{attr}, which is not available ({exc}); "
-                           f"install the project with its baselines package (pip install -e .)") from None
+        raise CommandError(f"{what} needs the controllers' package ({exc}); install the project with "
+                           f"its baselines package (pip install -e .)") from None
 
 
 def _teacher_of(data: Any, pd_params: str | None) -> str | None:
@@ -299,9 +312,9 @@ def _teacher_of(data: Any, pd_params: str | None) -> str | None:
 def cmd_teach(args: argparse.Namespace) -> int:
     check_output(args.out, (".npz", ".mat"), "model file")
     data = _load_data(args.data)
-    TeachConfig = _baselines_attr("baselines.teach_default", "TeachConfig", "teach")
-    build = _baselines_attr("baselines.teach_default", "build", "teach")
-    save_model = _baselines_attr("baselines.cr", "save_model", "teach")
+    TeachConfig = _tool_attr("teach", "TeachConfig", "teach")
+    build = _tool_attr("teach", "build", "teach")
+    save_model = _tool_attr("teach", "save_model", "teach")
     stopi = args.stopi
     pd_params = None if args.variant == "report" else _teacher_of(data, args.pd_params)
     cfg = TeachConfig(variant=args.variant, Nop=args.Nop, n=args.n, epochs=args.epochs,
@@ -311,10 +324,10 @@ def cmd_teach(args: argparse.Namespace) -> int:
           f"n={args.n}, epochs={args.epochs}, starti={args.starti}, "
           f"stopi={stopi if stopi else 'end'} ...", flush=True)
     if args.variant == "report":
-        print(_baselines_attr("baselines.teach_default", "REPORT_RECIPE_NOTE", "teach"), flush=True)
+        print(_tool_attr("teach", "REPORT_RECIPE_NOTE", "teach"), flush=True)
     else:
         from biped_env.envs.warmup import warm_up
-        warm_up(args.backend or "compiled")
+        warm_up(resolve_backend(args.backend))
         print(f"the {args.variant} variant simulates PD and the taught controller on the way "
               f"(about {'2 to 4 min' if args.variant == 'dagger' else '30 s'})", flush=True)
     wall = time.perf_counter()
@@ -345,7 +358,7 @@ def gait_metrics_of(data: Any) -> dict[str, float]:
     """Gait metrics of a run (:func:`baselines.metrics.gait_metrics`, found on use)."""
     from biped_env.envs.env import DEFAULT_MAX_TORQUE
     from biped_env.physics import dynamics
-    gait_metrics = _baselines_attr("baselines.metrics", "gait_metrics", "the gait metrics")
+    gait_metrics = _tool_attr("gait_metrics", None, "the gait metrics")
     T = len(data) - 1  # applied holds: the last row's control was never applied
     if T < 1:
         raise CommandError("the run is too short for gait metrics")
@@ -445,7 +458,6 @@ def _nonneg(text: str) -> float:
 
 def _add_run_options(p: argparse.ArgumentParser, seconds: float) -> None:
     from biped_env.envs.env import DEFAULT_MAX_TORQUE
-    from biped_env.physics.simulator import Simulator
     p.add_argument("--controller", default="pd",
                    help="pd, pd-PRESET, cr, module:Class, an SB3 model .zip or a taught model .npz/.mat "
                         "(default pd)")
@@ -453,7 +465,8 @@ def _add_run_options(p: argparse.ArgumentParser, seconds: float) -> None:
     p.add_argument("--max-torque", type=_positive, default=None,
                    help=f"moment of a full action (N m); default the env's ({DEFAULT_MAX_TORQUE:g}), or a "
                         f"training run's")
-    p.add_argument("--backend", choices=Simulator.BACKENDS, default=None, help="simulator backend")
+    p.add_argument("--backend", choices=backend_choices(), default=None,
+                   help="simulator backend; auto (the default): the env's (compiled)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 

@@ -56,12 +56,14 @@ def default_files() -> dict[str, str]:
     the default additional-parameter file where the controllers' package is installed."""
     from biped_env.physics.params import DEFAULTS_FILE
     out = {"params": str(DEFAULTS_FILE)}
-    try:
-        from baselines.cr import DEFAULT_MODEL_FILE
-        from baselines.pd import DEFAULTS_FILE as PD_FILE
-        out.update(pd=str(PD_FILE), cr=str(DEFAULT_MODEL_FILE))
-    except ImportError:
-        pass
+    from biped_env.tool.policies import controller_names
+    for name, ep in controller_names().items():
+        try:
+            extra = getattr(ep.load(), "default_extra_file", None)
+        except (ImportError, AttributeError):
+            continue
+        if extra is not None:
+            out[name] = str(extra)
     return out
 
 

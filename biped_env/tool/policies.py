@@ -265,6 +265,12 @@ def load_sb3(path: str | Path, env: Any = None, device: str = "cpu") -> Any:
         raise ValueError(f"{run_config_path(path)}: residual must be a mapping, got {residual!r}")
     base_name = str(residual.get("policy", "pd"))
     preset = residual.get("preset")
+    if env is None:
+        # the base controller of the run's own envs (their robot and max_torque), as training
+        # built it, not the controllers' defaults
+        from biped_env.envs.env import FiveLinkBipedEnv
+        run_kw = {k: v for k, v in (cfg.get("env_kwargs") or {}).items() if k != "backend"}
+        env = FiveLinkBipedEnv(backend="reference", **run_kw)
     base = load_policy(base_name if preset is None else f"{base_name}-{preset}", env)
     return ResidualPolicy(learned, base, scale=residual.get("scale", DEFAULT_RESIDUAL_SCALE),
                           name=f"residual-{base_name}:{learned.name}")

@@ -31,7 +31,7 @@ def offsets(start: int, *sizes: int) -> tuple[int, ...]:
 (CFG_KK, CFG_BK, CFG_KMIN, CFG_KMAX, CFG_KY, CFG_BY, CFG_KX, CFG_BX, CFG_MUS, CFG_MUK,
  CFG_SIM_DT, CFG_SUBSTEPS, CFG_DEPTH, CFG_GAMMA, CFG_A21, CFG_C21, CFG_M1, CFG_M2,
  CFG_ENERGY_TOL, CFG_PUSH_X, CFG_PUSH_Y) = range(21)
-NCFG = 21
+NCFG = CFG_PUSH_Y + 1
 
 
 def make_cfg(params) -> np.ndarray:

@@ -8,7 +8,7 @@ from __future__ import annotations
 from biped_env.physics.compiled.jit import njit
 from biped_env.physics.compiled.layout import (CFG_BK, CFG_BX, CFG_BY, CFG_KK, CFG_KMAX, CFG_KMIN,
                                                CFG_KX, CFG_KY, CFG_MUK, CFG_MUS)
-from biped_env.physics.penalties import contact_derivatives, contact_law, knee_law
+from biped_env.physics.penalties import contact_derivatives, contact_law, knee_derivatives, knee_law
 
 
 @njit(inline="always")
@@ -58,9 +58,7 @@ def penalty_jacobians(modes, J, segt, gc, cfg, K, D):
             K[i, j] = 0.0
             D[i, j] = 0.0
     for i in range(2):
-        if modes[i] != 0:
-            K[5 + i, 5 + i] = -cfg[CFG_KK]
-            D[5 + i, 5 + i] = -cfg[CFG_BK]
+        K[5 + i, 5 + i], D[5 + i, 5 + i] = knee_derivatives(cfg[CFG_KK], cfg[CFG_BK], modes[i])
     for leg in range(2):
         j = 2 + 3 * leg
         if modes[j] == 0:
