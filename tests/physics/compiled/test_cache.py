@@ -225,7 +225,8 @@ def test_kernel_with_no_writable_cache_folder_falls_back_to_a_temporary_one(tmp_
     """A read-only install: the package's __pycache__, NUMBA_CACHE_DIR, HOME and the user
     cache all unwritable. Every construction used to raise 'no locator available'."""
     root = _package_copy(tmp_path)
-    (root / "biped_env" / "__pycache__").write_text("")
+    for package in {p.parent for p in (root / "biped_env").rglob("*.py")}:
+        (package / "__pycache__").write_text("")   # every package's own cache folder: unwritable
     blocker = _blocked(tmp_path)
     tmp = tmp_path / "tmp"
     tmp.mkdir()
