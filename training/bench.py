@@ -35,25 +35,23 @@ from typing import Any
 
 from biped_env.util.atomic import atomic_write_text
 
+def ppo_setup(n_envs: int, n_steps: int, batch_size: int, n_epochs: int) -> list[str]:
+    """The config overrides of a PPO set-up through the native adapter."""
+    return ["vec_env=native", f"n_envs={n_envs}", f"hyperparams.n_steps={n_steps}",
+            f"hyperparams.batch_size={batch_size}", f"hyperparams.n_epochs={n_epochs}"]
+
+
 #: PPO set-ups of the config table (training/README.md), over the current ppo.yaml:
 #: envs x n_steps per update, minibatch, epochs; ``--candidates`` times them in one run.
 CANDIDATES = {
-    "A64_b256_e10": ["vec_env=native", "n_envs=64", "hyperparams.n_steps=64", "hyperparams.batch_size=256",
-                     "hyperparams.n_epochs=10"],
-    "E64_b1024_e10": ["vec_env=native", "n_envs=64", "hyperparams.n_steps=64", "hyperparams.batch_size=1024",
-                      "hyperparams.n_epochs=10"],
-    "B128_b1024_e5": ["vec_env=native", "n_envs=128", "hyperparams.n_steps=64", "hyperparams.batch_size=1024",
-                      "hyperparams.n_epochs=5"],
-    "C256_b4096_e4": ["vec_env=native", "n_envs=256", "hyperparams.n_steps=64", "hyperparams.batch_size=4096",
-                      "hyperparams.n_epochs=4"],
-    "D256_b8192_e4": ["vec_env=native", "n_envs=256", "hyperparams.n_steps=64", "hyperparams.batch_size=8192",
-                      "hyperparams.n_epochs=4"],
-    "F256_n32_b8192_e2": ["vec_env=native", "n_envs=256", "hyperparams.n_steps=32", "hyperparams.batch_size=8192",
-                          "hyperparams.n_epochs=2"],
-    "G256_n32_b4096_e1": ["vec_env=native", "n_envs=256", "hyperparams.n_steps=32", "hyperparams.batch_size=4096",
-                          "hyperparams.n_epochs=1"],
-    "H512_n16_b8192_e2": ["vec_env=native", "n_envs=512", "hyperparams.n_steps=16", "hyperparams.batch_size=8192",
-                          "hyperparams.n_epochs=2"],
+    "A64_b256_e10": ppo_setup(64, 64, 256, 10),
+    "E64_b1024_e10": ppo_setup(64, 64, 1024, 10),
+    "B128_b1024_e5": ppo_setup(128, 64, 1024, 5),
+    "C256_b4096_e4": ppo_setup(256, 64, 4096, 4),
+    "D256_b8192_e4": ppo_setup(256, 64, 8192, 4),
+    "F256_n32_b8192_e2": ppo_setup(256, 32, 8192, 2),
+    "G256_n32_b4096_e1": ppo_setup(256, 32, 4096, 1),
+    "H512_n16_b8192_e2": ppo_setup(512, 16, 8192, 2),
 }
 #: The PPO config shipped before the native adapter (set over the current ppo.yaml).
 OLD_PPO = ["vec_env=dummy", "n_envs=8", "hyperparams.n_steps=512", "hyperparams.batch_size=256",
