@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import os
+import tokenize
 import zipfile
 import zlib
 from typing import Any
@@ -38,7 +39,8 @@ MAX_HEADER = 10_000
 _NPY_MAGIC = b"\x93NUMPY"
 _READ_ERRORS = (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, zlib.error,
                 NotImplementedError, RuntimeError, KeyError, ValueError, TypeError,
-                SyntaxError, OverflowError, UnicodeDecodeError)
+                SyntaxError, OverflowError, UnicodeDecodeError,
+                tokenize.TokenError)   # numpy parses a damaged .npy header with tokenize
 
 
 def _read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> np.ndarray:
