@@ -69,7 +69,7 @@ class GaitReward(VecEnvWrapper):
             max_torque = float(venv.get_attr("config")[0].max_torque)
         if body_weight is None:
             params = venv.get_attr("params")[0]
-            body_weight = float(np.sum(params.robot.m * np.array([1.0, 2.0, 2.0])) * params.g)
+            body_weight = float(params.robot.total_mass * params.g)
         self.max_torque, self.body_weight = float(max_torque), float(body_weight)
         self._last = np.zeros((self.num_envs, 4))
         self._fresh = np.ones(self.num_envs, dtype=bool)
