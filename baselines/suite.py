@@ -65,6 +65,11 @@ STANDARD: dict[str, dict[str, Any]] = {
     "obs_noise": {"randomize": {"obs_noise": _OBS_NOISE}},
 }
 SUITES = {"standard": STANDARD}
+#: The standard suite's moderate scenarios: the worlds a walking policy should handle
+#: (its success there is the first thing to compare); the others are the hard ones.
+MODERATE = ("flat", "slope_up_3", "slope_down_3", "rough_1cm", "rough_2cm", "steps_up_2cm",
+            "steps_down_2cm", "push_fwd_15", "push_back_15", "friction_low", "mass_plus_15",
+            "mass_minus_15", "weak_motors", "latency_1", "obs_noise")
 
 
 #: Threads of the vector env's kernel: one, which on a 2-core machine that other jobs keep
@@ -154,6 +159,22 @@ def run_suite(policies: Mapping[str, Any], suite: str = "standard", episodes: in
         wall[name] = time.perf_counter() - t0
     return {"suite": suite, "version": VERSION, "episodes": episodes, "results": results,
             "wall_s": wall}
+
+
+def totals(results: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """One policy's suite results (scenario -> ``success_rate``, ...) summed up: the mean
+    success rate over all its scenarios (``all``), over the :data:`MODERATE` ones it has
+    (``moderate``), and the moderate scenario of lowest success (``moderate_worst``,
+    ``moderate_worst_scenario``; NaN and None where it has none of them)."""
+    rates = {s: float(r["success_rate"]) for s, r in results.items()}
+    if not rates:
+        raise ValueError("totals need at least one scenario")
+    moderate = {s: v for s, v in rates.items() if s in MODERATE}
+    worst = min(moderate, key=moderate.get) if moderate else None
+    return {"all": float(np.mean(list(rates.values()))),
+            "moderate": float(np.mean(list(moderate.values()))) if moderate else math.nan,
+            "moderate_worst": moderate[worst] if worst else math.nan,
+            "moderate_worst_scenario": worst}
 
 
 def markdown_table(out: Mapping[str, Any]) -> str:

@@ -19,7 +19,12 @@ loads with its run's config and VecNormalize statistics); give it a label with
 - ``phase_portraits.png``: joint angle against joint rate (betaL, betaR, gammaL, gammaR)
   over the first episode of each policy;
 - ``stick_figures.png``: a stick-figure strip of each gait (first episode,
-  from :func:`biped_env.physics.dynamics.link_points`).
+  from :func:`biped_env.physics.dynamics.link_points`);
+- with ``--suite standard``: ``suite.md``, ``suite.json`` and ``suite.png`` (the heat map of
+  success rates), the robustness suite of :mod:`baselines.suite` run for every policy
+  (``--suite-episodes`` episodes per scenario, 20 by default), its table and picture also in
+  ``results.md``, with each policy's total success over the suite and over its moderate
+  scenarios (:data:`baselines.suite.MODERATE`).
 """
 
 from __future__ import annotations
@@ -42,6 +47,7 @@ from biped_env.util.atomic import atomic_savefig, atomic_write_text
 COLUMNS = (("distance", "distance (m)", "{:.2f}"), ("speed", "speed (m/s)", "{:.3f}"),
            ("step_length", "step length (m)", "{:.3f}"), ("cadence", "cadence (steps/min)", "{:.0f}"),
            ("length_asymmetry", "L/R length asym.", "{:.3f}"),
+           ("period_asymmetry", "L/R period asym.", "{:.3f}"), ("alternation", "alternation", "{:.2f}"),
            ("cost_of_transport", "cost of transport", "{:.3f}"),
            ("peak_moment", "peak moment (N m)", "{:.1f}"), ("rms_moment", "RMS moment (N m)", "{:.1f}"),
            ("saturated_fraction", "saturated", "{:.3f}"))
@@ -212,9 +218,45 @@ def plot_stick_figures(rollouts: Mapping[str, Any], params: Any, path: Path, t0:
 # --------------------------------------------------------------------------------------
 # Command line
 # --------------------------------------------------------------------------------------
+def run_suite(policies: Sequence[tuple[str, str]], suite: str, episodes: int,
+              backend: str = "auto") -> dict[str, Any]:
+    """The robustness suite ``suite`` for each (label, spec) policy
+    (:func:`baselines.suite.run_suite`), with each policy's ``totals``: the mean success
+    rate over all scenarios (``all``) and over the moderate ones (``moderate``), and the
+    lowest success rate of a moderate scenario (``moderate_worst``)."""
+    from baselines import evaluate
+    from baselines import suite as S
+
+    if suite not in S.SUITES:
+        raise ValueError(f"unknown suite {suite!r}; one of {sorted(S.SUITES)}")
+    env = evaluate.make_env(S.SECONDS, backend=resolve_backend(backend))
+    loaded = {label: load_policy(spec, env) for label, spec in policies}
+    env.close()
+
+    def progress(name, scen, r):
+        print(f"suite: {name:>10} {scen:<18} success {100 * r['success_rate']:5.1f} %  distance "
+              f"{r['distance']:6.2f} m", file=sys.stderr, flush=True)
+    out = S.run_suite(loaded, suite, episodes, progress)
+    out["totals"] = {name: S.totals(res) for name, res in out["results"].items()}
+    return out
+
+
+def suite_totals_table(out: Mapping[str, Any]) -> str:
+    """Each policy's total success over the suite and over its moderate scenarios."""
+    lines = ["| policy | success, all scenarios | success, moderate scenarios | worst moderate scenario | wall (s) |",
+             "|---|---:|---:|---:|---:|"]
+    for name, t in out["totals"].items():
+        lines.append(f"| `{name}` | {100 * t['all']:.1f} % | {100 * t['moderate']:.1f} % | "
+                     f"{100 * t['moderate_worst']:.0f} % ({t['moderate_worst_scenario']}) | "
+                     f"{out['wall_s'][name]:.0f} |")
+    return "\n".join(lines)
+
+
 def write_report(out: Path, comparison: Mapping[str, Any], seconds: float, command: str,
-                 config: Mapping[str, Any]) -> str:
-    """Write results.md, results.json and the plots into ``out``; return the table."""
+                 config: Mapping[str, Any], suite: Mapping[str, Any] | None = None) -> str:
+    """Write results.md, results.json and the plots into ``out`` (and the suite's files when
+    ``suite`` is given, :func:`run_suite`'s result); return the table."""
+    from baselines import suite as S
     from baselines.evaluate import _jsonable
 
     out.mkdir(parents=True, exist_ok=True)
@@ -224,6 +266,17 @@ def write_report(out: Path, comparison: Mapping[str, Any], seconds: float, comma
           "Mean ± std over episodes; cost of transport = sum |M · joint rate| dt / (m g distance).",
           "", "![bars](bars.png)", "", "![phase portraits](phase_portraits.png)", "",
           "![stick figures](stick_figures.png)", ""]
+    if suite is not None:
+        suite_table = S.markdown_table(suite)
+        md += [f"## The {suite['suite']} robustness suite (version {suite['version']}, "
+               f"{suite['episodes']} episodes a scenario)", "",
+               "An episode succeeds when it has not fallen at 20 s and has walked at least "
+               f"{S.MIN_DISTANCE:g} m; the moderate scenarios: {', '.join(S.MODERATE)}.", "",
+               suite_totals_table(suite), "", suite_table, "", "![suite](suite.png)", ""]
+        text = json.dumps(_jsonable(suite), indent=2, allow_nan=False)
+        atomic_write_text(out / "suite.json", text)
+        atomic_write_text(out / "suite.md", suite_totals_table(suite) + "\n\n" + suite_table + "\n")
+        S.heat_map(suite, str(out / "suite.png"))
     atomic_write_text(out / "results.md", "\n".join(md))
     atomic_write_text(out / "results.json", json.dumps(_jsonable({"command": command, "config": dict(config),
                                                                   "results": results}), indent=2, allow_nan=False))
@@ -242,9 +295,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="reset seed of the first episode")
     ap.add_argument("--groundp", type=str, default=None, help="TOML file with the ground's fields")
     ap.add_argument("--backend", type=str, default="auto", help="simulator backend; auto: the env's (compiled)")
+    ap.add_argument("--suite", type=str, default=None,
+                    help="also run this robustness suite (baselines.suite: 'standard') for every policy")
+    ap.add_argument("--suite-episodes", type=int, default=20, help="episodes per suite scenario")
     ap.add_argument("--out", type=str, required=True, help="report folder")
     args = ap.parse_args(argv)
     command = shlex.join(["python", "-m", "training.compare", *(sys.argv[1:] if argv is None else argv)])
+    from baselines.suite import SUITES
+    if args.suite is not None and args.suite not in SUITES:
+        ap.error(f"--suite: unknown suite {args.suite!r}; one of {sorted(SUITES)}")
+    if args.suite_episodes < 1:
+        ap.error(f"--suite-episodes must be >= 1, got {args.suite_episodes}")
     from biped_env.util.extras import require
     require("matplotlib", "drawing the comparison's plots")  # before any episode is run
     try:
@@ -254,11 +315,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         groundp = load_groundp(args.groundp) if args.groundp else None
         specs = [parse_policy_spec(p) for p in args.policy]
         comparison = compare(specs, args.episodes, args.seconds, args.seed, groundp, args.backend)
+        suite = None if args.suite is None else run_suite(specs, args.suite, args.suite_episodes,
+                                                          args.backend)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     table = write_report(Path(args.out), comparison, args.seconds, command,
-                         {**vars(args), "backend_used": resolve_backend(args.backend)})
+                         {**vars(args), "backend_used": resolve_backend(args.backend)}, suite)
+    if suite is not None:
+        print(suite_totals_table(suite))
     print(table)
     print(f"report: {args.out}/results.md")
     return 0

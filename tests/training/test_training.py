@@ -7,6 +7,7 @@ with tiny networks and buffers, as a user would run it.
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -652,3 +653,56 @@ def test_a_symmetric_residual_run_trains_and_loads_as_a_residual_policy(tmp_path
     obs, _ = env.reset(seed=0)
     action, memory = policy.predict(obs, None, np.array([True]))
     assert action.shape == (4,) and np.all(np.abs(action) <= 1) and memory is not None
+
+
+def test_compare_runs_the_suite_into_the_report(learned_policy, tmp_path, monkeypatch):
+    """``--suite``: every policy through the suite's scenarios, the totals over the moderate
+    ones, the tables, JSON and heat map in the report (a two-scenario suite here, so that it
+    is quick: one moderate scenario and one that is not)."""
+    from baselines import suite as S
+    from training import compare as C
+
+    monkeypatch.setitem(S.SUITES, "tiny", {"flat": {}, "rough_3cm": S.STANDARD["rough_3cm"]})
+    out = tmp_path / "report"
+    assert C.main(["--policy", "pd", "--policy", f"learned={learned_policy}", "--episodes", "1",
+                   "--seconds", "0.3", "--suite", "tiny", "--suite-episodes", "2",
+                   "--out", str(out)]) == 0
+    data = json.loads((out / "suite.json").read_text())
+    assert data["suite"] == "tiny" and data["episodes"] == 2
+    assert set(data["results"]) == {"pd", "learned"}
+    for name, res in data["results"].items():
+        assert set(res) == {"flat", "rough_3cm"}
+        t = data["totals"][name]
+        rates = [res[s]["success_rate"] for s in ("flat", "rough_3cm")]
+        assert t["all"] == pytest.approx(sum(rates) / 2)
+        assert t["moderate"] == res["flat"]["success_rate"] == t["moderate_worst"]
+        assert t["moderate_worst_scenario"] == "flat"
+    assert data["results"]["pd"]["flat"]["success_rate"] == 1.0   # PD walks 20 s on flat ground
+    md = (out / "results.md").read_text()
+    assert "robustness suite" in md and "![suite](suite.png)" in md and "| flat |" in md
+    assert "| `pd` | " in (out / "suite.md").read_text()
+    from PIL import Image
+    with Image.open(out / "suite.png") as im:
+        assert im.size[0] > 100 and im.size[1] > 100
+
+
+def test_compare_refuses_an_unknown_suite(capsys):
+    from training import compare as C
+
+    with pytest.raises(SystemExit):
+        C.main(["--policy", "pd", "--suite", "nope", "--out", "unused"])
+    assert "unknown suite 'nope'" in capsys.readouterr().err
+
+
+def test_suite_totals():
+    from baselines import suite as S
+
+    res = {s: {"success_rate": r} for s, r in (("flat", 1.0), ("slope_up_3", 0.5), ("slope_up_6", 0.0))}
+    t = S.totals(res)
+    assert t == {"all": pytest.approx(0.5), "moderate": pytest.approx(0.75), "moderate_worst": 0.5,
+                 "moderate_worst_scenario": "slope_up_3"}
+    t = S.totals({"slope_up_6": {"success_rate": 0.25}})
+    assert t["all"] == 0.25 and t["moderate_worst_scenario"] is None and math.isnan(t["moderate"])
+    with pytest.raises(ValueError, match="at least one scenario"):
+        S.totals({})
+    assert set(S.MODERATE) <= set(S.STANDARD) and len(S.MODERATE) == 15
