@@ -46,8 +46,9 @@ CONFIG_KEYS = {
                    "equivariance (training.symmetry.MirrorPPO); 0 or null for plain PPO",
     "residual": "null, or {policy: pd, scale: 0.3, preset: null}: the agent learns a bounded "
                 "correction added to the PD controller's action (training.residual.ResidualPD)",
-    "reward_terms": "null, or weights {energy, action_rate} of the gait terms subtracted from the "
-                    "reward (training.reward.GaitReward; 0 switches a term off)",
+    "reward_terms": "null, or {energy, action_rate, air_time, air_time_target}: weights of the "
+                    "gait terms added to the reward (training.reward.GaitReward; 0 switches a term "
+                    "off) and the air time's target swing (s)",
     "curriculum": "null, or {up, down, step, start}: each env's terrain difficulty rises by step after "
                   "an episode of >= up metres, falls after one of < down (training.curriculum; needs "
                   "env_kwargs.terrain and vec_env: native)",

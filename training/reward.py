@@ -14,10 +14,16 @@ finds a fast shuffle. The terms here, each with a weight (0 switches it off):
 - ``action_rate``: ``sum_i (a_i - a'_i)^2`` with a and a' this step's and the previous
   step's actions (in [-1, 1]); zero on an episode's first step. It damps the bang-bang
   chatter that the 10 ms hold turns into shaking.
+- ``air_time``: paid at each touchdown of a foot (its touch sensor s_L or s_R goes from 0 to
+  1), ``min(t_air, 2 T) - T`` with t_air the time (s) the foot was off the ground and T the
+  weight ``air_time_target`` (s, 0.4 by default): a short shuffling step costs, a long swing
+  earns, up to T (so that holding a foot up does not pay without bound). legged_gym's
+  feet-air-time term, bounded; it sets the cadence, which the energy term leaves to drift
+  high (short quick steps).
 
-Each term's value (already weighted, negative) is in the step's info as
-``reward_energy`` and ``reward_action_rate``. The wrapper sits below VecNormalize, on the
-envs' own rewards and observations.
+Each term's value (already weighted; the energy and action-rate terms are never positive)
+is in the step's info as ``reward_energy``, ``reward_action_rate`` and ``reward_air_time``.
+The wrapper sits below VecNormalize, on the envs' own rewards and observations.
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 #: The terms and their default weights (0: off).
-TERMS = {"energy": 0.0, "action_rate": 0.0}
+TERMS = {"energy": 0.0, "action_rate": 0.0, "air_time": 0.0, "air_time_target": 0.4}
 
 
 def check_terms(spec: Any) -> dict[str, float]:
@@ -41,8 +47,11 @@ def check_terms(spec: Any) -> dict[str, float]:
     out = dict(TERMS)
     for k, v in spec.items():
         w = finite_number(f"reward_terms.{k}", v)
-        if w < 0:
-            raise ValueError(f"reward_terms.{k} must be >= 0 (a cost's weight), got {w}")
+        if k == "air_time_target":
+            if not w > 0:
+                raise ValueError(f"reward_terms.air_time_target must be > 0 (s), got {w}")
+        elif w < 0:
+            raise ValueError(f"reward_terms.{k} must be >= 0 (a term's weight), got {w}")
         out[k] = w
     return out
 
@@ -51,15 +60,19 @@ class GaitReward(VecEnvWrapper):
     """The env's reward minus the weighted gait terms of this module.
 
     ``venv``: SB3 VecEnv of the biped (its observation [q (without x0 where the env excludes
-    it), qd, s_L, s_R]); ``energy``, ``action_rate``: the weights; ``max_torque`` (N m) and
-    ``body_weight`` (N, m g) of the envs' robot, read from the env when None.
+    it), qd, s_L, s_R]); ``energy``, ``action_rate``, ``air_time``: the weights,
+    ``air_time_target`` (s) the air time's T; ``max_torque`` (N m) and ``body_weight`` (N,
+    m g) of the envs' robot and ``st`` (s, the env step) read from the env when None.
     """
 
-    def __init__(self, venv, energy: float = 0.0, action_rate: float = 0.0,
-                 max_torque: float | None = None, body_weight: float | None = None):
+    def __init__(self, venv, energy: float = 0.0, action_rate: float = 0.0, air_time: float = 0.0,
+                 air_time_target: float = TERMS["air_time_target"], max_torque: float | None = None,
+                 body_weight: float | None = None, st: float | None = None):
         super().__init__(venv)
-        weights = check_terms({"energy": energy, "action_rate": action_rate})
+        weights = check_terms({"energy": energy, "action_rate": action_rate, "air_time": air_time,
+                               "air_time_target": air_time_target})
         self.energy, self.action_rate = weights["energy"], weights["action_rate"]
+        self.air_time, self.air_time_target = weights["air_time"], weights["air_time_target"]
         n = self.observation_space.shape[0]
         if n not in (15, 16):
             raise ValueError(f"GaitReward: expected the biped's 15 or 16 observations, got {n}")
@@ -67,17 +80,24 @@ class GaitReward(VecEnvWrapper):
         self._rates = slice(n - 2 - 4, n - 2)
         if max_torque is None:
             max_torque = float(venv.get_attr("config")[0].max_torque)
-        if body_weight is None:
+        if body_weight is None or st is None:
             params = venv.get_attr("params")[0]
-            body_weight = float(params.robot.total_mass * params.g)
-        self.max_torque, self.body_weight = float(max_torque), float(body_weight)
+            body_weight = float(params.robot.total_mass * params.g) if body_weight is None else body_weight
+            st = float(params.st) if st is None else st
+        self.max_torque, self.body_weight, self.st = float(max_torque), float(body_weight), float(st)
+        # per env and foot (L, R): on the ground at the last observation, and the time off it
+        self._touch = np.ones((self.num_envs, 2), dtype=bool)
+        self._air = np.zeros((self.num_envs, 2))
         self._last = np.zeros((self.num_envs, 4))
         self._fresh = np.ones(self.num_envs, dtype=bool)
         self._actions = np.zeros((self.num_envs, 4))
 
     def reset(self):
         self._fresh[:] = True
-        return self.venv.reset()
+        obs = self.venv.reset()
+        self._touch = np.asarray(obs, dtype=np.float64)[:, -2:] > 0.5
+        self._air[:] = 0.0
+        return obs
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = np.clip(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 4), -1.0, 1.0)
@@ -89,18 +109,33 @@ class GaitReward(VecEnvWrapper):
         rewards = np.asarray(rewards, dtype=np.float64).copy()
         # the rates at the end of the step: for an env that just ended, those of its last
         # observation (SB3 keeps it in the info), not of the new episode's first one
-        rates = np.asarray(obs, dtype=np.float64)[:, self._rates].copy()
-        for i in np.flatnonzero(dones):
+        end = np.asarray(obs, dtype=np.float64).copy()
+        done = np.asarray(dones, dtype=bool)
+        for i in np.flatnonzero(done):
             term = infos[i].get("terminal_observation")
             if term is not None:
-                rates[i] = np.asarray(term, dtype=np.float64)[self._rates]
+                end[i] = np.asarray(term, dtype=np.float64)
+        rates = end[:, self._rates]
         power = np.sum(np.abs(a * self.max_torque * rates), axis=1)
         energy = -self.energy * power / self.body_weight
         rate = -self.action_rate * np.where(self._fresh, 0.0, np.sum((a - self._last) ** 2, axis=1))
-        rewards += energy + rate
+        # the air time: a foot off the ground at the start of the step was off for all of it
+        touch = end[:, -2:] > 0.5
+        self._air += np.where(self._touch, 0.0, self.st)
+        down = touch & ~self._touch
+        target = self.air_time_target
+        air = self.air_time * np.sum(np.where(down, np.minimum(self._air, 2 * target) - target, 0.0), axis=1)
+        self._air[touch] = 0.0
+        self._touch = touch
+        rewards += energy + rate + air
         for i, info in enumerate(infos):
             info["reward_energy"] = float(energy[i])
             info["reward_action_rate"] = float(rate[i])
+            info["reward_air_time"] = float(air[i])
         self._last = a.copy()
-        self._fresh = np.asarray(dones, dtype=bool).copy()
+        self._fresh = done.copy()
+        # an env that ended starts its new episode from its reset observation
+        for i in np.flatnonzero(done):
+            self._touch[i] = np.asarray(obs[i], dtype=np.float64)[-2:] > 0.5
+            self._air[i] = 0.0
         return obs, rewards.astype(np.float32), dones, infos

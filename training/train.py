@@ -186,7 +186,7 @@ def train(args: Args) -> Path:
     eval_venv = make_vec_env(env_kwargs, 1, int(ev["max_episode_steps"]), "dummy", forward_speed_target=target)
     from .reward import GaitReward, check_terms
     terms = check_terms(cfg.get("reward_terms"))
-    if any(terms.values()):
+    if any(terms[k] for k in ("energy", "action_rate", "air_time")):
         venv, eval_venv = GaitReward(venv, **terms), GaitReward(eval_venv, **terms)
     residual = cfg.get("residual")
     if residual is not None:

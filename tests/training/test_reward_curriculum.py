@@ -58,13 +58,94 @@ def test_zero_weights_change_nothing_and_bad_weights_are_refused():
     plain.reset(), zero.reset()
     a = np.random.default_rng(1).uniform(-1, 1, (3, 4))
     np.testing.assert_array_equal(plain.step(a)[1], zero.step(a)[1])
-    assert check_terms(None) == {"energy": 0.0, "action_rate": 0.0}
+    assert check_terms(None) == {"energy": 0.0, "action_rate": 0.0, "air_time": 0.0,
+                                 "air_time_target": 0.4}
     with pytest.raises(ValueError, match="reward_terms: unknown key"):
         check_terms({"enrgy": 1.0})
     with pytest.raises(ValueError, match="reward_terms.energy must be >= 0"):
         check_terms({"energy": -1.0})
     with pytest.raises(ValueError, match="reward_terms.action_rate"):
         check_terms({"action_rate": "a lot"})
+    with pytest.raises(ValueError, match="air_time_target must be > 0"):
+        check_terms({"air_time": 1.0, "air_time_target": 0.0})
+
+
+class _Scripted:
+    """Touch-sensor sequences played as a VecEnv (observations of 16 values whose last two
+    are s_L, s_R), episodes ending where ``ends`` says."""
+
+    def __init__(self, touch, ends):
+        from gymnasium import spaces
+
+        self.touch, self.ends, self.k = touch, ends, 0
+        self.num_envs = touch.shape[1]
+        self.observation_space = spaces.Box(-np.inf, np.inf, (16,))
+        self.action_space = spaces.Box(-1.0, 1.0, (4,))
+
+    def _obs(self, k):
+        o = np.zeros((self.num_envs, 16))
+        o[:, -2:] = self.touch[k]
+        return o
+
+    def reset(self):
+        self.k = 0
+        return self._obs(0)
+
+    def step_async(self, actions):
+        pass
+
+    def step_wait(self):
+        self.k += 1
+        obs = self._obs(self.k)
+        done = self.ends[self.k].copy()
+        infos = [{} for _ in range(self.num_envs)]
+        for i in np.flatnonzero(done):
+            # the step's own end state, and the first observation of a new episode
+            infos[i]["terminal_observation"] = obs[i].copy()
+            obs[i, -2:] = 1.0
+        return obs, np.zeros(self.num_envs, np.float32), done, infos
+
+    def get_attr(self, name, indices=None):
+        if name == "render_mode":          # SB3's VecEnvWrapper asks
+            return [None] * self.num_envs
+        raise AssertionError(f"GaitReward was given everything it reads, asked for {name}")
+
+
+def test_air_time_is_paid_at_each_touchdown():
+    """The air-time term against a plain loop over envs and feet: random sensor sequences,
+    episodes ending at random; the time off the ground counted per foot, paid at touchdown
+    as min(t, 2 T) - T, nothing at the reset's first observation."""
+    rng = np.random.default_rng(3)
+    T, n, w, target, st = 300, 4, 2.5, 0.05, 0.01
+    touch = (rng.uniform(size=(T + 1, n, 2)) < 0.6).astype(float)
+    ends = rng.uniform(size=(T + 1, n)) < 0.03
+    ends[0] = False
+    env = GaitReward(_Scripted(touch, ends), air_time=w, air_time_target=target, max_torque=50.0,
+                     body_weight=100.0, st=st)
+    env.reset()
+    paid_some = False
+    was = touch[0] > 0.5
+    air = np.zeros((n, 2))
+    for k in range(1, T + 1):
+        _, r, done, infos = env.step(np.zeros((n, 4)))
+        for i in range(n):
+            want = 0.0
+            for f in range(2):
+                if not was[i, f]:
+                    air[i, f] += st
+                now = touch[k, i, f] > 0.5
+                if now and not was[i, f]:
+                    want += w * (min(air[i, f], 2 * target) - target)
+                if now:
+                    air[i, f] = 0.0
+                was[i, f] = now
+            if done[i]:
+                was[i] = True         # the new episode's first observation: both feet down
+                air[i] = 0.0
+            assert infos[i]["reward_air_time"] == pytest.approx(want, abs=1e-12), (k, i)
+            assert r[i] == pytest.approx(want, abs=1e-5)
+            paid_some |= want > 0
+    assert paid_some and ends.any()
 
 
 def test_levels_follow_the_distance_walked():
