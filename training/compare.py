@@ -96,8 +96,23 @@ def compare(policies: Sequence[tuple[str, str]], episodes: int = 10, seconds: fl
         results[label] = res
         # The first episode again, for the plots (policy and env are deterministic for a seed).
         rollouts[label] = evaluate.rollout(policy, env, seed=seed)
+        res["equivariance_residual"] = equivariance(policy, rollouts[label])
     env.close()
     return {"results": results, "rollouts": rollouts, "params": base.params}
+
+
+def equivariance(policy: Any, ro: Any) -> float | None:
+    """How far a stateless learned policy is from left-right equivariant over the states of
+    its rollout ``ro``: :func:`training.symmetry.equivariance_residual` (mean
+    |pi(mirror(o)) - mirror(pi(o))| in action units); None for a policy with memory (PD,
+    CR, a residual on PD), whose action is not a function of the observation alone."""
+    from biped_env.tool.policies import SB3Policy
+    from training.symmetry import equivariance_residual
+
+    if type(policy) is not SB3Policy:
+        return None
+    obs = np.concatenate([ro.q, ro.qd, ro.touch], axis=1)[:-1]
+    return equivariance_residual(lambda o: policy.predict(o, deterministic=True)[0], obs)
 
 
 def _cell(mean: float, std: float, fmt: str) -> str:
@@ -110,12 +125,15 @@ def _cell(mean: float, std: float, fmt: str) -> str:
 
 def markdown_table(results: Mapping[str, Mapping[str, Any]], seconds: float) -> str:
     """One row per policy: survived episodes, time, then :data:`COLUMNS` (mean ± std)."""
-    head = ["policy", f"survived {seconds:g} s", "time (s)"] + [h for _, h, _ in COLUMNS]
+    head = ["policy", f"survived {seconds:g} s", "time (s)"] + [h for _, h, _ in COLUMNS] + \
+        ["equivariance residual"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] + ["---:"] * (len(head) - 1)) + "|"]
     for label, r in results.items():
         m, s = r["mean"], r["std"]
         row = [f"`{label}`", f"{r['survived']}/{r['episodes_run']}", _cell(m["time"], s["time"], "{:.1f}")]
         row += [_cell(m.get(k, math.nan), s.get(k, math.nan), fmt) for k, _, fmt in COLUMNS]
+        eq = r.get("equivariance_residual")
+        row.append("-" if eq is None else f"{eq:.3f}")
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 
@@ -263,7 +281,9 @@ def write_report(out: Path, comparison: Mapping[str, Any], seconds: float, comma
     results = comparison["results"]
     table = markdown_table(results, seconds)
     md = ["# Gait comparison", "", f"`{command}`", "", table, "",
-          "Mean ± std over episodes; cost of transport = sum |M · joint rate| dt / (m g distance).",
+          "Mean ± std over episodes; cost of transport = sum |M · joint rate| dt / (m g distance); "
+          "equivariance residual: mean |pi(mirror(o)) - mirror(pi(o))| (action units) over the first "
+          "episode's states, for the policies without memory.",
           "", "![bars](bars.png)", "", "![phase portraits](phase_portraits.png)", "",
           "![stick figures](stick_figures.png)", ""]
     if suite is not None:

@@ -102,7 +102,12 @@ class NativeVecEnv(VecEnv):
             # the envs that ended were reset at once: their step info is in final_info,
             # their reset info (which SB3 keeps apart) in the keys' values
             final = info["final_info"]
-            available = list(dict.fromkeys(_info_keys(final) + available))
+            # the keys of the step: those of the ended envs' final infos, and those set for an
+            # env that goes on (the reset-only keys, such as the worlds' records, are set only
+            # for the envs that ended)
+            going_on = ~dones
+            available = list(dict.fromkeys(_info_keys(final) + [
+                k for k in available if f"_{k}" in info and np.any(info[f"_{k}"] & going_on)]))
         keys = tuple(available) if self.info_keys is None else self.info_keys
         if self.info_keys is not None:
             unknown = sorted(set(keys) - set(available))
@@ -112,7 +117,8 @@ class NativeVecEnv(VecEnv):
             step_info = {}
             for key in dict.fromkeys(keys + ("x_velocity", "reward_forward")):
                 values = np.array(info[key], copy=True) if key in info else np.zeros_like(final[key])
-                values[ended] = final[key][ended]
+                if key in final:
+                    values[ended] = final[key][ended]
                 step_info[key] = values
             reset_info = _per_env(info, n, ended)
             for i in ended.tolist():
@@ -212,6 +218,10 @@ def _per_env(info: dict[str, Any], n: int, rows: np.ndarray | None) -> list[dict
         mask = info[f"_{key}"]
         for i in wanted:
             if mask[i]:
+                if isinstance(col, dict):
+                    # a nested vector info (the worlds' records): env i's dict of it
+                    out[i][key] = _per_env(col, n, np.array([i]))[i]
+                    continue
                 v = col[i]
                 out[i][key] = v.copy() if isinstance(v, np.ndarray) else v.item() if hasattr(v, "item") else v
     return out

@@ -253,6 +253,9 @@ def test_compare_writes_table_json_and_plots(learned_policy, tmp_path):
         # survived counts exactly the episodes that were not ended early
         assert r["survived"] == sum(1 for ep in r["episodes"] if not ep["terminated"])
         assert "cost_of_transport" in r["mean"] and "distance" in r["mean"]
+    assert data["results"]["pd"]["equivariance_residual"] is None       # PD has memory
+    eq = data["results"]["learned"]["equivariance_residual"]
+    assert eq is not None and 0.0 < eq <= 2.0     # an untrained net is not equivariant
     md = (out / "results.md").read_text()
     assert "| `pd` |" in md and "| `learned` |" in md and "cost of transport" in md
     # The plots are real images.
@@ -395,6 +398,51 @@ def test_native_adapter_gives_the_transitions_of_a_dummy_vec_env(target):
     native.seed(3)
     dummy.seed(3)
     np.testing.assert_array_equal(native.reset(), dummy.reset())
+    native.close()
+    dummy.close()
+
+
+def _assert_same_info(a, b, where):
+    assert set(a) == set(b), (where, set(a) ^ set(b))
+    for key in a:
+        if isinstance(a[key], dict):
+            _assert_same_info(a[key], b[key], f"{where} {key}")
+        else:
+            assert type(a[key]) is type(b[key]), (where, key)
+            np.testing.assert_array_equal(a[key], b[key], err_msg=f"{where} {key}")
+
+
+def test_native_adapter_gives_the_worlds_records_of_a_dummy_vec_env():
+    """Varied worlds: the reset infos hold nested records (terrain, randomization, pushes),
+    which the adapter hands out per env as the single envs do, at the first reset and at
+    each autoreset."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from training import make_vec_env
+
+    kw = {"exclude_current_positions_from_observation": True, "terrain": {"family": "mixed"},
+          "randomize": {"mass": 0.2, "friction": [0.5, 1.0], "latency": [0, 1]},
+          "pushes": {"interval": [0.1, 0.2], "impulse": [1.0, 2.0], "duration": 0.05}}
+    n = 4
+    native = make_vec_env(n, seed=2, max_episode_steps=15, **kw)
+    dummy = DummyVecEnv([T._make_env_fn({**kw, "backend": "compiled"}, 15) for _ in range(n)])
+    dummy.seed(2)
+    np.testing.assert_array_equal(native.reset(), dummy.reset())
+    for ra, rb in zip(native.reset_infos, dummy.reset_infos):
+        assert {"terrain", "randomization", "pushes"} <= set(ra)
+        _assert_same_info(ra, rb, "reset")
+    rng = np.random.default_rng(1)
+    ended = 0
+    for t in range(40):
+        a = rng.uniform(-1.0, 1.0, (n, 4)).astype(np.float32)
+        obs_a, rew_a, done_a, _ = native.step(a)
+        obs_b, rew_b, done_b, _ = dummy.step(a)
+        np.testing.assert_array_equal(obs_a, obs_b, err_msg=f"step {t}")
+        np.testing.assert_array_equal(rew_a, rew_b, err_msg=f"step {t}")
+        ended += int(done_a.sum())
+        for i in np.flatnonzero(done_a):
+            _assert_same_info(native.reset_infos[i], dummy.reset_infos[i], f"step {t} env {i}")
+    assert ended >= n
     native.close()
     dummy.close()
 
