@@ -55,7 +55,8 @@ CANDIDATES = {
 }
 #: The PPO config shipped before the native adapter (set over the current ppo.yaml).
 OLD_PPO = ["vec_env=dummy", "n_envs=8", "hyperparams.n_steps=512", "hyperparams.batch_size=256",
-           "hyperparams.n_epochs=10"]
+           "hyperparams.n_epochs=10", "mirror_coef=null", "reward_terms=null", "forward_speed_target=1.3",
+           "hyperparams.learning_rate={schedule: linear, initial: 3.0e-4, final: 3.0e-5}"]
 
 
 def setups(ppo_updates: int, sac_steps: int) -> dict[str, dict[str, dict[str, Any]]]:
@@ -87,13 +88,14 @@ def build(algo: str, sets: list[str], seed: int = 0, env_threads: int = 1):
     venv = T.make_vec_env(cfg["env_kwargs"], int(cfg["n_envs"]), int(cfg["max_episode_steps"]),
                           cfg.get("vec_env", "dummy"), forward_speed_target=None if target is None else float(target),
                           env_threads=env_threads)
+    venv = T.wrap_envs(cfg, venv)
     norm = cfg.get("normalize")
     if norm is not None:
         venv = VecNormalize(venv, **{"gamma": hyper.get("gamma", 0.99), **norm})
     noise = T.build_action_noise(cfg.get("action_noise"), 4)
     if noise is not None:
         hyper["action_noise"] = noise
-    model = T.algo_class(algo)(cfg.get("policy", "MlpPolicy"), venv, seed=seed, device="cpu",
+    model = T.model_class(algo, cfg, hyper)(cfg.get("policy", "MlpPolicy"), venv, seed=seed, device="cpu",
                                policy_kwargs=T.build_policy_kwargs(cfg.get("policy_kwargs")), verbose=0,
                                **hyper)
     return model, venv, cfg

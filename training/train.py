@@ -49,6 +49,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from collections.abc import Sequence
+from typing import Any
 
 from biped_env.util.atomic import atomic_path, atomic_write_text
 
@@ -116,6 +117,34 @@ def parse_args(argv: Sequence[str] | None = None) -> Args:
     return Args(**vars(ns))
 
 
+def wrap_envs(cfg: dict[str, Any], venv: Any) -> Any:
+    """``venv`` (an SB3 VecEnv of the biped, below any VecNormalize) with the config's
+    ``reward_terms`` (:class:`training.reward.GaitReward`) and ``residual``
+    (:class:`training.residual.ResidualPD`, outermost, so that the terms see the moments
+    applied), as the training and evaluation envs get them."""
+    from .reward import GaitReward, check_terms
+    terms = check_terms(cfg.get("reward_terms"))
+    if any(terms[k] for k in ("energy", "action_rate", "air_time")):
+        venv = GaitReward(venv, **terms)
+    residual = cfg.get("residual")
+    if residual is not None:
+        from .residual import DEFAULT_SCALE, ResidualPD
+        venv = ResidualPD(venv, scale=float(residual.get("scale", DEFAULT_SCALE)),
+                          pd_preset=residual.get("preset"))
+    return venv
+
+
+def model_class(algo: str, cfg: dict[str, Any], hyperparams: dict[str, Any]) -> type:
+    """The SB3 class that trains ``algo`` with the config ``cfg``: PPO, SAC, TD3, or
+    :class:`training.symmetry.MirrorPPO` where ``mirror_coef`` is set (which it then adds to
+    ``hyperparams``)."""
+    if cfg.get("mirror_coef"):
+        from .symmetry import MirrorPPO
+        hyperparams["mirror_coef"] = float(cfg["mirror_coef"])
+        return MirrorPPO
+    return algo_class(algo)
+
+
 def train(args: Args) -> Path:
     """Train one model as ``args`` say; return the run folder."""
     t_start = time.time()
@@ -165,7 +194,6 @@ def train(args: Args) -> Path:
     atomic_write_text(run_dir / "run.json", json.dumps(record, indent=2) + "\n")
 
     import torch
-    from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.callbacks import CheckpointCallback, CallbackList
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.utils import set_random_seed
@@ -184,15 +212,7 @@ def train(args: Args) -> Path:
                         monitor_file=str(run_dir / "monitor.csv"), forward_speed_target=target,
                         env_threads=env_threads)
     eval_venv = make_vec_env(env_kwargs, 1, int(ev["max_episode_steps"]), "dummy", forward_speed_target=target)
-    from .reward import GaitReward, check_terms
-    terms = check_terms(cfg.get("reward_terms"))
-    if any(terms[k] for k in ("energy", "action_rate", "air_time")):
-        venv, eval_venv = GaitReward(venv, **terms), GaitReward(eval_venv, **terms)
-    residual = cfg.get("residual")
-    if residual is not None:
-        from .residual import DEFAULT_SCALE, ResidualPD
-        rkw = {"scale": float(residual.get("scale", DEFAULT_SCALE)), "pd_preset": residual.get("preset")}
-        venv, eval_venv = ResidualPD(venv, **rkw), ResidualPD(eval_venv, **rkw)
+    venv, eval_venv = wrap_envs(cfg, venv), wrap_envs(cfg, eval_venv)
     norm = cfg.get("normalize")
     if norm is not None:
         norm = {"gamma": hyperparams.get("gamma", 0.99), **norm}
@@ -201,11 +221,7 @@ def train(args: Args) -> Path:
     eval_venv.seed(args.seed + 10_000)
 
     # 4. Model.
-    algo_cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[args.algo]
-    if cfg.get("mirror_coef"):
-        from .symmetry import MirrorPPO
-        algo_cls = MirrorPPO
-        hyperparams["mirror_coef"] = float(cfg["mirror_coef"])
+    algo_cls = model_class(args.algo, cfg, hyperparams)
     noise = build_action_noise(cfg.get("action_noise"), venv.action_space.shape[0])
     if noise is not None:
         hyperparams["action_noise"] = noise
@@ -280,7 +296,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 
-__all__ = ["Args", "parse_args", "train", "main",
+__all__ = ["Args", "parse_args", "train", "main", "wrap_envs", "model_class",
            # config
            "ACTIVATIONS", "ALGOS", "CHECKPOINT_KEYS", "CONFIG_DIR", "CONFIG_KEYS", "EVAL_KEYS", "NORMALIZE_KEYS",
            "OPTIMIZERS", "RESIDUAL_KEYS", "algo_class", "apply_overrides", "build_action_noise",
