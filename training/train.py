@@ -87,6 +87,10 @@ class Args:
         "help": "torch CPU threads (torch.set_num_threads); none: the thread rule below"})
     env_threads: int | None = field(default=None, metadata={
         "help": "threads of the native vector env (vec_env: native); none: the thread rule below"})
+    init_from: str | None = field(default=None, metadata={
+        "help": "a saved model .zip of the same algorithm and spaces to start from: its network "
+                "parameters and, where the config normalizes, the VecNormalize statistics beside it "
+                "(fine-tuning, e.g. a flat-ground policy in varied worlds); none: a fresh network"})
     device: str = field(default="cpu", metadata={"help": "torch device"})
     progress_bar: bool = field(default=True, metadata={"help": "show SB3's progress bar"})
     verbose: int = field(default=1, metadata={"help": "0: quiet, 1: evaluation lines, 2: also SB3's log tables"})
@@ -115,6 +119,43 @@ def parse_args(argv: Sequence[str] | None = None) -> Args:
             parser.add_argument(flag, type=kind, default=default, choices=meta.get("choices"), help=meta["help"])
     ns = parser.parse_args(argv)
     return Args(**vars(ns))
+
+
+def _check_init_from(path: str | None, normalized: bool) -> Path | None:
+    """``--init-from``: the model must be a file, and where the config normalizes, its
+    VecNormalize statistics must be beside it; returns their path (None without them)."""
+    if path is None:
+        return None
+    from biped_env.tool.policies import vecnormalize_path
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"--init-from: no model file {path!r}")
+    stats = vecnormalize_path(p)
+    if normalized and stats is None:
+        raise ValueError(f"--init-from: the config normalizes observations, but no VecNormalize "
+                         f"statistics are beside {path!r} (<stem>_vecnormalize.pkl)")
+    return stats if normalized else None
+
+
+def _start_from(model: Any, venv: Any, path: Path, stats: Path | None, device: str) -> None:
+    """Load the network parameters of the model at ``path`` into ``model`` and the observation
+    and return statistics at ``stats`` into ``venv`` (a VecNormalize, when ``stats``)."""
+    import pickle
+
+    try:
+        model.set_parameters(str(path), exact_match=True, device=device)
+    except (ValueError, RuntimeError, KeyError) as exc:
+        raise ValueError(f"--init-from {str(path)!r}: its networks do not fit this config's "
+                         f"({type(exc).__name__}: {str(exc).splitlines()[0][:300]})") from None
+    if stats is not None:
+        with open(stats, "rb") as fh:
+            old = pickle.load(fh)
+        if getattr(old, "obs_rms", None) is None or old.obs_rms.mean.shape != venv.obs_rms.mean.shape:
+            raise ValueError(f"--init-from: {str(stats)!r} holds no observation statistics of shape "
+                             f"{venv.obs_rms.mean.shape}")
+        venv.obs_rms = old.obs_rms
+        if getattr(old, "ret_rms", None) is not None:
+            venv.ret_rms = old.ret_rms
 
 
 def wrap_envs(cfg: dict[str, Any], venv: Any) -> Any:
@@ -170,6 +211,7 @@ def train(args: Args) -> Path:
         raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {cfg.get('vec_env')!r}")
     if cfg.get("vec_env") == "native" and env_kwargs["backend"] != "compiled":
         raise ValueError(f"vec_env native needs the compiled backend, got {env_kwargs['backend']!r}")
+    init_stats = _check_init_from(args.init_from, cfg.get("normalize") is not None)
     # (main applies the rule before torch is imported; from Python, call
     # training.threads.apply_thread_plan before importing torch for the wait policy)
     from .threads import apply_thread_plan
@@ -189,6 +231,7 @@ def train(args: Args) -> Path:
     command = shlex.join([Path(sys.executable).name, "-m", "training.train", *sys.argv[1:]])
     atomic_write_text(run_dir / "command.sh", command + "\n")
     record = {"algo": args.algo, "seed": args.seed, "timesteps_requested": args.timesteps,
+              "init_from": None if args.init_from is None else str(Path(args.init_from).resolve()),
               "torch_threads": torch_threads, "env_threads": env_threads, "device": args.device, "started": stamp,
               "command": command, **machine_info()}
     atomic_write_text(run_dir / "run.json", json.dumps(record, indent=2) + "\n")
@@ -228,6 +271,8 @@ def train(args: Args) -> Path:
     model = algo_cls(cfg.get("policy", "MlpPolicy"), venv, seed=args.seed, device=args.device,
                      policy_kwargs=build_policy_kwargs(cfg.get("policy_kwargs")),
                      verbose=1 if args.verbose >= 2 else 0, **hyperparams)
+    if args.init_from is not None:
+        _start_from(model, venv, Path(args.init_from), init_stats, args.device)
     formats = ["csv", "tensorboard"] + (["stdout"] if args.verbose >= 2 else [])
     model.set_logger(configure(str(run_dir), formats))
 

@@ -754,3 +754,71 @@ def test_suite_totals():
     with pytest.raises(ValueError, match="at least one scenario"):
         S.totals({})
     assert set(S.MODERATE) <= set(S.STANDARD) and len(S.MODERATE) == 15
+
+
+@pytest.mark.parametrize("folder, model, config", [
+    ("symmetric", "ppo_symmetric.zip", "ppo.yaml"), ("residual", "ppo_residual.zip", "ppo_residual.yaml")])
+def test_shipped_policies_come_from_the_shipped_configs_and_walk(folder, model, config):
+    """Each shipped learned policy's run config is the shipped config file (the backend
+    resolved), and the policy loads through the common loader and walks 3 s from a noisy
+    start."""
+    import gymnasium as gym
+
+    from biped_env.tool.policies import ResidualPolicy, SB3Policy
+    path = SHIPPED / folder / model
+    if not path.is_file():
+        pytest.skip(f"{path} is not shipped")
+    ran = yaml.safe_load((SHIPPED / folder / "config.yaml").read_text())
+    want = yaml.safe_load((ROOT / "training" / "configs" / config).read_text())
+    for cfg in (ran, want):
+        cfg["env_kwargs"].pop("backend")
+        cfg.pop("checkpoint")          # how often it saved, not what it learned
+    assert ran == want
+    policy = T.load_policy(path)
+    assert isinstance(policy, ResidualPolicy if folder == "residual" else SB3Policy)
+    env = gym.make(T.ENV_ID, max_episode_steps=300)
+    obs, _ = env.reset(seed=4)
+    for _ in range(300):
+        action, _ = policy.predict(obs, deterministic=True)
+        obs, _, terminated, truncated, info = env.step(action)
+        assert not terminated
+    assert truncated and info["x_position"] > 1.0
+    env.close()
+
+
+def test_init_from_loads_the_networks_and_statistics_of_a_saved_model(tmp_path):
+    """--init-from: a fresh model takes the saved model's parameters (policy and value nets)
+    and its VecNormalize statistics; a missing file, missing statistics and networks of
+    another shape are refused with what is wrong."""
+    import torch
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from training import bench as B
+
+    tiny = ["vec_env=native", "n_envs=2", "hyperparams.n_steps=64", "hyperparams.batch_size=32",
+            "hyperparams.n_epochs=1", "policy_kwargs.net_arch=[8]"]
+    a, venv_a, _ = B.build("ppo", tiny, seed=0)
+    a.learn(total_timesteps=128, progress_bar=False)
+    a.save(tmp_path / "a.zip")
+    venv_a.save(str(tmp_path / "a_vecnormalize.pkl"))
+    b, venv_b, _ = B.build("ppo", tiny, seed=1)
+    assert isinstance(venv_b, VecNormalize)
+    stats = T._check_init_from(str(tmp_path / "a.zip"), True)
+    assert stats == tmp_path / "a_vecnormalize.pkl"
+    T._start_from(b, venv_b, tmp_path / "a.zip", stats, "cpu")
+    for (name, pa), pb in zip(a.policy.state_dict().items(), b.policy.state_dict().values()):
+        assert torch.equal(pa, pb), name
+    np.testing.assert_array_equal(venv_b.obs_rms.mean, venv_a.obs_rms.mean)
+    np.testing.assert_array_equal(venv_b.obs_rms.var, venv_a.obs_rms.var)
+    with pytest.raises(ValueError, match="no model file"):
+        T._check_init_from(str(tmp_path / "none.zip"), True)
+    (tmp_path / "lone").mkdir()
+    a.save(tmp_path / "lone" / "a.zip")
+    with pytest.raises(ValueError, match="no VecNormalize statistics are beside"):
+        T._check_init_from(str(tmp_path / "lone" / "a.zip"), True)
+    assert T._check_init_from(str(tmp_path / "lone" / "a.zip"), False) is None
+    c, venv_c, _ = B.build("ppo", tiny[:-1] + ["policy_kwargs.net_arch=[16]"], seed=0)
+    with pytest.raises(ValueError, match="its networks do not fit this config"):
+        T._start_from(c, venv_c, tmp_path / "a.zip", None, "cpu")
+    for v in (venv_a, venv_b, venv_c):
+        v.close()
