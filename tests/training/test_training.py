@@ -762,8 +762,6 @@ def test_shipped_policies_come_from_the_shipped_configs_and_walk(folder, model, 
     """Each shipped learned policy's run config is the shipped config file (the backend
     resolved), and the policy loads through the common loader and walks 3 s from a noisy
     start."""
-    import gymnasium as gym
-
     from biped_env.tool.policies import ResidualPolicy, SB3Policy
     path = SHIPPED / folder / model
     if not path.is_file():
@@ -776,13 +774,10 @@ def test_shipped_policies_come_from_the_shipped_configs_and_walk(folder, model, 
     assert ran == want
     policy = T.load_policy(path)
     assert isinstance(policy, ResidualPolicy if folder == "residual" else SB3Policy)
-    env = gym.make(T.ENV_ID, max_episode_steps=300)
-    obs, _ = env.reset(seed=4)
-    for _ in range(300):
-        action, _ = policy.predict(obs, deterministic=True)
-        obs, _, terminated, truncated, info = env.step(action)
-        assert not terminated
-    assert truncated and info["x_position"] > 1.0
+    from baselines import evaluate
+    env = evaluate.make_env(3.0)
+    ro = evaluate.rollout(policy, env, seed=4)     # the loop of every tool (PD's memory kept)
+    assert not ro.terminated and ro.q.shape[0] == 301 and ro.q[-1, 0] - ro.q[0, 0] > 1.0
     env.close()
 
 
