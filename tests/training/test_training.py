@@ -757,7 +757,8 @@ def test_suite_totals():
 
 
 @pytest.mark.parametrize("folder, model, config", [
-    ("symmetric", "ppo_symmetric.zip", "ppo.yaml"), ("residual", "ppo_residual.zip", "ppo_residual.yaml")])
+    ("symmetric", "ppo_symmetric.zip", "ppo.yaml"), ("residual", "ppo_residual.zip", "ppo_residual.yaml"),
+    ("finetuned", "ppo_finetuned.zip", "ppo_robust.yaml")])
 def test_shipped_policies_come_from_the_shipped_configs_and_walk(folder, model, config):
     """Each shipped learned policy's run config is the shipped config file (the backend
     resolved), and the policy loads through the common loader and walks 3 s from a noisy
