@@ -1,0 +1,1 @@
+python -m training.train --algo ppo --timesteps 12000000 --seed 0 --set n_envs=256 hyperparams.n_steps=32 hyperparams.batch_size=4096 hyperparams.n_epochs=2 hyperparams.learning_rate=1.0e-3 eval.freq=500000 reward_terms.action_rate=0.2 --run-dir /work/scratch/s3/runs/m2 --set mirror_coef=1.0 forward_speed_target=0.8 reward_terms.energy=0.05

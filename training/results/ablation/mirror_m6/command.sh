@@ -1,0 +1,1 @@
+python -m training.train --algo ppo --timesteps 12000000 --seed 0 --config /work/scratch/s3/cfg/flat.yaml --run-dir /work/scratch/s3/runs/m6 --set reward_terms.air_time=40 reward_terms.air_time_target=0.5 forward_speed_target=0.7
