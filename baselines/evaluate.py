@@ -254,11 +254,7 @@ def _main_suite(args: argparse.Namespace, ap: argparse.ArgumentParser) -> int:
         warm_up("compiled")
         env = make_env(S.SECONDS)
         policies = {spec: load_policy(spec, env) for spec in args.policy}
-
-        def progress(name, scen, r):
-            print(f"{name:>8} {scen:<18} success {100 * r['success_rate']:5.1f} %  distance "
-                  f"{r['distance']:6.2f} m", file=sys.stderr, flush=True)
-        out = S.run_suite(policies, args.suite, args.episodes, progress)
+        out = S.run_suite(policies, args.suite, args.episodes, S.print_progress)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -267,16 +263,11 @@ def _main_suite(args: argparse.Namespace, ap: argparse.ArgumentParser) -> int:
     print(table)
     for name, w in wall.items():
         print(f"{name}: {w:.1f} s", file=sys.stderr)
-    text = json.dumps(_jsonable(out), indent=2, allow_nan=False)
     if args.json:
-        atomic_write_text(args.json, text)
+        atomic_write_text(args.json, json.dumps(_jsonable(out), indent=2, allow_nan=False))
     if args.out:
-        d = Path(args.out)
-        d.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(str(d / "suite.json"), text)
-        atomic_write_text(str(d / "suite.md"), table + "\n\n" + "".join(
+        S.write_files(args.out, out, table + "\n\n" + "".join(
             f"{name}: {w:.1f} s wall\n" for name, w in wall.items()))
-        S.heat_map(out, str(d / "suite.png"))
     return 0
 
 

@@ -16,6 +16,7 @@ Changing a scenario changes :data:`VERSION`.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from typing import Any
@@ -196,6 +197,28 @@ def markdown_table(out: Mapping[str, Any]) -> str:
                       else f"{cot:.2f}"]
         rows.append(f"| {s} | " + " | ".join(cells) + " |")
     return "\n".join(rows)
+
+
+def print_progress(name: str, scen: str, r: Mapping[str, Any]) -> None:
+    """One line on standard error per scenario run (``run_suite``'s ``progress``)."""
+    import sys
+    print(f"suite: {name:>10} {scen:<18} success {100 * r['success_rate']:5.1f} %  distance "
+          f"{r['distance']:6.2f} m", file=sys.stderr, flush=True)
+
+
+def write_files(folder: str, out: Mapping[str, Any], markdown: str) -> None:
+    """``suite.json`` (``out``), ``suite.md`` (``markdown``) and ``suite.png`` (the heat map)
+    into ``folder`` (made where missing)."""
+    from pathlib import Path
+
+    from biped_env.util.atomic import atomic_write_text
+    from baselines.evaluate import _jsonable
+
+    d = Path(folder)
+    d.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(str(d / "suite.json"), json.dumps(_jsonable(out), indent=2, allow_nan=False))
+    atomic_write_text(str(d / "suite.md"), markdown)
+    heat_map(out, str(d / "suite.png"))
 
 
 def heat_map(out: Mapping[str, Any], path: str) -> None:

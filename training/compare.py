@@ -245,16 +245,10 @@ def run_suite(policies: Sequence[tuple[str, str]], suite: str, episodes: int,
     from baselines import evaluate
     from baselines import suite as S
 
-    if suite not in S.SUITES:
-        raise ValueError(f"unknown suite {suite!r}; one of {sorted(S.SUITES)}")
     env = evaluate.make_env(S.SECONDS, backend=resolve_backend(backend))
     loaded = {label: load_policy(spec, env) for label, spec in policies}
     env.close()
-
-    def progress(name, scen, r):
-        print(f"suite: {name:>10} {scen:<18} success {100 * r['success_rate']:5.1f} %  distance "
-              f"{r['distance']:6.2f} m", file=sys.stderr, flush=True)
-    out = S.run_suite(loaded, suite, episodes, progress)
+    out = S.run_suite(loaded, suite, episodes, S.print_progress)
     out["totals"] = {name: S.totals(res) for name, res in out["results"].items()}
     return out
 
@@ -293,10 +287,7 @@ def write_report(out: Path, comparison: Mapping[str, Any], seconds: float, comma
                "An episode succeeds when it has not fallen at 20 s and has walked at least "
                f"{S.MIN_DISTANCE:g} m; the moderate scenarios: {', '.join(S.MODERATE)}.", "",
                suite_totals_table(suite), "", suite_table, "", "![suite](suite.png)", ""]
-        text = json.dumps(_jsonable(suite), indent=2, allow_nan=False)
-        atomic_write_text(out / "suite.json", text)
-        atomic_write_text(out / "suite.md", suite_totals_table(suite) + "\n\n" + suite_table + "\n")
-        S.heat_map(suite, str(out / "suite.png"))
+        S.write_files(str(out), suite, suite_totals_table(suite) + "\n\n" + suite_table + "\n")
     atomic_write_text(out / "results.md", "\n".join(md))
     atomic_write_text(out / "results.json", json.dumps(_jsonable({"command": command, "config": dict(config),
                                                                   "results": results}), indent=2, allow_nan=False))

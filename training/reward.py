@@ -35,6 +35,8 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 
 #: The terms and their default weights (0: off).
 TERMS = {"energy": 0.0, "action_rate": 0.0, "air_time": 0.0, "air_time_target": 0.4}
+#: The keys of TERMS that are weights (the rest are the terms' parameters).
+WEIGHTS = ("energy", "action_rate", "air_time")
 
 
 def check_terms(spec: Any) -> dict[str, float]:
@@ -47,9 +49,9 @@ def check_terms(spec: Any) -> dict[str, float]:
     out = dict(TERMS)
     for k, v in spec.items():
         w = finite_number(f"reward_terms.{k}", v)
-        if k == "air_time_target":
+        if k not in WEIGHTS:
             if not w > 0:
-                raise ValueError(f"reward_terms.air_time_target must be > 0 (s), got {w}")
+                raise ValueError(f"reward_terms.{k} must be > 0 (s), got {w}")
         elif w < 0:
             raise ValueError(f"reward_terms.{k} must be >= 0 (a term's weight), got {w}")
         out[k] = w

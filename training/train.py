@@ -140,7 +140,7 @@ def _check_init_from(path: str | None, normalized: bool) -> Path | None:
 def _start_from(model: Any, venv: Any, path: Path, stats: Path | None, device: str) -> None:
     """Load the network parameters of the model at ``path`` into ``model`` and the observation
     and return statistics at ``stats`` into ``venv`` (a VecNormalize, when ``stats``)."""
-    import pickle
+    from biped_env.tool.policies import _load_normalizer
 
     try:
         model.set_parameters(str(path), exact_match=True, device=device)
@@ -148,8 +148,7 @@ def _start_from(model: Any, venv: Any, path: Path, stats: Path | None, device: s
         raise ValueError(f"--init-from {str(path)!r}: its networks do not fit this config's "
                          f"({type(exc).__name__}: {str(exc).splitlines()[0][:300]})") from None
     if stats is not None:
-        with open(stats, "rb") as fh:
-            old = pickle.load(fh)
+        old = _load_normalizer(stats)
         if getattr(old, "obs_rms", None) is None or old.obs_rms.mean.shape != venv.obs_rms.mean.shape:
             raise ValueError(f"--init-from: {str(stats)!r} holds no observation statistics of shape "
                              f"{venv.obs_rms.mean.shape}")
@@ -163,9 +162,9 @@ def wrap_envs(cfg: dict[str, Any], venv: Any) -> Any:
     ``reward_terms`` (:class:`training.reward.GaitReward`) and ``residual``
     (:class:`training.residual.ResidualPD`, outermost, so that the terms see the moments
     applied), as the training and evaluation envs get them."""
-    from .reward import GaitReward, check_terms
+    from .reward import WEIGHTS, GaitReward, check_terms
     terms = check_terms(cfg.get("reward_terms"))
-    if any(terms[k] for k in ("energy", "action_rate", "air_time")):
+    if any(terms[k] for k in WEIGHTS):
         venv = GaitReward(venv, **terms)
     residual = cfg.get("residual")
     if residual is not None:
