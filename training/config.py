@@ -49,6 +49,9 @@ CONFIG_KEYS = {
     "reward_terms": "null, or {energy, action_rate, air_time, air_time_target}: weights of the "
                     "gait terms added to the reward (training.reward.GaitReward; 0 switches a term "
                     "off) and the air time's target swing (s)",
+    "clock": "null, or {period: 1.0, weight: 1.0, band: 0.1}: a gait clock, the stride's phase in "
+             "the observation and a reward for each foot's contact in its half of the stride "
+             "(training.clock.GaitClock)",
     "curriculum": "null, or {up, down, step, start}: each env's terrain difficulty rises by step after "
                   "an episode of >= up metres, falls after one of < down (training.curriculum; needs "
                   "env_kwargs.terrain and vec_env: native)",
@@ -209,9 +212,12 @@ def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
         if not isinstance(residual, Mapping) or residual.get("policy") != "pd":
             raise ValueError(f"residual must be null or a mapping with policy: pd (and scale, preset), "
                              f"got {residual!r}")
+    from .clock import check_clock
     from .curriculum import check_curriculum
     from .reward import check_terms
     check_terms(cfg.get("reward_terms"))
+    if check_clock(cfg.get("clock")) is not None and residual is not None:
+        raise ValueError("clock: a residual policy with a clock is not supported (set one of them to null)")
     if check_curriculum(cfg.get("curriculum")) is not None:
         if not (cfg.get("env_kwargs") or {}).get("terrain"):
             raise ValueError("curriculum: the training envs need a terrain (env_kwargs.terrain, e.g. "

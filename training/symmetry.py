@@ -32,12 +32,26 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.utils import explained_variance
 
 from biped_env.envs.symmetry import MOMENT_MIRROR, mirror_action, mirror_observation, observation_mirror
+from biped_env.tool.clock import clock_mirror
+
+
+def observation_mirror_signs(obs_size: int) -> tuple[tuple[int, ...], tuple[float, ...]]:
+    """The mirror of a policy's observation as an index map and signs (``obs[..., index] *
+    sign``): the env's 16 values (15 without x0), or those with a gait clock's two (18, 17;
+    :func:`biped_env.tool.clock.clock_mirror`, half a stride on)."""
+    if obs_size in (15, 16):
+        return observation_mirror(obs_size), (1.0,) * obs_size
+    if obs_size in (17, 18):
+        return clock_mirror(obs_size)
+    raise ValueError(f"the mirror loss needs the biped's observation (16 values, or 15 without x0, "
+                     f"and 2 more with a gait clock), got {obs_size} values")
 
 
 def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
-    if not isinstance(observation_space, spaces.Box) or observation_space.shape not in ((16,), (15,)):
+    if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
         raise ValueError(f"the mirror loss needs the biped's observation (16 values, or 15 without "
                          f"x0), got {observation_space}")
+    observation_mirror_signs(observation_space.shape[0])
     if not isinstance(action_space, spaces.Box) or action_space.shape != (4,):
         raise ValueError(f"the mirror loss needs the biped's 4-moment action, got {action_space}")
     low, high = action_space.low, action_space.high
@@ -66,26 +80,32 @@ class MirrorPPO(PPO):
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_mirror_index"]
 
-    def _indices(self) -> tuple[th.Tensor, th.Tensor]:
+    def _indices(self) -> tuple[th.Tensor, th.Tensor, th.Tensor | None]:
         cached = getattr(self, "_mirror_index", None)
         if cached is None or cached[0].device != self.device:
-            obs = th.as_tensor(observation_mirror(self.observation_space.shape[0]), device=self.device)
+            index, sign = observation_mirror_signs(self.observation_space.shape[0])
+            obs = th.as_tensor(index, device=self.device)
             act = th.as_tensor(MOMENT_MIRROR, device=self.device)
-            cached = self._mirror_index = (obs, act)
+            signs = None if all(s == 1.0 for s in sign) else th.as_tensor(sign, device=self.device)
+            cached = self._mirror_index = (obs, act, signs)
         return cached
 
     def mirrored_observations(self, obs: th.Tensor) -> th.Tensor:
         """The observations as the policy sees them (normalized where the env is a
         VecNormalize with ``norm_obs``) of the mirrored states."""
-        index = self._indices()[0]
+        index, _, sign = self._indices()
+
+        def mirror(x: th.Tensor) -> th.Tensor:
+            return x[:, index] if sign is None else x[:, index] * sign.to(x.dtype)
+
         venv = self.get_vec_normalize_env()
         if venv is None or not venv.norm_obs:
-            return obs[:, index]
+            return mirror(obs)
         rms = venv.obs_rms
         mean = th.as_tensor(rms.mean, dtype=obs.dtype, device=obs.device)
         std = th.sqrt(th.as_tensor(rms.var, dtype=obs.dtype, device=obs.device) + venv.epsilon)
         raw = obs * std + mean
-        return th.clamp((raw[:, index] - mean) / std, -venv.clip_obs, venv.clip_obs)
+        return th.clamp((mirror(raw) - mean) / std, -venv.clip_obs, venv.clip_obs)
 
     def mirror_loss(self, obs: th.Tensor) -> th.Tensor:
         """The mirror loss of the module docstring on a batch of (stored) observations."""

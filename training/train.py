@@ -159,9 +159,10 @@ def _start_from(model: Any, venv: Any, path: Path, stats: Path | None, device: s
 
 def wrap_envs(cfg: dict[str, Any], venv: Any) -> Any:
     """``venv`` (an SB3 VecEnv of the biped, below any VecNormalize) with the config's
-    ``reward_terms`` (:class:`training.reward.GaitReward`) and ``residual``
-    (:class:`training.residual.ResidualPD`, outermost, so that the terms see the moments
-    applied), as the training and evaluation envs get them."""
+    ``reward_terms`` (:class:`training.reward.GaitReward`), ``residual``
+    (:class:`training.residual.ResidualPD`, above it, so that the terms see the moments
+    applied) and ``clock`` (:class:`training.clock.GaitClock`, outermost: only the agent
+    sees the clock), as the training and evaluation envs get them."""
     from .reward import WEIGHTS, GaitReward, check_terms
     terms = check_terms(cfg.get("reward_terms"))
     if any(terms[k] for k in WEIGHTS):
@@ -171,6 +172,10 @@ def wrap_envs(cfg: dict[str, Any], venv: Any) -> Any:
         from .residual import DEFAULT_SCALE, ResidualPD
         venv = ResidualPD(venv, scale=float(residual.get("scale", DEFAULT_SCALE)),
                           pd_preset=residual.get("preset"))
+    from .clock import GaitClock, check_clock
+    clock = check_clock(cfg.get("clock"))
+    if clock is not None:
+        venv = GaitClock(venv, **clock)
     return venv
 
 

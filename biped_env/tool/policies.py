@@ -37,6 +37,9 @@ pickles.
   controller NAME (with its preset) found by this same loader, scaled by ``scale`` and
   limited to [-1, 1] (:class:`ResidualPolicy`). This is the hook through which training's
   residual policies load without this package importing training.
+- A run with a gait clock (``clock: {period, ...}``): the model takes the observation with
+  the clock's two values (:mod:`biped_env.tool.clock`), which :class:`ClockPolicy` appends
+  from the steps since the episode began (its state).
 """
 
 from __future__ import annotations
@@ -179,21 +182,22 @@ class SB3Policy:
     """An SB3 model as a policy on the env's full 16-value observation.
 
     Observations lose x0 where the model was trained without it (an observation space of
-    15: ``exclude_x0``) and go through the VecNormalize statistics ``obs_normalizer`` if
+    15, or 15 + ``extra`` where the model takes ``extra`` values after the env's, as a
+    clock's: ``exclude_x0``) and go through the VecNormalize statistics ``obs_normalizer`` if
     given (without updating them). ``name``: ``algo:file``; ``description``: that and the
     statistics' file, for a run's record.
     """
 
     def __init__(self, model: Any, obs_normalizer: Any = None, name: str = "sb3",
-                 description: str | None = None):
-        shape = tuple(getattr(getattr(model, "observation_space", None), "shape", None) or (16,))
-        if shape not in ((15,), (16,)):
+                 description: str | None = None, extra: int = 0):
+        shape = tuple(getattr(getattr(model, "observation_space", None), "shape", None) or (16 + extra,))
+        if shape not in ((15 + extra,), (16 + extra,)):
             raise ValueError(f"the model's observation space has shape {shape}; this env gives 16 "
-                             f"values (15 without x0)")
+                             f"values (15 without x0)" + (f", here with {extra} more" if extra else ""))
         self.model = model
         self.obs_normalizer = obs_normalizer
         self.n_obs = shape[0]
-        self.exclude_x0 = self.n_obs == 15
+        self.exclude_x0 = self.n_obs == 15 + extra
         self.name = name
         self.description = description or name
 
@@ -222,6 +226,14 @@ def _load_normalizer(path: Path) -> Any:
         raise ValueError(f"{path}: not VecNormalize statistics (a {type(normalizer).__name__})")
     normalizer.training = False
     return normalizer
+
+
+def _run_env(cfg: dict[str, Any]) -> Any:
+    """An env (reference backend) of a training run's ``env_kwargs``: its robot, ``st`` and
+    ``max_torque`` as training had them."""
+    from biped_env.envs.env import FiveLinkBipedEnv
+    run_kw = {k: v for k, v in (cfg.get("env_kwargs") or {}).items() if k != "backend"}
+    return FiveLinkBipedEnv(backend="reference", **run_kw)
 
 
 def load_sb3(path: str | Path, env: Any = None, device: str = "cpu") -> Any:
@@ -255,22 +267,31 @@ def load_sb3(path: str | Path, env: Any = None, device: str = "cpu") -> Any:
         raise ValueError(f"the config of {str(path)!r} uses VecNormalize but no statistics were found "
                          f"beside it (expected {path.stem}_vecnormalize.pkl)")
     algo_name = type(model).__name__
+    clock = None if cfg is None else cfg.get("clock")
+    if clock is not None and not (isinstance(clock, dict) and "period" in clock):
+        raise ValueError(f"{run_config_path(path)}: clock must be a mapping with a period, got {clock!r}")
+    from biped_env.tool.clock import CLOCK_SIZE, ClockPolicy
     learned = SB3Policy(model, None if vn is None else _load_normalizer(vn),
                         name=f"{algo_name.lower()}:{path.name}",
-                        description=f"{algo_name}:{path.name}" + (f" + {vn.name}" if vn else ""))
+                        description=f"{algo_name}:{path.name}" + (f" + {vn.name}" if vn else ""),
+                        extra=0 if clock is None else CLOCK_SIZE)
+    if clock is not None:
+        # the clock of the run's own env step (st), as training counted it
+        learned = ClockPolicy(learned, _run_env(cfg).params.st, clock["period"],
+                              name=f"clock-{learned.name}")
     residual = None if cfg is None else cfg.get("residual")
     if residual is None:
         return learned
     if not isinstance(residual, dict):
         raise ValueError(f"{run_config_path(path)}: residual must be a mapping, got {residual!r}")
+    if clock is not None:
+        raise ValueError(f"{run_config_path(path)}: a residual policy with a clock is not supported")
     base_name = str(residual.get("policy", "pd"))
     preset = residual.get("preset")
     if env is None:
         # the base controller of the run's own envs (their robot and max_torque), as training
         # built it, not the controllers' defaults
-        from biped_env.envs.env import FiveLinkBipedEnv
-        run_kw = {k: v for k, v in (cfg.get("env_kwargs") or {}).items() if k != "backend"}
-        env = FiveLinkBipedEnv(backend="reference", **run_kw)
+        env = _run_env(cfg)
     base = load_policy(base_name if preset is None else f"{base_name}-{preset}", env)
     return ResidualPolicy(learned, base, scale=residual.get("scale", DEFAULT_RESIDUAL_SCALE),
                           name=f"residual-{base_name}:{learned.name}")
