@@ -104,14 +104,20 @@ def compare(policies: Sequence[tuple[str, str]], episodes: int = 10, seconds: fl
 def equivariance(policy: Any, ro: Any) -> float | None:
     """How far a stateless learned policy is from left-right equivariant over the states of
     its rollout ``ro``: :func:`training.symmetry.equivariance_residual` (mean
-    |pi(mirror(o)) - mirror(pi(o))| in action units); None for a policy with memory (PD,
-    CR, a residual on PD), whose action is not a function of the observation alone."""
+    |pi(mirror(o)) - mirror(pi(o))| in action units), with a gait clock
+    :func:`training.symmetry.clock_equivariance_residual` (the mirror half a stride on);
+    None for a policy with memory (PD, CR, a residual on PD), whose action is not a
+    function of the observation alone."""
+    from biped_env.tool.clock import ClockPolicy
     from biped_env.tool.policies import SB3Policy
-    from training.symmetry import equivariance_residual
+    from training.symmetry import clock_equivariance_residual, equivariance_residual
 
+    obs = np.concatenate([ro.q, ro.qd, ro.touch], axis=1)[:-1]
+    if isinstance(policy, ClockPolicy) and type(policy.learned) is SB3Policy:
+        return clock_equivariance_residual(lambda o: policy.learned.predict(o, deterministic=True)[0], obs,
+                                           np.arange(len(obs)), policy.st, policy.period)
     if type(policy) is not SB3Policy:
         return None
-    obs = np.concatenate([ro.q, ro.qd, ro.touch], axis=1)[:-1]
     return equivariance_residual(lambda o: policy.predict(o, deterministic=True)[0], obs)
 
 

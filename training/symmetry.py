@@ -190,6 +190,24 @@ def equivariance_residual(act: Callable[[np.ndarray], np.ndarray], observations:
     return float(np.mean(np.abs(b - mirror_action(a))))
 
 
+def clock_equivariance_residual(act: Callable[[np.ndarray], np.ndarray], observations: np.ndarray,
+                                steps: np.ndarray, st: float, period: float) -> float:
+    """:func:`equivariance_residual` of a policy with a gait clock (:mod:`training.clock`):
+    ``act`` maps observations with the clock to actions; each observation ``o`` at step
+    count ``t`` is compared with its mirror half a stride on,
+    ``|act(mirror(o), t + period / (2 st)) - mirror_action(act(o, t))|``."""
+    from biped_env.tool.clock import with_clock
+
+    obs = np.asarray(observations, dtype=np.float64)
+    steps = np.asarray(steps, dtype=np.float64)
+    if obs.ndim != 2 or len(obs) == 0 or steps.shape != obs.shape[:1]:
+        raise ValueError(f"observations (n, 16 or 15) and n step counts, got {obs.shape} and {steps.shape}")
+    a = np.asarray(act(with_clock(obs, steps, st, period)), dtype=np.float64)
+    half = period / (2.0 * st)
+    b = np.asarray(act(with_clock(mirror_observation(obs), steps + half, st, period)), dtype=np.float64)
+    return float(np.mean(np.abs(b - mirror_action(a))))
+
+
 def sb3_actor(model: Any, vec_normalize: Any = None) -> Callable[[np.ndarray], np.ndarray]:
     """The deterministic action of an SB3 ``model`` on a batch of raw observations, through
     ``vec_normalize``'s observation normalization where given."""

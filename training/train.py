@@ -140,21 +140,71 @@ def _check_init_from(path: str | None, normalized: bool) -> Path | None:
 def _start_from(model: Any, venv: Any, path: Path, stats: Path | None, device: str) -> None:
     """Load the network parameters of the model at ``path`` into ``model`` and the observation
     and return statistics at ``stats`` into ``venv`` (a VecNormalize, when ``stats``)."""
+    import numpy as np
+    from biped_env.tool.clock import CLOCK_SIZE
     from biped_env.tool.policies import _load_normalizer
 
+    added = 0
     try:
         model.set_parameters(str(path), exact_match=True, device=device)
     except (ValueError, RuntimeError, KeyError) as exc:
-        raise ValueError(f"--init-from {str(path)!r}: its networks do not fit this config's "
-                         f"({type(exc).__name__}: {str(exc).splitlines()[0][:300]})") from None
+        added = _start_with_a_clock(model, path, device)
+        if not added:
+            raise ValueError(f"--init-from {str(path)!r}: its networks do not fit this config's "
+                             f"({type(exc).__name__}: {str(exc).splitlines()[0][:300]})") from None
     if stats is not None:
         old = _load_normalizer(stats)
-        if getattr(old, "obs_rms", None) is None or old.obs_rms.mean.shape != venv.obs_rms.mean.shape:
-            raise ValueError(f"--init-from: {str(stats)!r} holds no observation statistics of shape "
-                             f"{venv.obs_rms.mean.shape}")
+        shape = (venv.obs_rms.mean.shape[0] - added,)
+        if getattr(old, "obs_rms", None) is None or old.obs_rms.mean.shape != shape:
+            raise ValueError(f"--init-from: {str(stats)!r} holds no observation statistics of shape {shape}")
+        if added:
+            # the clock's sin and cos over a whole stride: mean 0, variance 1/2
+            old.obs_rms.mean = np.concatenate([old.obs_rms.mean, np.zeros(CLOCK_SIZE)])
+            old.obs_rms.var = np.concatenate([old.obs_rms.var, np.full(CLOCK_SIZE, 0.5)])
         venv.obs_rms = old.obs_rms
         if getattr(old, "ret_rms", None) is not None:
             venv.ret_rms = old.ret_rms
+
+
+def _start_with_a_clock(model: Any, path: Path, device: str) -> int:
+    """Where ``model`` takes a gait clock (:mod:`training.clock`) and the saved model at
+    ``path`` is the same network without one: load its parameters with zero weights for
+    the clock's inputs (the policy starts as the saved one, blind to the clock), a fresh
+    optimizer; return the number of inputs added (0: the networks do not fit so)."""
+    from biped_env.tool.clock import CLOCK_SIZE
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    n = model.observation_space.shape[0]
+    if not getattr(model.policy, "share_features_extractor", True) or n not in (17, 18):
+        return 0
+    try:
+        _, params, _ = load_from_zip_file(str(path), device=device)
+    except Exception:  # not an SB3 zip: the caller says the networks do not fit
+        return 0
+    saved = (params or {}).get("policy") or {}
+    state = model.policy.state_dict()
+    grown = {}
+    for key, value in state.items():
+        old = saved.get(key)
+        if old is None:
+            return 0
+        if old.shape == value.shape:
+            grown[key] = old
+        elif old.ndim == 2 and old.shape[0] == value.shape[0] and old.shape[1] + CLOCK_SIZE == value.shape[1] \
+                and value.shape[1] == n:
+            grown[key] = _with_zero_inputs(old, CLOCK_SIZE)
+        else:
+            return 0
+    if set(saved) - set(state):
+        return 0
+    model.policy.load_state_dict(grown)
+    return CLOCK_SIZE
+
+
+def _with_zero_inputs(weight: Any, extra: int) -> Any:
+    """A first layer's weight (out, in) with ``extra`` zero input columns appended."""
+    import torch
+    return torch.cat([weight, weight.new_zeros((weight.shape[0], extra))], dim=1)
 
 
 def wrap_envs(cfg: dict[str, Any], venv: Any) -> Any:

@@ -15,7 +15,7 @@ from biped_env.envs.symmetry import MOMENT_MIRROR, mirror_observation
 from biped_env.tool.clock import ClockPolicy, clock_features, clock_mirror, clock_phase, with_clock
 from training import config as C
 from training.clock import GaitClock, check_clock, desired_contact
-from training.symmetry import MirrorPPO, observation_mirror_signs
+from training.symmetry import MirrorPPO, clock_equivariance_residual, observation_mirror_signs, sb3_actor
 
 ENV_ID = "biped_env/FiveLinkBiped-v0"
 ST = 0.01
@@ -138,6 +138,9 @@ def test_mirror_loss_with_the_clock_is_zero_for_an_equivariant_policy():
         obs = venv.step(rng.uniform(-0.3, 0.3, (2, 4)).astype(np.float32))[0]
     obs = th.as_tensor(np.concatenate(rows), dtype=th.float32)
     assert obs.shape[1] == 18 and model.mirror_loss(obs).item() > 1e-5
+    raw, steps = np.concatenate(rows)[:, :16], rng.integers(0, 500, len(obs))
+    act = sb3_actor(model)
+    before = clock_equivariance_residual(act, raw, steps, ST, 1.0)
     layers = [m for m in model.policy.mlp_extractor.policy_net if isinstance(m, th.nn.Linear)]
     layers.append(model.policy.action_net)
     perm_in = _signed_perm(*observation_mirror_signs(18))
@@ -150,6 +153,7 @@ def test_mirror_loss_with_the_clock_is_zero_for_an_equivariant_policy():
             layer.bias.copy_(0.5 * (layer.bias + perm_out.T @ layer.bias))
             perm_in = perm_out
     assert model.mirror_loss(obs).item() < 1e-10
+    assert clock_equivariance_residual(act, raw, steps, ST, 1.0) < 1e-6 < 1e-4 < before
     # the unsigned mirror (the clock left as it is) is not what the policy is equivariant to
     model._mirror_index = (model._indices()[0], model._indices()[1], None)
     assert model.mirror_loss(obs).item() > 1e-6
@@ -173,3 +177,36 @@ def test_config_refuses_a_clock_with_a_residual():
     assert check_clock(None) is None
     assert check_clock({}) == {"period": 1.0, "weight": 1.0, "band": 0.1}
     assert clock_phase(150, ST, 1.0) == pytest.approx(0.5)
+
+
+def test_a_clock_run_starts_from_a_model_without_one(tmp_path):
+    """--init-from a model without the clock into a config with one: the same networks with
+    zero weights on the clock's inputs, so the new policy acts as the old one at every phase;
+    the statistics gain the clock's (mean 0, variance 1/2); other shapes are still refused."""
+    from training import bench as B
+    from training import train as T
+
+    tiny = ["vec_env=native", "n_envs=2", "hyperparams.n_steps=64", "hyperparams.batch_size=32",
+            "hyperparams.n_epochs=1", "policy_kwargs.net_arch=[8]"]
+    a, venv_a, _ = B.build("ppo", tiny, seed=0)
+    a.learn(total_timesteps=128, progress_bar=False)
+    a.save(tmp_path / "a.zip")
+    venv_a.save(str(tmp_path / "a_vecnormalize.pkl"))
+    b, venv_b, _ = B.build("ppo", tiny + ["clock={period: 0.8}"], seed=1)
+    assert b.observation_space.shape == (17,)
+    stats = T._check_init_from(str(tmp_path / "a.zip"), True)
+    T._start_from(b, venv_b, tmp_path / "a.zip", stats, "cpu")
+    np.testing.assert_array_equal(venv_b.obs_rms.mean[:15], venv_a.obs_rms.mean)
+    np.testing.assert_array_equal(venv_b.obs_rms.mean[15:], [0, 0])
+    np.testing.assert_array_equal(venv_b.obs_rms.var[15:], [0.5, 0.5])
+    rng = np.random.default_rng(0)
+    raw = rng.normal(size=(20, 15))
+    old = a.predict(venv_a.normalize_obs(raw), deterministic=True)[0]
+    for steps in (np.zeros(20), rng.integers(0, 400, 20)):
+        new = b.predict(venv_b.normalize_obs(with_clock(raw, steps, ST, 0.8)), deterministic=True)[0]
+        np.testing.assert_allclose(new, old, atol=1e-6)
+    c, venv_c, _ = B.build("ppo", tiny[:-1] + ["policy_kwargs.net_arch=[16]", "clock={period: 0.8}"], seed=0)
+    with pytest.raises(ValueError, match="its networks do not fit this config"):
+        T._start_from(c, venv_c, tmp_path / "a.zip", None, "cpu")
+    for v in (venv_a, venv_b, venv_c):
+        v.close()
