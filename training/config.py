@@ -70,8 +70,29 @@ def _need_yaml() -> None:
         raise MissingExtra("yaml", "training")
 
 
+_LOADER = None
+
+
+def _yaml_load(stream: Any) -> Any:
+    """``yaml.safe_load`` that also reads ``3e-4`` and ``1E5`` as numbers (YAML 1.2 floats),
+    where PyYAML's YAML 1.1 rules need a dot (``3.0e-4``) and give the string '3e-4'."""
+    global _LOADER
+    if _LOADER is None:
+        import re
+
+        class Loader(yaml.SafeLoader):
+            pass
+
+        Loader.add_implicit_resolver("tag:yaml.org,2002:float",
+                                     re.compile(r"^[-+]?[0-9]+(?:\.[0-9]*)?[eE][-+]?[0-9]+$"),
+                                     list("-+0123456789"))
+        _LOADER = Loader
+    return yaml.load(stream, Loader=_LOADER)  # noqa: S506 (a SafeLoader)
+
+
 def parse_assignment(text: str) -> tuple[str, Any]:
-    """``"key=value"`` -> (key, value), the value read by ``yaml.safe_load`` (never eval)."""
+    """``"key=value"`` -> (key, value), the value read as safe YAML (never eval), ``3e-4``
+    a number."""
     _need_yaml()
     if "=" not in text:
         raise ValueError(f"expected key=value, got {text!r}")
@@ -80,7 +101,7 @@ def parse_assignment(text: str) -> tuple[str, Any]:
     if not key:
         raise ValueError(f"empty key in {text!r}")
     try:
-        value = yaml.safe_load(raw) if raw.strip() else None
+        value = _yaml_load(raw) if raw.strip() else None
     except yaml.YAMLError as exc:
         raise ValueError(f"cannot read the value of {key!r} as YAML ({raw!r}): {exc}") from None
     return key, value
@@ -95,7 +116,7 @@ def load_config(algo: str, path: str | os.PathLike | None = None) -> dict[str, A
     if not path.is_file():
         raise ValueError(f"config file {str(path)!r} does not exist")
     with open(path) as fh:
-        cfg = yaml.safe_load(fh) or {}
+        cfg = _yaml_load(fh) or {}
     if not isinstance(cfg, dict):
         raise ValueError(f"config {str(path)!r} must be a YAML mapping, got {type(cfg).__name__}")
     unknown = set(cfg) - set(CONFIG_KEYS)

@@ -137,6 +137,9 @@ def test_assignments_are_yaml_values_never_code():
     assert T.parse_assignment("flag=true") == ("flag", True)
     assert T.parse_assignment("r=[0.9, 2.0]") == ("r", [0.9, 2.0])
     assert T.parse_assignment("name=tanh") == ("name", "tanh")
+    # exponents without a dot are numbers (YAML 1.1 alone would keep '3e-4' a string)
+    assert T.parse_assignment("lr=3e-4") == ("lr", 3e-4)
+    assert T.parse_assignment("n=[1E5, -2e+1, 1e, e5]") == ("n", [1e5, -20.0, "1e", "e5"])
     # Something that would run as Python is only a string here.
     assert T.parse_assignment("x=__import__('os').getcwd()") == ("x", "__import__('os').getcwd()")
     with pytest.raises(ValueError, match="key=value"):
