@@ -761,7 +761,7 @@ def test_suite_totals():
 
 @pytest.mark.parametrize("folder, model, config", [
     ("symmetric", "ppo_symmetric.zip", "ppo.yaml"), ("residual", "ppo_residual.zip", "ppo_residual.yaml"),
-    ("finetuned", "ppo_finetuned.zip", "ppo_robust.yaml")])
+    ("finetuned", "ppo_finetuned.zip", "ppo_robust.yaml"), ("clock", "ppo_clock.zip", "ppo_clock.yaml")])
 def test_shipped_policies_come_from_the_shipped_configs_and_walk(folder, model, config):
     """Each shipped learned policy's run config is the shipped config file (the backend
     resolved), and the policy loads through the common loader and walks 3 s from a noisy
@@ -777,7 +777,9 @@ def test_shipped_policies_come_from_the_shipped_configs_and_walk(folder, model, 
         cfg.pop("checkpoint")          # how often it saved, not what it learned
     assert ran == want
     policy = T.load_policy(path)
-    assert isinstance(policy, ResidualPolicy if folder == "residual" else SB3Policy)
+    from biped_env.tool.clock import ClockPolicy
+    kinds = {"residual": ResidualPolicy, "clock": ClockPolicy}
+    assert type(policy) is kinds.get(folder, SB3Policy)
     from baselines import evaluate
     env = evaluate.make_env(3.0)
     ro = evaluate.rollout(policy, env, seed=4)     # the loop of every tool (PD's memory kept)

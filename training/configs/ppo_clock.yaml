@@ -1,4 +1,7 @@
-# PPO with a gait clock: the config of training/configs/ppo.yaml plus the clock (training.clock).
+# PPO with a gait clock (training.clock): the walk of training/policies/clock, fine-tuned from the
+# symmetric walk of training/policies/symmetric in two stages (training/README.md, "The gait clock"):
+#   1. --init-from training/policies/symmetric/ppo_symmetric.zip --set reward_terms.energy=0.3
+#   2. --init-from <stage 1>/final_model.zip   (this file as it is)
 # Every value is plain YAML; see training/config.py (CONFIG_KEYS) for what each key means and
 # training/README.md for the measurements behind the choices.
 algo: ppo
@@ -25,14 +28,14 @@ hyperparams:
   n_epochs: 2
   gamma: 0.99
   gae_lambda: 0.95
-  learning_rate: 1.0e-3         # constant: 3e-4 learned too little per sample at this batch
+  learning_rate: 3.0e-4         # fine-tuning a walk: 1e-3 with a stronger energy term fell
   clip_range: 0.2
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
 mirror_coef: 1.0                # the mirror loss (training.symmetry.MirrorPPO): a symmetric gait
 reward_terms:                   # training.reward.GaitReward; the ablation in training/README.md
-  energy: 0.05                  # mechanical power over body weight: a cost of transport below PD's
+  energy: 0.6                   # stage 1: 0.3 (the clock's long steps cost 0.8 at 0.05 to 0.3)
   action_rate: 0.2              # change of the action between steps: no bang-bang chatter
 action_noise: null
 eval: {freq: 500000, episodes: 10, max_episode_steps: 2000, deterministic: true}
