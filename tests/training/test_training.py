@@ -118,6 +118,19 @@ def test_same_seed_same_training_different_seed_differs(tmp_path):
 # --------------------------------------------------------------------------------------
 # Config handling (no training)
 # --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("path", sorted(T.CONFIG_DIR.glob("*.yaml")), ids=lambda p: p.name)
+def test_every_config_file_passes_the_checks(path):
+    """Every config in training/configs loads, passes the checks a run makes and builds its
+    policy and hyperparameter arguments."""
+    import yaml
+    algo = yaml.safe_load(path.read_text())["algo"]
+    cfg = T.load_config(algo, path)
+    T.check_env_kwargs(cfg["env_kwargs"])
+    T.check_config(algo, cfg)
+    T.build_policy_kwargs(cfg.get("policy_kwargs"))
+    T.build_hyperparams(algo, cfg.get("hyperparams"))
+
+
 def test_shipped_configs_load_and_build():
     for algo in T.ALGOS:
         cfg = T.load_config(algo)
