@@ -102,16 +102,16 @@ class GaitClock(VecEnvWrapper):
         # the touch sensors at the step's end: an env that ended has them in its last observation
         end = np.asarray(obs, dtype=np.float64)[:, -2:].copy()
         for i in np.flatnonzero(done):
-            term = infos[i].get("terminal_observation")
-            if term is not None:
-                end[i] = np.asarray(term, dtype=np.float64)[-2:]
-                infos[i]["terminal_observation"] = self._augment(term, after[i])
+            last = infos[i].get("terminal_observation")
+            if last is not None:
+                end[i] = np.asarray(last, dtype=np.float64)[-2:]
+                infos[i]["terminal_observation"] = self._augment(last, after[i])
         want = desired_contact(clock_phase(after, self.st, self.period), self.band)
-        term = self.weight * 0.5 * np.sum(want * (2.0 * (end > 0.5) - 1.0), axis=1)
+        paid = self.weight * 0.5 * np.sum(want * (2.0 * (end > 0.5) - 1.0), axis=1)
         for i, info in enumerate(infos):
-            info["reward_clock"] = float(term[i])
+            info["reward_clock"] = float(paid[i])
         self.steps = np.where(done, 0, after)
-        rewards = (np.asarray(rewards, dtype=np.float64) + term).astype(np.float32)
+        rewards = (np.asarray(rewards, dtype=np.float64) + paid).astype(np.float32)
         return self._augment(obs, self.steps), rewards, dones, infos
 
 

@@ -179,19 +179,14 @@ def test_config_refuses_a_clock_with_a_residual():
     assert clock_phase(150, ST, 1.0) == pytest.approx(0.5)
 
 
-def test_a_clock_run_starts_from_a_model_without_one(tmp_path):
+def test_a_clock_run_starts_from_a_model_without_one(tmp_path, saved_tiny_ppo):
     """--init-from a model without the clock into a config with one: the same networks with
     zero weights on the clock's inputs, so the new policy acts as the old one at every phase;
     the statistics gain the clock's (mean 0, variance 1/2); other shapes are still refused."""
     from training import bench as B
     from training import train as T
 
-    tiny = ["vec_env=native", "n_envs=2", "hyperparams.n_steps=64", "hyperparams.batch_size=32",
-            "hyperparams.n_epochs=1", "policy_kwargs.net_arch=[8]"]
-    a, venv_a, _ = B.build("ppo", tiny, seed=0)
-    a.learn(total_timesteps=128, progress_bar=False)
-    a.save(tmp_path / "a.zip")
-    venv_a.save(str(tmp_path / "a_vecnormalize.pkl"))
+    a, venv_a, tiny = saved_tiny_ppo
     b, venv_b, _ = B.build("ppo", tiny + ["clock={period: 0.8}"], seed=1)
     assert b.observation_space.shape == (17,)
     stats = T._check_init_from(str(tmp_path / "a.zip"), True)
@@ -208,5 +203,5 @@ def test_a_clock_run_starts_from_a_model_without_one(tmp_path):
     c, venv_c, _ = B.build("ppo", tiny[:-1] + ["policy_kwargs.net_arch=[16]", "clock={period: 0.8}"], seed=0)
     with pytest.raises(ValueError, match="its networks do not fit this config"):
         T._start_from(c, venv_c, tmp_path / "a.zip", None, "cpu")
-    for v in (venv_a, venv_b, venv_c):
+    for v in (venv_b, venv_c):
         v.close()

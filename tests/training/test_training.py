@@ -800,7 +800,7 @@ def test_shipped_policies_come_from_the_shipped_configs_and_walk(folder, model, 
     env.close()
 
 
-def test_init_from_loads_the_networks_and_statistics_of_a_saved_model(tmp_path):
+def test_init_from_loads_the_networks_and_statistics_of_a_saved_model(tmp_path, saved_tiny_ppo):
     """--init-from: a fresh model takes the saved model's parameters (policy and value nets)
     and its VecNormalize statistics; a missing file, missing statistics and networks of
     another shape are refused with what is wrong."""
@@ -809,12 +809,7 @@ def test_init_from_loads_the_networks_and_statistics_of_a_saved_model(tmp_path):
 
     from training import bench as B
 
-    tiny = ["vec_env=native", "n_envs=2", "hyperparams.n_steps=64", "hyperparams.batch_size=32",
-            "hyperparams.n_epochs=1", "policy_kwargs.net_arch=[8]"]
-    a, venv_a, _ = B.build("ppo", tiny, seed=0)
-    a.learn(total_timesteps=128, progress_bar=False)
-    a.save(tmp_path / "a.zip")
-    venv_a.save(str(tmp_path / "a_vecnormalize.pkl"))
+    a, venv_a, tiny = saved_tiny_ppo
     b, venv_b, _ = B.build("ppo", tiny, seed=1)
     assert isinstance(venv_b, VecNormalize)
     stats = T._check_init_from(str(tmp_path / "a.zip"), True)
@@ -834,5 +829,5 @@ def test_init_from_loads_the_networks_and_statistics_of_a_saved_model(tmp_path):
     c, venv_c, _ = B.build("ppo", tiny[:-1] + ["policy_kwargs.net_arch=[16]"], seed=0)
     with pytest.raises(ValueError, match="its networks do not fit this config"):
         T._start_from(c, venv_c, tmp_path / "a.zip", None, "cpu")
-    for v in (venv_a, venv_b, venv_c):
+    for v in (venv_b, venv_c):
         v.close()
