@@ -32,6 +32,8 @@ from biped_env.tool.clock import CLOCK_SIZE, check_period, clock_phase, with_clo
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
+from .infos import set_info_column
+
 #: The keys of the config's ``clock`` mapping and their defaults (period: s per stride,
 #: two steps; 1.0 s is 120 steps a minute, inside the 60 to 150 of a walk of this size).
 CLOCK_DEFAULTS = {"period": 1.0, "weight": 1.0, "band": 0.1}
@@ -108,8 +110,7 @@ class GaitClock(VecEnvWrapper):
                 infos[i]["terminal_observation"] = self._augment(last, after[i])
         want = desired_contact(clock_phase(after, self.st, self.period), self.band)
         paid = self.weight * 0.5 * np.sum(want * (2.0 * (end > 0.5) - 1.0), axis=1)
-        for i, info in enumerate(infos):
-            info["reward_clock"] = float(paid[i])
+        set_info_column(infos, "reward_clock", paid)
         self.steps = np.where(done, 0, after)
         rewards = (np.asarray(rewards, dtype=np.float64) + paid).astype(np.float32)
         return self._augment(obs, self.steps), rewards, dones, infos

@@ -40,7 +40,8 @@ CONFIG_KEYS = {
     "policy_kwargs": "net_arch (list or dict of lists), activation_fn (a name), log_std_init, ...",
     "hyperparams": "the algorithm's constructor arguments; a schedule is {schedule: linear, initial, final}",
     "action_noise": "TD3/SAC exploration noise: {type: normal|ornstein_uhlenbeck, sigma}, or null",
-    "eval": "freq (env steps), episodes, max_episode_steps, deterministic",
+    "eval": "freq (env steps), episodes, max_episode_steps, deterministic, n_envs (envs run side "
+            "by side, in the training's kind of vector env; null: one per episode)",
     "checkpoint": "freq (env steps) of checkpoints, 0 for none",
     "mirror_coef": "PPO only: weight of the mirror loss pulling the policy towards left-right "
                    "equivariance (training.symmetry.MirrorPPO); 0 or null for plain PPO",
@@ -59,7 +60,10 @@ CONFIG_KEYS = {
 #: The keys of ``residual`` (checked).
 RESIDUAL_KEYS = ("policy", "scale", "preset")
 #: The keys of the mappings under ``eval`` and ``checkpoint`` (checked likewise).
-EVAL_KEYS = ("freq", "episodes", "max_episode_steps", "deterministic")
+EVAL_KEYS = ("freq", "episodes", "max_episode_steps", "deterministic", "n_envs")
+#: What a run's ``eval`` takes where its config is silent (``n_envs`` None: one env per episode).
+EVAL_DEFAULTS = {"freq": 10_000, "episodes": 5, "max_episode_steps": 2000, "deterministic": True,
+                 "n_envs": None}
 CHECKPOINT_KEYS = ("freq",)
 NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon", "norm_obs_keys")
 
@@ -255,6 +259,26 @@ def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
         unknown = sorted(set(value) - set(valid))
         if unknown:
             raise ValueError(f"{key}: unknown key(s) {unknown}; valid: {list(valid)}")
+    eval_settings(cfg.get("eval"))
+
+
+def eval_settings(ev: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The evaluation's settings: :data:`EVAL_DEFAULTS` updated by the config's ``eval``, with
+    ``n_envs`` resolved (None: one env per episode). Raises ValueError for a count that is
+    not a whole number >= 1, or for more envs than episodes (an env with no episode to run)."""
+    out = {**EVAL_DEFAULTS, **dict(ev or {})}
+    for key in ("freq", "episodes", "max_episode_steps"):
+        v = out[key]
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise ValueError(f"eval.{key} must be a whole number >= 1, got {v!r}")
+    n = out["n_envs"]
+    if n is None:
+        n = out["episodes"]
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= out["episodes"]:
+        raise ValueError(f"eval.n_envs must be null or a whole number from 1 to eval.episodes "
+                         f"({out['episodes']}), got {out['n_envs']!r}")
+    out["n_envs"] = int(n)
+    return out
 
 
 def build_hyperparams(algo: str, hp: Mapping[str, Any] | None) -> dict[str, Any]:

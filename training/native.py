@@ -6,7 +6,8 @@
 :class:`NativeVecEnv` steps all its envs in one compiled call and gives what SB3's
 ``DummyVecEnv`` of ``gym.make`` envs gives with the same seeds and actions, transition for
 transition (``tests/training/test_training.py`` checks it): observations, rewards (float32, as
-DummyVecEnv stores them), dones, and one info dict per env with the single env's keys,
+DummyVecEnv stores them), dones, and one info per env with the single env's keys (a mapping
+that reads the step's columns: :mod:`training.infos`; a dict in every use SB3 makes of it),
 ``TimeLimit.truncated`` and, where an episode ended, ``terminal_observation`` (the env is
 then already reset, as SB3 expects). ``seed``, ``set_options``, ``render`` (``"rgb_array"``),
 ``get_attr``, ``set_attr`` and ``env_method`` work as SB3 defines them, with one difference:
@@ -22,6 +23,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
+
+from .infos import step_infos
 
 ENV_ID = "biped_env/FiveLinkBiped-v0"
 
@@ -128,10 +131,11 @@ class NativeVecEnv(VecEnv):
                                           self.forward_speed_target)
             step_info = {**step_info, "reward_forward_target": paid}
             keys = keys + ("reward_forward_target",)
-        infos = _columns_to_dicts(step_info, keys, n)
-        late = (truncated & ~terminated).tolist()
-        for i in range(n):
-            infos[i]["TimeLimit.truncated"] = late[i]
+        # one view per env onto the step's columns (training.infos), copied: the vector env
+        # may write its info arrays again at the next step
+        columns = {key: np.array(step_info[key], copy=True) for key in keys if key in step_info}
+        columns["TimeLimit.truncated"] = truncated & ~terminated
+        infos = step_infos(columns, n)
         if ended.size:
             final_obs = info["final_obs"]
             for i in ended.tolist():
@@ -190,20 +194,6 @@ def _target_speed(rewards: np.ndarray, vx: np.ndarray, fwd: np.ndarray, target: 
         weight = np.where(vx != 0.0, fwd / np.where(vx != 0.0, vx, 1.0), 0.0)
     shaped = weight * (target - np.abs(vx - target))
     return rewards - fwd + shaped, shaped
-
-
-def _columns_to_dicts(info: dict[str, np.ndarray], keys: Sequence[str], n: int) -> list[dict[str, Any]]:
-    """One dict per env from the vector layout: a scalar column gives Python numbers (as the
-    single env's info), a 2-d one a row array (copied)."""
-    out: list[dict[str, Any]] = [{} for _ in range(n)]
-    for key in keys:
-        if key not in info:
-            continue
-        col = info[key]
-        values = list(col.copy()) if col.ndim > 1 else col.tolist()
-        for d, v in zip(out, values):
-            d[key] = v
-    return out
 
 
 def _per_env(info: dict[str, Any], n: int, rows: np.ndarray | None) -> list[dict[str, Any]]:

@@ -24,6 +24,8 @@ from biped_env.tool.policies import DEFAULT_RESIDUAL_SCALE, check_residual_scale
 from biped_env.tool.policies import ResidualPolicy as _Residual
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
+from .infos import set_info_column
+
 #: Default bound of the correction, in action units (0.3 of a full moment).
 DEFAULT_SCALE = DEFAULT_RESIDUAL_SCALE
 
@@ -83,8 +85,7 @@ class ResidualPD(VecEnvWrapper):
 
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
-        for i, info in enumerate(infos):
-            info["residual_clipped"] = bool(self._clipped[i])
+        set_info_column(infos, "residual_clipped", self._clipped)
         self._obs = obs
         self._starts = np.asarray(dones, dtype=bool).copy()   # a new episode: PD starts afresh
         return obs, rewards, dones, infos

@@ -33,6 +33,8 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
+from .infos import set_info_column
+
 #: The terms and their default weights (0: off).
 TERMS = {"energy": 0.0, "action_rate": 0.0, "air_time": 0.0, "air_time_target": 0.4}
 #: The keys of TERMS that are weights (the rest are the terms' parameters).
@@ -130,10 +132,9 @@ class GaitReward(VecEnvWrapper):
         self._air[touch] = 0.0
         self._touch = touch
         rewards += energy + rate + air
-        for i, info in enumerate(infos):
-            info["reward_energy"] = float(energy[i])
-            info["reward_action_rate"] = float(rate[i])
-            info["reward_air_time"] = float(air[i])
+        set_info_column(infos, "reward_energy", energy)
+        set_info_column(infos, "reward_action_rate", rate)
+        set_info_column(infos, "reward_air_time", air)
         self._last = a.copy()
         self._fresh = done.copy()
         # an env that ended starts its new episode from its reset observation

@@ -57,7 +57,8 @@ from biped_env.util.atomic import atomic_path, atomic_write_text
 from .callbacks import _callbacks
 from .config import (ACTIVATIONS, ALGOS, CHECKPOINT_KEYS, CONFIG_DIR, CONFIG_KEYS, EVAL_KEYS, NORMALIZE_KEYS,
                      OPTIMIZERS, RESIDUAL_KEYS, algo_class, apply_overrides, build_action_noise,
-                     build_hyperparams, build_policy_kwargs, check_config, check_env_kwargs, load_config,
+                     build_hyperparams, build_policy_kwargs, check_config, check_env_kwargs, eval_settings,
+                     load_config,
                      make_schedule, parse_assignment, resolve_backend, yaml)
 from .envs import ENV_ID, VEC_ENVS, TargetSpeedReward, _make_env_fn, make_vec_env, target_speed_reward
 from .loading import LearnedPolicy, load_policy
@@ -251,7 +252,7 @@ def train(args: Args) -> Path:
     env_kwargs = cfg["env_kwargs"]
     n_envs = int(cfg.get("n_envs", 1))
     max_steps = int(cfg.get("max_episode_steps", 1000))
-    ev = {"freq": 10_000, "episodes": 5, "max_episode_steps": 2000, "deterministic": True, **(cfg.get("eval") or {})}
+    ev = eval_settings(cfg.get("eval"))
     cfg["eval"] = ev
     ckpt_freq = int((cfg.get("checkpoint") or {}).get("freq", 0))
     if args.timesteps < 1:
@@ -308,7 +309,11 @@ def train(args: Args) -> Path:
     venv = make_vec_env(env_kwargs, n_envs, max_steps, cfg.get("vec_env", "dummy"),
                         monitor_file=str(run_dir / "monitor.csv"), forward_speed_target=target,
                         env_threads=env_threads)
-    eval_venv = make_vec_env(env_kwargs, 1, int(ev["max_episode_steps"]), "dummy", forward_speed_target=target)
+    # the evaluation's episodes side by side (one env each by default), in the native vector env
+    # where the training uses it
+    eval_kind = "native" if cfg.get("vec_env") == "native" else "dummy"
+    eval_venv = make_vec_env(env_kwargs, ev["n_envs"], int(ev["max_episode_steps"]), eval_kind,
+                             forward_speed_target=target)
     venv, eval_venv = wrap_envs(cfg, venv), wrap_envs(cfg, eval_venv)
     norm = cfg.get("normalize")
     if norm is not None:

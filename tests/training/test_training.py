@@ -198,6 +198,24 @@ def test_bad_configs_raise_clear_errors(tmp_path):
         T.build_action_noise({"type": "uniform", "sigma": 0.1}, 4)
 
 
+def test_eval_settings_fill_defaults_and_refuse_bad_counts():
+    from training.config import EVAL_DEFAULTS, eval_settings
+
+    assert eval_settings(None) == {**EVAL_DEFAULTS, "n_envs": EVAL_DEFAULTS["episodes"]}
+    assert eval_settings({"episodes": 10})["n_envs"] == 10      # one env per episode
+    assert eval_settings({"episodes": 10, "n_envs": 1})["n_envs"] == 1
+    for bad in (0, 11, 2.5, True, "4"):
+        with pytest.raises(ValueError, match=r"eval.n_envs must be null or a whole number from 1 to "
+                                             r"eval.episodes \(10\)"):
+            eval_settings({"episodes": 10, "n_envs": bad})
+    with pytest.raises(ValueError, match="eval.episodes must be a whole number >= 1"):
+        eval_settings({"episodes": 0})
+    cfg = T.load_config("ppo")
+    cfg["eval"] = {**cfg["eval"], "n_envs": 20}
+    with pytest.raises(ValueError, match="eval.n_envs"):
+        T.check_config("ppo", cfg)
+
+
 def test_schedules_and_noise():
     lr = T.build_hyperparams("ppo", {"learning_rate": {"schedule": "linear", "initial": 1e-3, "final": 1e-4}})
     sched = lr["learning_rate"]

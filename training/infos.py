@@ -1,0 +1,140 @@
+"""One step's infos as SB3 wants them (one mapping per env) without building a dict per env:
+the step's values stay in columns (one array per key, shared by all envs) and each env's
+info is a small view onto them (:class:`EnvInfo`).
+
+SB3's interface asks a ``VecEnv`` for a list of one info dict per env and step. At 256 envs
+building those dicts, and then adding a wrapper's keys to each, cost as much as a sixth of
+the simulator's own time per step (``training/README.md``, the training benchmark). Here
+:func:`step_infos` makes the list from the columns, and a wrapper that adds a key for every
+env calls :func:`set_info_column`, which stores one column where the infos are such views
+and falls back to writing each dict where they are not (a ``DummyVecEnv``'s, or one that a
+wrapper replaced by a copy). Reading a view gives what the dict would hold: a 1-d column's
+entry as a Python number (``ndarray.tolist``'s types), a 2-d column's row as an array view.
+
+    infos = step_infos({"x_position": x, "TimeLimit.truncated": late}, n)
+    infos[3]["x_position"]            # a float
+    set_info_column(infos, "reward_energy", energy)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, MutableMapping, Sequence
+from typing import Any
+
+import numpy as np
+
+
+class StepColumns:
+    """The columns of one step (key -> array with one row per env) and the views made of
+    them, one per env (``views[i]`` is env i's info as :func:`step_infos` gave it)."""
+
+    __slots__ = ("columns", "views")
+
+    def __init__(self, columns: dict[str, np.ndarray], n: int):
+        for key, col in columns.items():
+            if np.ndim(col) < 1 or len(col) != n:
+                raise ValueError(f"info column {key!r}: expected one entry per env ({n}), got shape "
+                                 f"{np.shape(col)}")
+        self.columns = columns
+        self.views = [EnvInfo(self, i) for i in range(n)]
+
+
+def _entry(col: np.ndarray, i: int) -> Any:
+    # a 1-d column's entry as the Python number that tolist() gives; a row of a 2-d one as a view
+    return col[i] if col.ndim > 1 else col[i].item()
+
+
+class EnvInfo(MutableMapping):
+    """Env ``i``'s info of one step: the step's columns (:class:`StepColumns`) read at row
+    ``i``, with the keys set on this env alone (``info[k] = v``) over them. A dict in every
+    use SB3 and its wrappers make of an info (``get``, ``in``, ``[]``, assignment, ``copy``,
+    iteration, equality with a dict); ``copy()`` gives a plain dict."""
+
+    __slots__ = ("_step", "_i", "_own")
+
+    def __init__(self, step: StepColumns, i: int):
+        self._step = step
+        self._i = i
+        self._own: dict[str, Any] = {}
+
+    def __getitem__(self, key: str) -> Any:
+        own = self._own
+        if key in own:
+            return own[key]
+        col = self._step.columns.get(key)
+        if col is None:
+            raise KeyError(key)
+        return _entry(col, self._i)
+
+    def get(self, key: str, default: Any = None) -> Any:
+        own = self._own
+        if key in own:
+            return own[key]
+        col = self._step.columns.get(key)
+        return default if col is None else _entry(col, self._i)
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._own or key in self._step.columns
+
+    def __setitem__(self, key: str, value: Any) -> None:
+        self._own[key] = value
+
+    def __delitem__(self, key: str) -> None:
+        if key not in self:
+            raise KeyError(key)
+        if key in self._step.columns:
+            # the column is every env's: this env keeps its other values, in their order, as
+            # its own, and leaves the step's columns
+            self._own = {k: self[k] for k in self if k != key}
+            self._step = StepColumns({}, 0)
+        else:
+            del self._own[key]
+
+    def __iter__(self) -> Iterator[str]:
+        # a dict's order: the columns' keys (a value of its own keeps its column's place),
+        # then the keys set on this env alone
+        columns = self._step.columns
+        yield from columns
+        for key in self._own:
+            if key not in columns:
+                yield key
+
+    def __len__(self) -> int:
+        columns = self._step.columns
+        return len(columns) + sum(1 for key in self._own if key not in columns)
+
+    def copy(self) -> dict[str, Any]:
+        return dict(self.items())
+
+    def __repr__(self) -> str:
+        return f"EnvInfo({self.copy()!r})"
+
+
+def step_infos(columns: dict[str, np.ndarray], n: int) -> list[EnvInfo]:
+    """One info per env (a list, as SB3's ``VecEnv.step_wait`` returns) over ``columns``
+    (key -> array of ``n`` rows); the arrays are kept, not copied, so the caller gives
+    arrays that nothing changes afterwards."""
+    return list(StepColumns(columns, n).views)
+
+
+def set_info_column(infos: Sequence[MutableMapping[str, Any]], key: str, values: np.ndarray) -> None:
+    """``infos[i][key] = values[i]`` for every env (a 1-d array's entries as Python numbers,
+    as :func:`step_infos` reads them): one new column where ``infos`` are the views of one
+    step, a write per info where an info is something else (a dict)."""
+    values = np.asarray(values)
+    if values.ndim < 1 or len(values) != len(infos):
+        raise ValueError(f"info column {key!r}: expected one entry per env ({len(infos)}), got "
+                         f"shape {values.shape}")
+    step = next((info._step for info in infos if isinstance(info, EnvInfo)), None)
+    views = step.views if step is not None and len(step.views) == len(infos) else None
+    col = values.copy()
+    for i, info in enumerate(infos):
+        if views is not None and info is views[i] and info._step is step:
+            info._own.pop(key, None)   # the column is the value now
+        else:
+            info[key] = _entry(col, i)
+    if views is not None:
+        step.columns[key] = col
+
+
+__all__ = ["EnvInfo", "StepColumns", "step_infos", "set_info_column"]
