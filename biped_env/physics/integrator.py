@@ -245,14 +245,16 @@ def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
 
     ``depth``, ``energy_tol``: default :data:`REFINE_DEPTH`, :data:`ENERGY_TOL` (read at
     the call, as the compiled backend reads them when its simulator is made).
-    ``counts``: a dict that receives the numbers of substep solves and rejections.
+    ``counts``: a dict that receives the numbers of substep solves (``solves``), of tries
+    split at a branch switch (``splits``) and of rejections by the error control
+    (``rejects``); the rest of the solves are the pieces kept.
     """
     depth = stepping.REFINE_DEPTH if depth is None else depth
     energy_tol = stepping.ENERGY_TOL if energy_tol is None else energy_tol
     ncells = 2 ** depth
     cell = model.params.sim_dt / ncells
     pref = ncells
-    solves = rejects = 0
+    solves = rejects = splits = 0
     for _ in range(model.params.substeps):
         stack = [ncells]
         while stack:
@@ -272,6 +274,7 @@ def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
                 if end != start:
                     k = _switch_cell(model, q, qd, gcstate, moments, start, end, yq, yv, h,
                                      cells)
+                    splits += k < cells - 1
             if k == cells - 1:
                 if err > 1.0 and cells > 1:
                     rejects += 1
@@ -284,7 +287,7 @@ def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
             else:
                 q, qd, gcstate = yq, yv, gc
     if counts is not None:
-        counts["solves"], counts["rejects"] = solves, rejects
+        counts["solves"], counts["rejects"], counts["splits"] = solves, rejects, splits
     return q, qd, gcstate
 
 

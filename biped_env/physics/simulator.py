@@ -163,7 +163,8 @@ class Simulator:
         """The state after ``st`` with ``moments`` (4,) = [ML1, MR1, ML2, MR2] (N m) held.
 
         ``counts``: a dict that receives the step's numbers of substep solves and of
-        rejected pieces (``"solves"``, ``"rejects"``), the work the error control did."""
+        rejected pieces (``"solves"``, ``"rejects"``), the work the error control did; the
+        reference backend also counts the tries split at a branch switch (``"splits"``)."""
         m = self._moments(moments)
         if self.backend == "compiled":
             x = np.concatenate((state.coordinates, state.speeds, state.gcstate))

@@ -431,6 +431,54 @@ print(time.perf_counter() - t0)
 """
 
 
+def solve_breakdown(steps: int, sim_dt: float | None, seed: int = 0) -> dict:
+    """Where a step's substep solves go, per env step over ``steps`` steps of the reference
+    backend (the compiled one runs the same algorithm, solve for solve): the pieces kept,
+    the tries split at a branch switch and the tries rejected by the error control, under
+    uniform random actions, bang-bang actions and the PD controller's walk (episodes reset
+    as they end)."""
+    import gymnasium as gym
+
+    from biped_env.tool.policies import load_policy
+
+    out = {}
+    for kind in ("uniform", "bang_bang", "pd"):
+        env = gym.make(ENV_ID, backend="reference", **({} if sim_dt is None else {"sim_dt": sim_dt}))
+        bare = env.unwrapped
+        rng = np.random.default_rng(seed)
+        obs, _ = env.reset(seed=seed)
+        policy = load_policy("pd", bare) if kind == "pd" else None
+        memory = None
+        total = {"solves": 0, "splits": 0, "rejects": 0}
+        step = bare._sim.step
+
+        def counting(state, moments, counts=None, _step=step, total=total):
+            c: dict = {}
+            new = _step(state, moments, c)
+            for k in total:
+                total[k] += c[k]
+            if counts is not None:
+                counts.update(c)
+            return new
+        bare._sim.step = counting
+        for _ in range(steps):
+            if kind == "uniform":
+                a = rng.uniform(-1.0, 1.0, 4)
+            elif kind == "bang_bang":
+                a = rng.choice([-1.0, 1.0], 4)
+            else:
+                a, memory = policy.predict(obs, memory)
+            obs, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                obs, _ = env.reset()
+                memory = None
+        env.close()
+        per = {k: v / steps for k, v in total.items()}
+        per["kept"] = per["solves"] - per["splits"] - per["rejects"]
+        out[kind] = per
+    return out
+
+
 def startup(vector: bool = False) -> dict:
     """Seconds from a fresh process's start to its first step: cold (empty numba cache) and
     warm (that cache again); ``in_process`` excludes the interpreter's own start."""
@@ -511,6 +559,8 @@ def run(args: argparse.Namespace) -> dict:
         if args.exploration_steps:
             res["exploration_accuracy"] = exploration_accuracy(args.sim_dt,
                                                                args.exploration_steps)
+    if args.work_steps:
+        res["solves_per_step"] = solve_breakdown(args.work_steps, args.sim_dt)
     if not args.no_startup:
         res["startup_s"] = {"single_env": startup(False), "vector_env": startup(True)}
     res["machine"]["load_average_after"] = list(os.getloadavg())
@@ -558,6 +608,9 @@ def print_table(res: dict) -> None:
             rows.append((f"  {kind.replace('_', '-')}: steps > 5 J, worst (J)",
                          f"{d['over_5J_steps']}, {d['worst_J']:.1f}",
                          f"floor {d['floor_worst_J']:.1f}"))
+    for kind, d in res.get("solves_per_step", {}).items():
+        rows.append((f"solves per step, {kind.replace('_', '-')}: kept / split at a switch / rejected",
+                     f"{d['solves']:.2f}", f"{d['kept']:.1f}/{d['splits']:.1f}/{d['rejects']:.2f}"))
     for which, d in res.get("startup_s", {}).items():
         for k, v in d.items():
             rows.append((f"start-up {which.replace('_', ' ')}: {k.replace('_', ' ')} (s)",
@@ -586,6 +639,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--exploration-steps", type=int, default=20000,
                     help="env steps of uniform and of bang-bang actions whose one-step energy is "
                          "compared with a 0.1 ms step from the same state (0: skip)")
+    ap.add_argument("--work-steps", type=int, default=300,
+                    help="reference-backend env steps of uniform, bang-bang and PD actions whose "
+                         "substep solves are split into kept, split at a switch and rejected "
+                         "(0: skip)")
     ap.add_argument("--json", default="runs/bench.json", help="where to write the figures")
     ap.add_argument("--worlds-size", type=int, default=256,
                     help="N of the varied-worlds vector env against the plain one (0: skip)")

@@ -208,12 +208,18 @@ def test_bench_smoke(tmp_path):
     out = tmp_path / "bench.json"
     done = subprocess.run([sys.executable, "-m", "biped_env.tool.bench", "--steps", "30",
                            "--vector-env-steps", "40", "--sizes", "1,8", "--repeats", "1",
-                           "--no-startup", "--no-accuracy", "--no-walker", "--json", str(out)],
+                           "--no-startup", "--no-accuracy", "--no-walker", "--work-steps", "20",
+                           "--json", str(out)],
                           capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr
     res = json.loads(out.read_text())
     assert res["single_env_steps_per_s"]["gym_make"]["wall"] > 0
     assert set(res["vector_env_steps_per_s"]) == {"1", "8"}
     assert "vector env, N = 8" in done.stdout
+    work = res["solves_per_step"]
+    assert set(work) == {"uniform", "bang_bang", "pd"}
+    for d in work.values():   # five substeps of 2 ms a step, one kept piece each at least
+        assert d["kept"] >= 5 and d["solves"] == pytest.approx(d["kept"] + d["splits"] + d["rejects"])
+    assert "solves per step, bang-bang" in done.stdout
 
 

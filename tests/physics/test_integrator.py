@@ -181,7 +181,7 @@ def test_error_control_is_the_same_on_both_backends():
     counts of substep solves and rejections."""
     p = make_params()
     ref, fast = Simulator(p, "reference"), Simulator(p, "compiled")
-    rejected = 0
+    rejected = split = 0
     for x, a in _explored_states("bang_bang", 120, seed=5)[::3]:
         s = SimState(x[0:7], x[7:14], x[14:18])
         c_ref, c_fast = {}, {}
@@ -190,9 +190,14 @@ def test_error_control_is_the_same_on_both_backends():
         for u, v in ((r.coordinates, f.coordinates), (r.speeds, f.speeds),
                      (r.gcstate, f.gcstate)):
             np.testing.assert_allclose(v, u, rtol=0, atol=1e-9)
-        assert c_ref == c_fast
+        assert (c_ref["solves"], c_ref["rejects"]) == (c_fast["solves"], c_fast["rejects"])
+        # every solve keeps a piece, is split at a switch or is rejected; a substep keeps one
+        # piece at least
+        kept = c_ref["solves"] - c_ref["splits"] - c_ref["rejects"]
+        assert kept >= p.substeps
         rejected += c_ref["rejects"]
-    assert rejected > 0   # the error control was exercised
+        split += c_ref["splits"]
+    assert rejected > 0 and split > 0   # the error control and the switch splits were exercised
 
 
 def test_work_per_step_is_bounded():
