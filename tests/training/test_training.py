@@ -792,7 +792,8 @@ def test_suite_totals():
 
 @pytest.mark.parametrize("folder, model, config", [
     ("symmetric", "ppo_symmetric.zip", "ppo.yaml"), ("residual", "ppo_residual.zip", "ppo_residual.yaml"),
-    ("finetuned", "ppo_finetuned.zip", "ppo_robust.yaml"), ("clock", "ppo_clock.zip", "ppo_clock.yaml")])
+    ("finetuned", "ppo_finetuned.zip", "ppo_robust.yaml"), ("clock", "ppo_clock.zip", "ppo_clock.yaml"),
+    ("terrain", "ppo_terrain.zip", "ppo_clock_terrain.yaml")])
 def test_shipped_policies_come_from_the_shipped_configs_and_walk(folder, model, config):
     """Each shipped learned policy's run config is the shipped config file (the backend
     resolved), and the policy loads through the common loader and walks 3 s from a noisy
@@ -803,13 +804,15 @@ def test_shipped_policies_come_from_the_shipped_configs_and_walk(folder, model, 
         pytest.skip(f"{path} is not shipped")
     ran = yaml.safe_load((SHIPPED / folder / "config.yaml").read_text())
     want = yaml.safe_load((ROOT / "training" / "configs" / config).read_text())
+    from training.config import eval_settings
     for cfg in (ran, want):
         cfg["env_kwargs"].pop("backend")
         cfg.pop("checkpoint")          # how often it saved, not what it learned
+        cfg["eval"] = eval_settings(cfg.get("eval"))   # the defaults a run writes out
     assert ran == want
     policy = T.load_policy(path)
     from biped_env.tool.clock import ClockPolicy
-    kinds = {"residual": ResidualPolicy, "clock": ClockPolicy}
+    kinds = {"residual": ResidualPolicy, "clock": ClockPolicy, "terrain": ClockPolicy}
     assert type(policy) is kinds.get(folder, SB3Policy)
     from baselines import evaluate
     env = evaluate.make_env(3.0)

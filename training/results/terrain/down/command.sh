@@ -1,0 +1,1 @@
+python -m training.train --algo ppo --config training/configs/ppo_clock.yaml --env-kwargs 'terrain={family: slope, degrees: [-5.0, 2.0]}' --init-from /work/scratch/s5/rob/slope/best_model.zip --timesteps 3000000 --seed 0 --run-dir /work/scratch/s5/rob/down --overwrite --no-progress-bar

@@ -1,0 +1,1 @@
+python -m training.train --algo ppo --config /work/scratch/s5/rob/moderate.yaml --init-from training/policies/clock/ppo_clock.zip --timesteps 4000000 --seed 0 --run-dir /work/scratch/s5/rob/moderate --overwrite --no-progress-bar

@@ -1,0 +1,51 @@
+# PPO fine-tuning of the clock walk in varied worlds: training/configs/ppo_robust.yaml with the gait
+# clock and the energy term of training/configs/ppo_clock.yaml, started from the clock walk
+# (--init-from training/policies/clock/ppo_clock.zip); training/README.md has what it gave.
+# Every value is plain YAML; see training/config.py (CONFIG_KEYS) for what each key means and
+# training/README.md for the measurements behind the choices.
+algo: ppo
+env_kwargs:
+  backend: auto                 # 'compiled' when it exists, else 'reference' (slow)
+  exclude_current_positions_from_observation: true   # a walking policy must not see x0
+  forward_reward_weight: 3.0    # reward per (m/s) of torso speed, per 10 ms step
+  healthy_reward: 1.0           # per healthy step
+  ctrl_cost_weight: 5.0e-2      # per step, on sum(action**2) with actions in [-1, 1]
+  terrain: {family: mixed, degrees: [-4.0, 4.0], amplitude: [0.0, 0.025], height: [-0.025, 0.025], riser: [0.0, 0.0]}
+  randomize:                    # per episode (biped_env.envs.worlds)
+    mass: [0.85, 1.15]          # each link's mass factor
+    friction: [0.5, 1.0]        # on mus and muk
+    motor_strength: [0.7, 1.0]  # per moment
+    latency: [0, 1]             # steps
+    obs_noise: [0.01, 0.01, 0.01, 0.01, 0.01, 0.01, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.0, 0.0]
+  pushes: {interval: [3.0, 5.0], impulse: [0.0, 18.0], duration: 0.1, direction: both}
+max_episode_steps: 1000         # 10 s training episodes
+forward_speed_target: 0.8       # m/s: the forward reward peaks here (1.3 gave a fast limp)
+n_envs: 256                     # the fast set-up G of the config table (training/README.md)
+vec_env: native                 # the compiled vector env through training.native (same transitions as dummy)
+normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0, clip_reward: 10.0}
+policy: MlpPolicy
+policy_kwargs:
+  net_arch: {pi: [64, 64], vf: [64, 64]}
+  activation_fn: tanh
+  log_std_init: -1.0
+  ortho_init: true
+hyperparams:
+  n_steps: 32                   # x 256 envs = 8192 steps per update
+  batch_size: 4096              # 2 minibatches x 2 epochs: the learner is a tenth of the time
+  n_epochs: 2
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: 3.0e-4         # constant; lower than from scratch, not to lose the walk
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+mirror_coef: 1.0                # the mirror loss (training.symmetry.MirrorPPO): a symmetric gait
+reward_terms:                   # training.reward.GaitReward; the ablation in training/README.md
+  energy: 0.6                   # as configs/ppo_clock.yaml
+  action_rate: 0.2              # change of the action between steps: no bang-bang chatter
+curriculum: null
+action_noise: null
+eval: {freq: 500000, episodes: 10, max_episode_steps: 2000, deterministic: true}
+checkpoint: {freq: 1000000}
+clock: {period: 1.0, weight: 1.0, band: 0.1}   # as configs/ppo_clock.yaml

@@ -1,0 +1,1 @@
+python -m training.train --algo ppo --config training/configs/ppo_clock.yaml --env-kwargs 'terrain={family: slope, degrees: [-4.0, 4.0]}' --init-from training/policies/clock/ppo_clock.zip --timesteps 4000000 --seed 0 --run-dir /work/scratch/s5/rob/slope --overwrite --no-progress-bar
