@@ -1,0 +1,1 @@
+python -m training.train --algo ppo --config training/configs/ppo_clock_terrain.yaml --env-kwargs 'terrain={family: mixed, degrees: [-5.0, 2.0], amplitude: [0.0, 0.02], height: [-0.03, 0.01], riser: [0.0, 0.0]}' --init-from training/policies/terrain/ppo_terrain.zip --timesteps 4000000 --seed 0 --run-dir /work/scratch/s5/rob/mixdown --overwrite --no-progress-bar

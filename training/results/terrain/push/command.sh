@@ -1,0 +1,1 @@
+python -m training.train --algo ppo --config training/configs/ppo_clock_terrain.yaml --env-kwargs 'pushes={interval: [2.0, 4.0], impulse: [0.0, 20.0], duration: 0.1, direction: both}' --init-from training/policies/terrain/ppo_terrain.zip --timesteps 4000000 --seed 0 --run-dir /work/scratch/s5/rob/push --overwrite --no-progress-bar
