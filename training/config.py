@@ -47,7 +47,7 @@ CONFIG_KEYS = {
                    "equivariance (training.symmetry.MirrorPPO); 0 or null for plain PPO",
     "residual": "null, or {policy: pd, scale: 0.3, preset: null}: the agent learns a bounded "
                 "correction added to the PD controller's action (training.residual.ResidualPD)",
-    "reward_terms": "null, or {energy, action_rate, air_time, air_time_target}: weights of the "
+    "reward_terms": "null, or {energy, action_rate, air_time, air_time_target, posture}: weights of the "
                     "gait terms added to the reward (training.reward.GaitReward; 0 switches a term "
                     "off) and the air time's target swing (s)",
     "clock": "null, or {period: 1.0, weight: 1.0, band: 0.1}: a gait clock, the stride's phase in "

@@ -20,9 +20,14 @@ finds a fast shuffle. The terms here, each with a weight (0 switches it off):
   earns, up to T (so that holding a foot up does not pay without bound). legged_gym's
   feet-air-time term, bounded; it sets the cadence, which the energy term leaves to drift
   high (short quick steps).
+- ``posture``: ``alpha^2``, the torso's angle from the vertical (rad) at the end of the
+  step, squared. On a slope down the walks lean back further and further until the health
+  rule ends the episode (``training/README.md``, "What is left"); this term asks for an
+  upright torso everywhere. The mirror leaves alpha as it is, so the term is symmetric.
 
-Each term's value (already weighted; the energy and action-rate terms are never positive)
-is in the step's info as ``reward_energy``, ``reward_action_rate`` and ``reward_air_time``.
+Each term's value (already weighted; the energy, action-rate and posture terms are never
+positive) is in the step's info as ``reward_energy``, ``reward_action_rate``,
+``reward_air_time`` and ``reward_posture``.
 The wrapper sits below VecNormalize, on the envs' own rewards and observations.
 """
 
@@ -36,9 +41,9 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 from .infos import set_info_column
 
 #: The terms and their default weights (0: off).
-TERMS = {"energy": 0.0, "action_rate": 0.0, "air_time": 0.0, "air_time_target": 0.4}
+TERMS = {"energy": 0.0, "action_rate": 0.0, "air_time": 0.0, "air_time_target": 0.4, "posture": 0.0}
 #: The keys of TERMS that are weights (the rest are the terms' parameters).
-WEIGHTS = ("energy", "action_rate", "air_time")
+WEIGHTS = ("energy", "action_rate", "air_time", "posture")
 
 
 def check_terms(spec: Any) -> dict[str, float]:
@@ -70,18 +75,22 @@ class GaitReward(VecEnvWrapper):
     """
 
     def __init__(self, venv, energy: float = 0.0, action_rate: float = 0.0, air_time: float = 0.0,
-                 air_time_target: float = TERMS["air_time_target"], max_torque: float | None = None,
-                 body_weight: float | None = None, st: float | None = None):
+                 air_time_target: float = TERMS["air_time_target"], posture: float = 0.0,
+                 max_torque: float | None = None, body_weight: float | None = None,
+                 st: float | None = None):
         super().__init__(venv)
         weights = check_terms({"energy": energy, "action_rate": action_rate, "air_time": air_time,
-                               "air_time_target": air_time_target})
+                               "air_time_target": air_time_target, "posture": posture})
         self.energy, self.action_rate = weights["energy"], weights["action_rate"]
         self.air_time, self.air_time_target = weights["air_time"], weights["air_time_target"]
+        self.posture = weights["posture"]
         n = self.observation_space.shape[0]
         if n not in (15, 16):
             raise ValueError(f"GaitReward: expected the biped's 15 or 16 observations, got {n}")
         # the joint rates qd[3:7] (betaL, betaR, gammaL, gammaR), after q (6 or 7) in the observation
         self._rates = slice(n - 2 - 4, n - 2)
+        # the torso angle alpha = q[2]: index 2 with x0 in the observation, 1 without
+        self._alpha = n - 14
         if max_torque is None:
             max_torque = float(venv.get_attr("config")[0].max_torque)
         if body_weight is None or st is None:
@@ -131,10 +140,12 @@ class GaitReward(VecEnvWrapper):
         air = self.air_time * np.sum(np.where(down, np.minimum(self._air, 2 * target) - target, 0.0), axis=1)
         self._air[touch] = 0.0
         self._touch = touch
-        rewards += energy + rate + air
+        posture = -self.posture * end[:, self._alpha] ** 2
+        rewards += energy + rate + air + posture
         set_info_column(infos, "reward_energy", energy)
         set_info_column(infos, "reward_action_rate", rate)
         set_info_column(infos, "reward_air_time", air)
+        set_info_column(infos, "reward_posture", posture)
         self._last = a.copy()
         self._fresh = done.copy()
         # an env that ended starts its new episode from its reset observation

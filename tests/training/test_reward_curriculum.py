@@ -17,7 +17,7 @@ KW = {"exclude_current_positions_from_observation": True}
 
 def _pair(kind, n=3):
     plain = make_vec_env(dict(KW), n, 40, kind)
-    shaped = GaitReward(make_vec_env(dict(KW), n, 40, kind), energy=0.7, action_rate=0.3)
+    shaped = GaitReward(make_vec_env(dict(KW), n, 40, kind), energy=0.7, action_rate=0.3, posture=0.4)
     plain.seed(5)
     shaped.seed(5)
     return plain, shaped
@@ -41,9 +41,12 @@ def test_terms_are_the_hand_computed_power_and_action_change(kind):
         ends = np.array([i1[k].get("terminal_observation", o1[k]) for k in range(3)])
         power = np.abs(ac * 50.0 * ends[:, 9:13]).sum(axis=1)     # qd[3:7] after the 6 q's
         rate = np.zeros(3) if last is None else np.where(fresh, 0.0, ((ac - last) ** 2).sum(axis=1))
-        want = r1 - 0.7 * power / body_weight - 0.3 * rate
+        alpha = ends[:, 1]                                          # q[2], x0 left out
+        want = r1 - 0.7 * power / body_weight - 0.3 * rate - 0.4 * alpha ** 2
         np.testing.assert_allclose(r2, want.astype(np.float32), rtol=1e-6, atol=1e-5)
         assert all(i2[k]["reward_energy"] <= 0 and i2[k]["reward_action_rate"] <= 0 for k in range(3))
+        np.testing.assert_allclose([i2[k]["reward_posture"] for k in range(3)], -0.4 * alpha ** 2,
+                                   rtol=1e-12)
         last, fresh = ac, d1.copy()
         seen_done |= bool(d1.any())
     assert seen_done, "no episode ended: the reset case was not exercised"
@@ -59,7 +62,7 @@ def test_zero_weights_change_nothing_and_bad_weights_are_refused():
     a = np.random.default_rng(1).uniform(-1, 1, (3, 4))
     np.testing.assert_array_equal(plain.step(a)[1], zero.step(a)[1])
     assert check_terms(None) == {"energy": 0.0, "action_rate": 0.0, "air_time": 0.0,
-                                 "air_time_target": 0.4}
+                                 "air_time_target": 0.4, "posture": 0.0}
     with pytest.raises(ValueError, match="reward_terms: unknown key"):
         check_terms({"enrgy": 1.0})
     with pytest.raises(ValueError, match="reward_terms.energy must be >= 0"):
