@@ -1,0 +1,1 @@
+python -m training.train --algo ppo --config training/configs/ppo_clock_terrain.yaml --set reward_terms.posture=3.0 --init-from training/policies/terrain/ppo_terrain.zip --timesteps 4000000 --seed 0 --run-dir /work/scratch/s5/rob/posture3.0 --overwrite --no-progress-bar
