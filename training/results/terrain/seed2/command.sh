@@ -1,0 +1,1 @@
+python -m training.train --algo ppo --config training/configs/ppo_clock_terrain.yaml --init-from training/policies/clock/ppo_clock.zip --timesteps 6000000 --seed 2 --run-dir /work/scratch/s5/rob/terrain_s2 --overwrite --no-progress-bar
