@@ -431,6 +431,19 @@ print(time.perf_counter() - t0)
 """
 
 
+def _counting(step: Callable, total: dict[str, int]) -> Callable:
+    """``Simulator.step`` that also adds its counts (solves, splits, rejects) into ``total``."""
+    def counted(state, moments, counts=None):
+        c: dict = {}
+        new = step(state, moments, c)
+        for k in total:
+            total[k] += c[k]
+        if counts is not None:
+            counts.update(c)
+        return new
+    return counted
+
+
 def solve_breakdown(steps: int, sim_dt: float | None, seed: int = 0) -> dict:
     """Where a step's substep solves go, per env step over ``steps`` steps of the reference
     backend (the compiled one runs the same algorithm, solve for solve): the pieces kept,
@@ -450,17 +463,8 @@ def solve_breakdown(steps: int, sim_dt: float | None, seed: int = 0) -> dict:
         policy = load_policy("pd", bare) if kind == "pd" else None
         memory = None
         total = {"solves": 0, "splits": 0, "rejects": 0}
-        step = bare._sim.step
-
-        def counting(state, moments, counts=None, _step=step, total=total):
-            c: dict = {}
-            new = _step(state, moments, c)
-            for k in total:
-                total[k] += c[k]
-            if counts is not None:
-                counts.update(c)
-            return new
-        bare._sim.step = counting
+        bare._sim.step = _counting(bare._sim.step, total)
+        solves = 0     # the env's own count, to see that every step went through the counter
         for _ in range(steps):
             if kind == "uniform":
                 a = rng.uniform(-1.0, 1.0, 4)
@@ -468,11 +472,15 @@ def solve_breakdown(steps: int, sim_dt: float | None, seed: int = 0) -> dict:
                 a = rng.choice([-1.0, 1.0], 4)
             else:
                 a, memory = policy.predict(obs, memory)
-            obs, _, term, trunc, _ = env.step(a)
+            obs, _, term, trunc, info = env.step(a)
+            solves += info["substeps"]
             if term or trunc:
                 obs, _ = env.reset()
                 memory = None
         env.close()
+        if solves != total["solves"]:
+            raise RuntimeError(f"solve_breakdown: counted {total['solves']} solves, the env "
+                               f"reported {solves}: a step bypassed the counter")
         per = {k: v / steps for k, v in total.items()}
         per["kept"] = per["solves"] - per["splits"] - per["rejects"]
         out[kind] = per
