@@ -12,7 +12,9 @@ Stages, as a table of contents:
 4. ``energy_error``: that estimate as an energy error (J);
 5. ``step``: ``st / sim_dt`` substeps with the moments held (zero-order hold), each
    advanced piece by piece on a grid of ``sim_dt / 2**REFINE_DEPTH``, split where a
-   penalty branch switches inside a piece or its energy error is above ``ENERGY_TOL``.
+   penalty branch switches inside a piece (a switch that changes a force: between a tip off
+   the ground and one touching without force there is none) or its energy error is above
+   ``ENERGY_TOL``.
 
 The model is stiff only through the penalty forces (contact damping on the light tip,
 knee-limiter damping on the near-singular knee mode), so only their Jacobian enters the
@@ -33,9 +35,6 @@ from biped_env.physics.knees import knee_moments
 from biped_env.physics.params import BipedParams
 from biped_env.physics.stepping import LIE, ROS2, TABLEAUS, Tableau  # noqa: F401  (one definition)
 
-
-
-_NO_PENALTY = ((0, 0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
 
 class Model:
@@ -134,7 +133,7 @@ def substep(model: Model, q, qd, gcstate, moments, h: float, tableau: Tableau = 
     penalty Jacobian.
     """
     _, _, K, D, _, _, modes = penalty_forces(model, q, qd, gcstate)
-    if modes == _NO_PENALTY and tableau is not LIE:
+    if stepping.penalty_free(_flat_modes(modes)) and tableau is not LIE:
         yq, yv, eq, ev = _rk3(model, q, qd, gcstate, moments, h, modes)
         return yq, yv, penalty_forces(model, yq, yv, gcstate)[5], eq, ev
     A0 = np.empty((7, 7))
@@ -234,29 +233,37 @@ def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
     advanced piece by piece (a stack of the pieces still to do, the next one on top):
 
     - a piece longer than the error control's proposal is split, the proposal first;
-    - a piece across which a penalty branch switches, not in its last cell, is split into
-      the cells up to and including the switch's cell and the rest (the switch is then in
-      the last cell of the first);
+    - a piece across which the forces' branches switch (:func:`stepping.branches_differ`),
+      not in its last cell, is split into the cells up to and including the switch's cell
+      (a *probe*) and the rest;
     - otherwise a piece whose estimated energy error (:func:`energy_error`) exceeds
       ``energy_tol`` is split, the first part as long as the step-size rule proposes
       (:func:`biped_env.physics.stepping.piece_after_rejection`); a piece of one cell is always kept;
-    - a piece that is kept sets the next proposal (``piece_after_acceptance``); the
-      proposal starts at a whole substep and is carried from substep to substep.
+    - a piece that is kept sets the next proposal (``piece_after_acceptance``), but one
+      shorter than the proposal (a switch or the substep's end cut it) does not lower it;
+      the proposal starts at a whole substep and is carried from substep to substep;
+    - a probe kept without reaching its switch leaves the switch in the rest, whose end
+      state the try that found the switch already gave (the *bracket*): the next probe is
+      placed from the probe's end and that state without another try
+      (:func:`stepping.probe_after_undershoot`).
 
     ``depth``, ``energy_tol``: default :data:`REFINE_DEPTH`, :data:`ENERGY_TOL` (read at
     the call, as the compiled backend reads them when its simulator is made).
     ``counts``: a dict that receives the numbers of substep solves (``solves``), of tries
     split at a branch switch (``splits``) and of rejections by the error control
-    (``rejects``); the rest of the solves are the pieces kept.
+    (``rejects``), the rest of the solves being the pieces kept, and of probes placed from
+    a bracket without a try (``placed``).
     """
     depth = stepping.REFINE_DEPTH if depth is None else depth
     energy_tol = stepping.ENERGY_TOL if energy_tol is None else energy_tol
     ncells = 2 ** depth
     cell = model.params.sim_dt / ncells
     pref = ncells
-    solves = rejects = splits = 0
+    solves = rejects = splits = placed = 0
     for _ in range(model.params.substeps):
         stack = [ncells]
+        probing = False    # the next try is a probe
+        bracket = None     # (stack index of the rest after a probe, its end state, branches)
         while stack:
             cells = stack.pop()
             if cells > pref:
@@ -268,10 +275,13 @@ def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
             yq, yv, gc, eq, ev = substep(model, q, qd, gcstate, moments, h, tableau)
             solves += 1
             err = energy_error(model, q, qd, knee, force, moments, eq, ev) / energy_tol
+            probe, probing = probing, False
             k = cells - 1
+            switched = False
             if cells > 1:
                 end = penalty_forces(model, yq, yv, gcstate)[6]
-                if end != start:
+                if stepping.branches_differ(_flat_modes(start), _flat_modes(end)):
+                    switched = True
                     k = _switch_cell(model, q, qd, gcstate, moments, start, end, yq, yv, h,
                                      cells)
                     splits += k < cells - 1
@@ -280,14 +290,35 @@ def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
                     rejects += 1
                     pref = stepping.piece_after_rejection(cells, err)
                     k = pref - 1
+                    bracket = None
                 else:
-                    pref = stepping.piece_after_acceptance(cells, err, ncells)
+                    pref = stepping.piece_after_kept(cells, err, ncells, pref)
             if k < cells - 1:
                 stack += [cells - k - 1, k + 1]
-            else:
-                q, qd, gcstate = yq, yv, gc
+                if switched:
+                    probing = True
+                    bracket = (len(stack) - 2, yq, yv, end)
+                continue
+            q, qd, gcstate = yq, yv, gc
+            if not (probe and not switched and bracket is not None
+                    and bracket[0] == len(stack) - 1 and stack[-1] > 1):
+                bracket = None
+                continue
+            # the probe fell short of its switch: the next probe, from here to the bracket
+            rest = stack[-1]
+            gcstate = anchor_at_start(model, q, qd, gcstate)
+            now = penalty_forces(model, q, qd, gcstate)[6]
+            if stepping.branches_differ(_flat_modes(now), _flat_modes(bracket[3])):
+                k = stepping.probe_after_undershoot(
+                    _switch_cell(model, q, qd, gcstate, moments, now, bracket[3], bracket[1],
+                                 bracket[2], rest * cell, rest), rest)
+                probing = True
+                placed += 1
+                if k < rest - 1:
+                    stack[-1] = rest - k - 1
+                    stack.append(k + 1)
     if counts is not None:
-        counts["solves"], counts["rejects"], counts["splits"] = solves, rejects, splits
+        counts.update(solves=solves, rejects=rejects, splits=splits, placed=placed)
     return q, qd, gcstate
 
 

@@ -164,7 +164,8 @@ class Simulator:
 
         ``counts``: a dict that receives the step's numbers of substep solves and of
         rejected pieces (``"solves"``, ``"rejects"``), the work the error control did; the
-        reference backend also counts the tries split at a branch switch (``"splits"``)."""
+        reference backend also counts the tries split at a branch switch (``"splits"``) and
+        the probes placed from a bracket without a try (``"placed"``)."""
         m = self._moments(moments)
         if self.backend == "compiled":
             x = np.concatenate((state.coordinates, state.speeds, state.gcstate))

@@ -221,7 +221,54 @@ def piece_after_acceptance(cells: int, err: float, ncells: int) -> int:
     n = int(cells * min(GROW_MAX, SAFETY / math.sqrt(max(err, 1e-12))))
     return max(1, min(ncells, n))
 
+def piece_after_kept(cells: int, err: float, ncells: int, pref: int) -> int:
+    """The proposal after a piece of ``cells`` cells was kept with relative error ``err``,
+    the proposal having been ``pref``: :func:`piece_after_acceptance`, except that a piece
+    shorter than the proposal (a branch switch or the substep's end cut it, not the error
+    control) does not lower it. Without the exception, every switch resolved to a cell of a
+    few microseconds left the next pieces to grow back fourfold at a time."""
+    n = piece_after_acceptance(cells, err, ncells)
+    if cells < pref and n < pref:
+        return pref
+    return n
+
+def probe_after_undershoot(k: int, rest: int) -> int:
+    """The last cell (0 .. rest-1) of the next probe into a bracket of ``rest`` cells after
+    a probe was kept short of the switch: the estimated switch cell ``k``, but at least half
+    of the bracket. Estimates from the start of a piece fall short of a switch more often
+    than beyond it (a force that decays along its slope at the start decays more slowly
+    later), and without the bound a run of short probes crawls towards it."""
+    return max(k, rest // 2 - 1)
+
+
+def force_free_leg(modes: np.ndarray, j: int) -> bool:
+    """Whether the tip whose branch is ``modes[j:j+3]`` (touch, normal force on, slide sign)
+    feels no force: off the ground, or touching with its normal force off and sliding (the
+    friction bound is then zero). Either way its contact memory is the same (the anchor
+    follows the tip, sliding flag 1), so a switch between the two changes nothing but the
+    touch sensor, which is read at the step's end."""
+    return modes[j] == 0 or (modes[j + 1] == 0 and modes[j + 2] != 0)
+
+def branches_differ(m0: np.ndarray, m1: np.ndarray) -> bool:
+    """Whether the branches ``m0`` and ``m1`` (8,) give different forces: a knee's limiter
+    side differs, or a tip's branch differs where it is not force free on both
+    (:func:`force_free_leg`). Only such a switch needs to be placed in a piece."""
+    if m0[0] != m1[0] or m0[1] != m1[1]:
+        return True
+    for j in (2, 5):
+        if force_free_leg(m0, j) and force_free_leg(m1, j):
+            continue
+        if m0[j] != m1[j] or m0[j + 1] != m1[j + 1] or m0[j + 2] != m1[j + 2]:
+            return True
+    return False
+
+def penalty_free(m: np.ndarray) -> bool:
+    """No penalty force acts on the branches ``m`` (8,): both knees off their limiters and
+    both tips force free (the substep is then the explicit RK3)."""
+    return m[0] == 0 and m[1] == 0 and force_free_leg(m, 2) and force_free_leg(m, 5)
+
 
 #: The functions compiled code may call (registered by :mod:`biped_env.physics.compiled`).
 JITABLE = (is_diverged, _crossing, switch_fraction, reads_start_accelerations, switch_cell,
-           piece_after_rejection, piece_after_acceptance, moment_work)
+           piece_after_rejection, piece_after_acceptance, piece_after_kept,
+           probe_after_undershoot, force_free_leg, branches_differ, penalty_free, moment_work)

@@ -432,7 +432,8 @@ print(time.perf_counter() - t0)
 
 
 def _counting(step: Callable, total: dict[str, int]) -> Callable:
-    """``Simulator.step`` that also adds its counts (solves, splits, rejects) into ``total``."""
+    """``Simulator.step`` that also adds its counts (solves, splits, rejects, placed) into
+    ``total``."""
     def counted(state, moments, counts=None):
         c: dict = {}
         new = step(state, moments, c)
@@ -447,9 +448,9 @@ def _counting(step: Callable, total: dict[str, int]) -> Callable:
 def solve_breakdown(steps: int, sim_dt: float | None, seed: int = 0) -> dict:
     """Where a step's substep solves go, per env step over ``steps`` steps of the reference
     backend (the compiled one runs the same algorithm, solve for solve): the pieces kept,
-    the tries split at a branch switch and the tries rejected by the error control, under
-    uniform random actions, bang-bang actions and the PD controller's walk (episodes reset
-    as they end)."""
+    the tries split at a branch switch and the tries rejected by the error control (and the
+    probes placed from a bracket, which cost no solve), under uniform random actions,
+    bang-bang actions and the PD controller's walk (episodes reset as they end)."""
     import gymnasium as gym
 
     from biped_env.tool.policies import load_policy
@@ -462,7 +463,7 @@ def solve_breakdown(steps: int, sim_dt: float | None, seed: int = 0) -> dict:
         obs, _ = env.reset(seed=seed)
         policy = load_policy("pd", bare) if kind == "pd" else None
         memory = None
-        total = {"solves": 0, "splits": 0, "rejects": 0}
+        total = {"solves": 0, "splits": 0, "rejects": 0, "placed": 0}
         bare._sim.step = _counting(bare._sim.step, total)
         solves = 0     # the env's own count, to see that every step went through the counter
         for _ in range(steps):
@@ -617,8 +618,9 @@ def print_table(res: dict) -> None:
                          f"{d['over_5J_steps']}, {d['worst_J']:.1f}",
                          f"floor {d['floor_worst_J']:.1f}"))
     for kind, d in res.get("solves_per_step", {}).items():
-        rows.append((f"solves per step, {kind.replace('_', '-')}: kept / split at a switch / rejected",
-                     f"{d['solves']:.2f}", f"{d['kept']:.1f}/{d['splits']:.1f}/{d['rejects']:.2f}"))
+        rows.append((f"solves per step, {kind.replace('_', '-')}: kept / split at a switch / "
+                     f"rejected (probes placed without a try)", f"{d['solves']:.2f}",
+                     f"{d['kept']:.1f}/{d['splits']:.1f}/{d['rejects']:.2f} ({d['placed']:.2f})"))
     for which, d in res.get("startup_s", {}).items():
         for k, v in d.items():
             rows.append((f"start-up {which.replace('_', ' ')}: {k.replace('_', ' ')} (s)",

@@ -181,7 +181,7 @@ def test_error_control_is_the_same_on_both_backends():
     counts of substep solves and rejections."""
     p = make_params()
     ref, fast = Simulator(p, "reference"), Simulator(p, "compiled")
-    rejected = split = 0
+    rejected = split = placed = 0
     for x, a in _explored_states("bang_bang", 120, seed=5)[::3]:
         s = SimState(x[0:7], x[7:14], x[14:18])
         c_ref, c_fast = {}, {}
@@ -197,7 +197,9 @@ def test_error_control_is_the_same_on_both_backends():
         assert kept >= p.substeps
         rejected += c_ref["rejects"]
         split += c_ref["splits"]
-    assert rejected > 0 and split > 0   # the error control and the switch splits were exercised
+        placed += c_ref["placed"]
+    # the error control, the switch splits and the probes placed from a bracket were exercised
+    assert rejected > 0 and split > 0 and placed > 0
 
 
 def test_work_per_step_is_bounded():
@@ -260,3 +262,82 @@ def test_energy_error_counts_a_pushs_work_through_the_error_of_x0_y0(rng):
     pushed = integrator.energy_error(model, q, qd, np.zeros(2), np.zeros(4), np.zeros(4), eq, ev)
     assert none == 0.0
     assert pushed == pytest.approx(abs(300.0 * 1e-3 - 50.0 * 2e-3), rel=1e-12)
+
+
+# --------------------------------------------------------------------------------------
+# The rules of the piece loop (biped_env.physics.stepping)
+
+
+def _flat(knees=(0, 0), left=(0, 0, 0), right=(0, 0, 0)) -> np.ndarray:
+    return np.array([*knees, *left, *right], dtype=np.float64)
+
+
+@pytest.mark.parametrize("anchor, sliding", [(0.30, 0.0), (0.33, 1.0)])
+def test_a_tip_touching_without_force_is_the_same_as_one_in_the_air(anchor, sliding):
+    """A tip below the surface but leaving it fast has no normal force, so no friction: on
+    its own branch (touching, normal force off, sliding) and on the airborne one it gets the
+    same force (zero), the same derivatives (zero) and the same contact memory (anchor at
+    the tip, sliding flag 1). So a switch between the two needs no placing."""
+    from biped_env.physics.contact import leg_contact
+    from biped_env.physics.groundtable import GroundGeometry
+
+    gp = make_params().groundp
+    geom = GroundGeometry.from_ground(gp.ground)
+    pos, vel = np.array([0.33, -0.001]), np.array([0.2, 1.0])
+    decided = leg_contact(geom, gp, pos, vel, anchor, sliding, None)
+    mode = decided[6]
+    assert mode[0] == 1.0 and mode[1] == 0.0 and mode[2] != 0.0   # touching, no normal force
+    airborne = leg_contact(geom, gp, pos, vel, anchor, sliding, (0.0, 0.0, 0.0))
+    np.testing.assert_array_equal(decided[0], airborne[0])
+    np.testing.assert_array_equal(decided[0], [0.0, 0.0])
+    assert decided[2:4] == airborne[2:4] and decided[3] == 1.0
+    np.testing.assert_array_equal(decided[4], airborne[4])
+    np.testing.assert_array_equal(decided[5], airborne[5])
+    np.testing.assert_array_equal(decided[4], np.zeros((2, 2)))
+    np.testing.assert_array_equal(decided[5], np.zeros((2, 2)))
+    t0, off = _flat(left=mode), _flat()
+    assert stepping.force_free_leg(t0, 2) and stepping.force_free_leg(off, 2)
+    assert not stepping.branches_differ(t0, off) and stepping.penalty_free(t0)
+
+
+@pytest.mark.parametrize("a, b", [
+    (_flat(), _flat(knees=(-1, 0))),                       # a knee reaches its limiter
+    (_flat(knees=(0, 1)), _flat(knees=(0, -1))),
+    (_flat(), _flat(right=(1, 1, 0))),                     # a touchdown with force
+    (_flat(left=(1, 1, 0)), _flat(left=(1, 1, 1))),        # a slip
+    (_flat(left=(1, 1, 1)), _flat(left=(1, 1, -1))),       # a slide turns
+    (_flat(left=(1, 1, 1)), _flat(left=(1, 0, 1))),        # the normal force ends
+    (_flat(left=(1, 0, 0)), _flat()),                      # touching, sticking, no normal
+])
+def test_switches_that_change_a_force_differ(a, b):
+    assert stepping.branches_differ(a, b) and stepping.branches_differ(b, a)
+
+
+def test_only_force_free_branches_are_penalty_free():
+    assert stepping.penalty_free(_flat())
+    assert stepping.penalty_free(_flat(left=(1, 0, -1), right=(1, 0, 1)))
+    assert not stepping.branches_differ(_flat(left=(1, 0, -1)), _flat(left=(1, 0, 1)))
+    for m in (_flat(knees=(1, 0)), _flat(right=(1, 1, 0)), _flat(left=(1, 0, 0))):
+        assert not stepping.penalty_free(m)
+
+
+def test_a_piece_cut_short_does_not_lower_the_proposal():
+    """The proposal after a kept piece: the step-size rule's, except that a piece shorter
+    than the proposal (cut by a switch or the substep's end) does not lower it."""
+    ncells = 512
+    # a one-cell probe with a tiny error: the rule alone would propose 4 cells
+    assert stepping.piece_after_acceptance(1, 1e-6, ncells) == 4
+    assert stepping.piece_after_kept(1, 1e-6, ncells, 300) == 300
+    # ... but a proposal the rule raises is taken
+    assert stepping.piece_after_kept(200, 0.01, ncells, 300) == 512
+    # a piece as long as the proposal: the rule, up or down
+    assert stepping.piece_after_kept(300, 0.81, ncells, 300) == 300
+    assert stepping.piece_after_kept(300, 0.9, ncells, 300) == stepping.piece_after_acceptance(
+        300, 0.9, ncells) < 300
+
+
+def test_a_probe_after_one_that_fell_short_covers_half_the_bracket():
+    assert stepping.probe_after_undershoot(0, 100) == 49
+    assert stepping.probe_after_undershoot(80, 100) == 80
+    assert stepping.probe_after_undershoot(0, 3) == 0
+    assert stepping.probe_after_undershoot(0, 2) == 0

@@ -8,9 +8,11 @@ with the penalty Jacobian otherwise; the substep is advanced in pieces on a grid
 ``sim_dt / 2**REFINE_DEPTH``: a piece across which a branch switches is split at the cell
 where the switch is estimated to lie (:func:`biped_env.physics.stepping.switch_fraction`),
 and a piece whose estimated energy error is above ``ENERGY_TOL`` is shortened by the
-step-size rule (:func:`biped_env.physics.stepping.piece_after_rejection`); a touching tip
-that sticks with its anchor still to be set is anchored at the piece's start; the contact
-memory is advanced at each kept piece's end.
+step-size rule (:func:`biped_env.physics.stepping.piece_after_rejection`); a probe (the
+first part of such a split) kept short of its switch places the next probe from the end
+state of the split try, without another try; a touching tip that sticks with its anchor
+still to be set is anchored at the piece's start; the contact memory is advanced at each
+kept piece's end.
 """
 
 from __future__ import annotations
@@ -23,9 +25,9 @@ from biped_env.physics.compiled.jit import as_tuple7, as_tuple10, njit, unmanage
 from biped_env.physics.compiled.layout import (
     CFG_A21, CFG_BK, CFG_BX, CFG_BY, CFG_C21, CFG_DEPTH, CFG_ENERGY_TOL, CFG_GAMMA, CFG_KK, CFG_KMAX,
     CFG_KMIN, CFG_KX, CFG_KY, CFG_M1, CFG_M2, CFG_MUS, CFG_PUSH_X, CFG_PUSH_Y, CFG_SIM_DT, CFG_SUBSTEPS,
-    IW_END, IW_HINTS, IW_PIV, IW_REJECTS, IW_SOLVES, IW_STACK, IW_START, MAX_DEPTH, NIWORK_STEP, NMODES,
-    NSTACK, NWORK_SENSE, NWORK_STEP, SMALL_ROW, W_F_END, W_MATS, W_ROWS, W_SMALL, WS_FORCE, WS_J, WS_KNEE,
-    WS_SEGT, WS_TV)
+    IW_BRACKET, IW_END, IW_HINTS, IW_PIV, IW_REJECTS, IW_SOLVES, IW_STACK, IW_START, MAX_DEPTH,
+    NIWORK_STEP, NMODES, NROWS, NSMALL, NSTACK, NWORK_SENSE, NWORK_STEP, SMALL_ROW, W_F_END, W_MATS,
+    W_ROWS, W_SMALL, WS_FORCE, WS_J, WS_KNEE, WS_SEGT, WS_TV)
 from biped_env.physics.compiled.linalg import cholesky_solve, lu_factor, lu_solve
 from biped_env.physics.compiled.penalties import penalties, penalty_jacobians
 
@@ -189,21 +191,15 @@ def anchor_at_start(gc, newgc):
 
 
 @njit
-def modes_differ(a, b):
-    for i in range(NMODES):
-        if a[i] != b[i]:
-            return True
-    return False
-
-
-@njit
 def switch_cell(q, qd, tv, yq, yv, tvy, m_start, m_end, gc, h, cells, pt, cfg, ground, J, A,
                  A0, b0, V):
     """The cell (0 .. cells-1) of the first switch in a piece of ``h`` from (q, qd) to
     (yq, yv) whose branches ``m_start`` differ from ``m_end`` at its end
     (:func:`stepping.switch_fraction`); ``J`` the tip Jacobian at the start, ``A0``, ``b0``
-    its A and b (of a ROS2 substep), ``A``, ``V`` (>= 2 rows) work arrays. Not inlined: it
-    runs only where a piece fails, and the step's loop stays small."""
+    its A and b (of a ROS2 substep, or evaluated for the purpose where a probe is placed
+    without a try; read only where :func:`stepping.reads_start_accelerations`), ``A``,
+    ``V`` (>= 2 rows) work arrays. Not inlined: it runs only where a piece fails, and the
+    step's loop stays small."""
     # the accelerations at the start, where a knee leaves its limiter or a tip's normal
     # force ends
     qdd0, ta0 = V[0], V[1]
@@ -233,8 +229,8 @@ def step_alloc(x, moments, p, cfg, ground):
     (N m) held: ``cfg[CFG_SUBSTEPS]`` substeps of ``cfg[CFG_SIM_DT]``, each advanced in
     pieces on a grid of ``2**cfg[CFG_DEPTH]`` cells, split where a branch switches inside
     a piece or its estimated energy error is above ``cfg[CFG_ENERGY_TOL]``, as
-    ``integrator.step`` (the same stack of pending pieces). Returns the numbers of substep
-    solves and of pieces rejected by the error control."""
+    ``integrator.step`` (the same stack of pending pieces, probes and brackets). Returns the
+    numbers of substep solves and of pieces rejected by the error control."""
     work = np.empty(NWORK_STEP)
     iwork = np.zeros(NIWORK_STEP, dtype=np.int64)
     advance(x, moments, p, cfg, ground, work, iwork)
@@ -264,16 +260,19 @@ def advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
     mats = w[W_MATS:W_ROWS].reshape((9, 7, 7))
     A, A0, W, Js, K, D, J, Jy = (mats[0], mats[1], mats[2], mats[3], mats[4], mats[5],
                                  mats[6], mats[7])
-    rows = w[W_ROWS:W_SMALL].reshape((20, 7))
+    rows = w[W_ROWS:W_SMALL].reshape((NROWS, 7))
     KQ, KV, V = rows[0:4], rows[4:8], rows[8:14]
     q, qd, yq, yv, bvec = rows[14], rows[15], rows[16], rows[17], rows[19]
-    small = w[W_SMALL:NWORK_STEP].reshape((8, SMALL_ROW))
+    small = w[W_SMALL:NWORK_STEP].reshape((NSMALL, SMALL_ROW))
     tv, tvy, tvs = small[0], small[1], small[2]
     force, knee, fs = small[3, 0:4], small[3, 4:6], small[4, 0:4]
     segt, gc, newgc = small[4, 4:8], small[5, 0:4], small[5, 4:8]
     m_end, f_end = end_branches(w, iw)
     s_end, k_end = small[6, 4:8], small[7, 0:2]
     fk, b0 = small[7, 2:8], rows[18]
+    # the end of a switch's bracket: state, tips and branches
+    bq, bv, btv = rows[20], rows[21], small[8]
+    m_bracket = iw[IW_BRACKET:IW_BRACKET + NMODES]
     m_start = iw[IW_START:IW_START + NMODES]
     piv = iw[IW_PIV:IW_PIV + 7]
     hints = iw[IW_HINTS:IW_HINTS + 2]
@@ -301,15 +300,10 @@ def advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
         fresh = True
         retry = False
         no_penalty = True
+        probing = False   # the next try is a probe
+        bracket = -1      # the stack index of the rest after a probe (-1: none)
+        place = False     # a probe fell short: place the next one from the bracket
         while top > 0:
-            top -= 1
-            cells = stack[top]
-            if cells > pref:
-                stack[top] = cells - pref
-                stack[top + 1] = pref
-                top += 2
-                continue
-            hh = cells * cell
             if fresh:
                 # branches at the start, with the contact memory as it now is
                 if start_known:
@@ -325,10 +319,7 @@ def advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
                     if anchor_at_start(gc, newgc):
                         penalties(q, qd, tv, gc, ground, cfg, True, m_start, force, knee,
                                    None, segt, hints)
-                no_penalty = True
-                for i in range(NMODES):
-                    if m_start[i] != 0:
-                        no_penalty = False
+                no_penalty = stepping.penalty_free(m_start)
                 if not no_penalty:
                     penalty_jacobians(m_start, J, segt, gc, cfg, K, D)
                 for i in range(4):
@@ -336,18 +327,50 @@ def advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
                 fk[4], fk[5] = knee[0], knee[1]
                 fresh = False
                 retry = False
+                if place:
+                    place = False
+                    rest = stack[top - 1]
+                    if stepping.branches_differ(m_start, m_bracket):
+                        if stepping.reads_start_accelerations(m_start, m_bracket):
+                            # A0, b0 at this start, which no try has evaluated yet
+                            for i in range(7):
+                                V[4, i] = q[i]
+                                V[5, i] = qd[i]
+                            evaluate(V, 4, 5, moments, m_start, True, fk, gc, ground, cfg, pt,
+                                      A0, b0, Js, tvs, fs, hints)
+                        k = stepping.probe_after_undershoot(
+                            switch_cell(q, qd, tv, bq, bv, btv, m_start, m_bracket, gc,
+                                        rest * cell, rest, pt, cfg, ground, J, A, A0, b0, V),
+                            rest)
+                        probing = True
+                        if k < rest - 1:
+                            stack[top - 1] = rest - k - 1
+                            stack[top] = k + 1
+                            top += 1
+            top -= 1
+            cells = stack[top]
+            if cells > pref:
+                stack[top] = cells - pref
+                stack[top + 1] = pref
+                top += 2
+                continue
+            hh = cells * cell
             iw[IW_SOLVES] += 1
             substep(q, qd, gc, moments, m_start, no_penalty, fk, retry, K, D, hh, ground, cfg,
                      pt, A, A0, W, Js, KQ, KV, V, bvec, b0, tvs, fs, piv, hints, yq, yv)
             err = energy_error(qd, moments, cfg[CFG_PUSH_X], cfg[CFG_PUSH_Y], fk, J, A0, KQ[3],
                                 KV[3]) / cfg[CFG_ENERGY_TOL]
             retry = True
+            probe = probing
+            probing = False
             # branches at the end, with the memory of the start; the memory carried on
             tips(yq, yv, pt, Jy, tvy)
             penalties(yq, yv, tvy, gc, ground, cfg, True, m_end, f_end, k_end, newgc, s_end,
                        hints)
             k = cells - 1
-            if cells > 1 and modes_differ(m_start, m_end):
+            switched = False
+            if cells > 1 and stepping.branches_differ(m_start, m_end):
+                switched = True
                 k = switch_cell(q, qd, tv, yq, yv, tvy, m_start, m_end, gc, hh, cells, pt,
                                  cfg, ground, J, A, A0, b0, V)
             if k == cells - 1:
@@ -356,13 +379,24 @@ def advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
                     iw[IW_REJECTS] += 1
                     pref = stepping.piece_after_rejection(cells, err)
                     k = pref - 1
+                    bracket = -1
                 else:
-                    pref = stepping.piece_after_acceptance(cells, err, ncells)
+                    pref = stepping.piece_after_kept(cells, err, ncells, pref)
             if k < cells - 1:
                 # the cells up to and including the switch's on top, the rest below
                 stack[top] = cells - k - 1
                 stack[top + 1] = k + 1
                 top += 2
+                if switched:
+                    probing = True
+                    bracket = top - 2
+                    for i in range(7):
+                        bq[i] = yq[i]
+                        bv[i] = yv[i]
+                    for i in range(8):
+                        btv[i] = tvy[i]
+                    for i in range(NMODES):
+                        m_bracket[i] = m_end[i]
             else:
                 for i in range(7):
                     q[i] = yq[i]
@@ -378,6 +412,10 @@ def advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
                     for c in range(7):
                         J[r, c] = Jy[r, c]
                 fresh = True
+                if probe and not switched and bracket == top - 1 and stack[top - 1] > 1:
+                    place = True
+                else:
+                    bracket = -1
     for i in range(7):
         x[i] = q[i]
         x[7 + i] = qd[i]

@@ -65,16 +65,18 @@ NMODES = 8
 MAX_DEPTH = 10
 NSTACK = 2 ** MAX_DEPTH
 #: float64 work of one step (:func:`biped_env.physics.compiled.advance.advance`): nine
-#: (7, 7) matrices, twenty (7,) rows and eight (8,) rows (``SMALL_ROW`` long); the tip forces
-#: decided at the end of the last accepted piece are the first four of small row 6.
-(W_MATS, W_ROWS, W_SMALL, NWORK_STEP) = offsets(0, 9 * 49, 20 * 7, 8 * 8)
+#: (7, 7) matrices, twenty-two (7,) rows and nine (8,) rows (``SMALL_ROW`` long); the tip
+#: forces decided at the end of the last accepted piece are the first four of small row 6.
+NROWS, NSMALL = 22, 9
+(W_MATS, W_ROWS, W_SMALL, NWORK_STEP) = offsets(0, 9 * 49, NROWS * 7, NSMALL * 8)
 SMALL_ROW = 8
 W_F_END = W_SMALL + 6 * SMALL_ROW
-#: int64 work of one step: the branches at the start of a piece and at its end, the LU
-#: pivots, the two tips' segment hints, the stack of pending pieces (cell counts), and the
-#: numbers of substep solves and of rejected pieces of the last call.
-(IW_START, IW_END, IW_PIV, IW_HINTS, IW_STACK, IW_SOLVES, IW_REJECTS,
- NIWORK_STEP) = offsets(0, NMODES, NMODES, 7, 2, NSTACK, 1, 1)
+#: int64 work of one step: the branches at the start of a piece, at its end and at the end
+#: of the bracket of a switch, the LU pivots, the two tips' segment hints, the stack of
+#: pending pieces (cell counts), and the numbers of substep solves and of rejected pieces of
+#: the last call.
+(IW_START, IW_END, IW_BRACKET, IW_PIV, IW_HINTS, IW_STACK, IW_SOLVES, IW_REJECTS,
+ NIWORK_STEP) = offsets(0, NMODES, NMODES, NMODES, 7, 2, NSTACK, 1, 1)
 #: float64 work of the sensors (:func:`biped_env.physics.compiled.advance.sensors_alloc`): the
 #: tip Jacobian, tip positions and velocities, forces, knee moments, segment tangents.
 (WS_J, WS_TV, WS_FORCE, WS_KNEE, WS_SEGT, NWORK_SENSE) = offsets(0, 28, 8, 4, 2, 4)
