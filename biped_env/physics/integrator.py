@@ -244,7 +244,8 @@ def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
       the proposal starts at a whole substep and is carried from substep to substep;
     - a probe kept without reaching its switch leaves the switch in the rest, whose end
       state the try that found the switch already gave (the *bracket*): the next probe is
-      placed from the probe's end and that state without another try
+      placed from the probe's end and that state without another try; probes that fall
+      short again and again are moved towards the bracket's end
       (:func:`stepping.probe_after_undershoot`).
 
     ``depth``, ``energy_tol``: default :data:`REFINE_DEPTH`, :data:`ENERGY_TOL` (read at
@@ -263,6 +264,7 @@ def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
     for _ in range(model.params.substeps):
         stack = [ncells]
         probing = False    # the next try is a probe
+        unders = 0         # probes in a row kept short of their switch
         bracket = None     # (stack index of the rest after a probe, its end state, branches)
         while stack:
             cells = stack.pop()
@@ -284,6 +286,8 @@ def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
                     switched = True
                     k = _switch_cell(model, q, qd, gcstate, moments, start, end, yq, yv, h,
                                      cells)
+                    if not probe or k < cells - 1:
+                        unders = 0
                     splits += k < cells - 1
             if k == cells - 1:
                 if err > 1.0 and cells > 1:
@@ -309,9 +313,10 @@ def step(model: Model, q, qd, gcstate, moments, tableau: Tableau = ROS2,
             gcstate = anchor_at_start(model, q, qd, gcstate)
             now = penalty_forces(model, q, qd, gcstate)[6]
             if stepping.branches_differ(_flat_modes(now), _flat_modes(bracket[3])):
+                unders += 1
                 k = stepping.probe_after_undershoot(
                     _switch_cell(model, q, qd, gcstate, moments, now, bracket[3], bracket[1],
-                                 bracket[2], rest * cell, rest), rest)
+                                 bracket[2], rest * cell, rest), rest, unders)
                 probing = True
                 placed += 1
                 if k < rest - 1:

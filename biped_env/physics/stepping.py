@@ -232,14 +232,26 @@ def piece_after_kept(cells: int, err: float, ncells: int, pref: int) -> int:
         return pref
     return n
 
-def probe_after_undershoot(k: int, rest: int) -> int:
-    """The last cell (0 .. rest-1) of the next probe into a bracket of ``rest`` cells after
-    a probe was kept short of the switch: the estimated switch cell ``k``, but at least half
-    of the bracket. Estimates from the start of a piece fall short of a switch more often
-    than beyond it (a force that decays along its slope at the start decays more slowly
-    later), and without the bound a run of short probes crawls towards it."""
-    return max(k, rest // 2 - 1)
+def probe_after_undershoot(k: int, cells: int, retained: int) -> int:
+    """The last cell (0 .. cells-1) of the next probe into a bracket of ``cells`` cells
+    whose switch the switching functions, interpolated linearly from the last probe's end
+    to the bracket's end, place in cell ``k``, the probes having fallen short of the switch
+    ``retained`` times in a row (the Illinois modification of regula falsi, on one side).
 
+    Where a switching function bends, interpolation towards a kept end falls short of the
+    switch again and again and crawls towards it; so from the second shortfall in a row on,
+    each time the bracket end's value counts half as much in the interpolation: with u the
+    estimate's fraction and f = 2**(retained - 1), the probe ends at f u / (1 + (f - 1) u).
+    (The same rule on the other side, for probes beyond the switch, skipped switches that
+    come and go within a piece: a slip of a few microseconds that a later piece no longer
+    shows, measured as steps off by 5 J; so probes beyond the switch keep the plain
+    estimate, which closes in on the earliest switch from above.)"""
+    if retained < 2:
+        return k
+    u = (k + 0.5) / cells
+    f = 2.0 ** (retained - 1)
+    u = f * u / (1.0 + (f - 1.0) * u)
+    return max(k, min(cells - 1, int(math.floor(u * cells))))
 
 def force_free_leg(modes: np.ndarray, j: int) -> bool:
     """Whether the tip whose branch is ``modes[j:j+3]`` (touch, normal force on, slide sign)

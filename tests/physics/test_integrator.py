@@ -336,8 +336,19 @@ def test_a_piece_cut_short_does_not_lower_the_proposal():
         300, 0.9, ncells) < 300
 
 
-def test_a_probe_after_one_that_fell_short_covers_half_the_bracket():
-    assert stepping.probe_after_undershoot(0, 100) == 49
-    assert stepping.probe_after_undershoot(80, 100) == 80
-    assert stepping.probe_after_undershoot(0, 3) == 0
-    assert stepping.probe_after_undershoot(0, 2) == 0
+def test_probes_short_again_move_towards_the_bracket_end():
+    """The Illinois modification on the side of probes kept short of their switch: the
+    first such probe's successor is the plain estimate; from the second in a row on, the
+    bracket's end counts half as much, then a quarter, so the probe moves towards it, and
+    never out of the bracket."""
+    cells = 1000
+    for n in (0, 1):
+        assert stepping.probe_after_undershoot(10, cells, n) == 10
+    u = 10.5 / cells
+    assert stepping.probe_after_undershoot(10, cells, 2) == int(2 * u / (1 + u) * cells) == 20
+    u4 = 4 * u / (1 + 3 * u)
+    assert stepping.probe_after_undershoot(10, cells, 3) == int(u4 * cells) > 20
+    for n in range(2, 40):
+        assert stepping.probe_after_undershoot(999, cells, n) == 999
+        assert 500 <= stepping.probe_after_undershoot(500, cells, n) <= 999
+        assert stepping.probe_after_undershoot(0, 2, n) in (0, 1)

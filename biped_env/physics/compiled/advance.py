@@ -301,6 +301,7 @@ def advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
         retry = False
         no_penalty = True
         probing = False   # the next try is a probe
+        unders = 0        # probes in a row kept short of their switch
         bracket = -1      # the stack index of the rest after a probe (-1: none)
         place = False     # a probe fell short: place the next one from the bracket
         while top > 0:
@@ -338,10 +339,11 @@ def advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
                                 V[5, i] = qd[i]
                             evaluate(V, 4, 5, moments, m_start, True, fk, gc, ground, cfg, pt,
                                       A0, b0, Js, tvs, fs, hints)
+                        unders += 1
                         k = stepping.probe_after_undershoot(
                             switch_cell(q, qd, tv, bq, bv, btv, m_start, m_bracket, gc,
                                         rest * cell, rest, pt, cfg, ground, J, A, A0, b0, V),
-                            rest)
+                            rest, unders)
                         probing = True
                         if k < rest - 1:
                             stack[top - 1] = rest - k - 1
@@ -373,6 +375,8 @@ def advance(x_in, moments_in, p, cfg_in, ground_in, work, iwork):
                 switched = True
                 k = switch_cell(q, qd, tv, yq, yv, tvy, m_start, m_end, gc, hh, cells, pt,
                                  cfg, ground, J, A, A0, b0, V)
+                if not probe or k < cells - 1:
+                    unders = 0
             if k == cells - 1:
                 # no switch across the piece, or in its last cell: the error control
                 if err > 1.0 and cells > 1:
