@@ -41,8 +41,15 @@ HANG_S = 30.0
 
 def fuzz(default: int):
     """Hypothesis settings: ``default`` examples (or BIPED_FUZZ_EXAMPLES), no example
-    database (nothing written beside the tests), a 10 s deadline per example."""
-    return settings(max_examples=EXAMPLES or default, deadline=10_000, database=None,
+    database (nothing written beside the tests), no deadline.
+
+    No deadline: the reference backend's step of a wild state (speeds of hundreds of rad/s)
+    takes up to ``substeps * (2 * 2**REFINE_DEPTH - 1)`` solves, some seconds, so three of
+    them on a busy 2-core host can pass a 10 s deadline; Hypothesis then shrinks with a
+    tracer on, which can slow such a step past :data:`HANG_S` (a CI run ended so, the first
+    failure hidden behind the hang). :func:`bounded` still catches a call that does not
+    end."""
+    return settings(max_examples=EXAMPLES or default, deadline=None, database=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                            HealthCheck.filter_too_much],
                     print_blob=True)
