@@ -101,6 +101,9 @@ class EnvConfig:
 
 _D = EnvConfig  # the defaults of the env's keyword arguments are EnvConfig's
 _ONE = np.ones(1, dtype=np.bool_)
+#: The sensors' slice of the compiled step's result row (biped_env.envs.compiled.RES_SL to
+#: RES_FRY); the unpacking in :meth:`FiveLinkBipedEnv._step_compiled` follows that layout.
+_RES_SENSORS = slice(8, 14)
 
 
 class ParamsView:
@@ -329,6 +332,18 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
             self._work, self._iwork = _kernel.make_work()
             self._batch_args = (p[None, :], cfg[None, :], ground[None, :, :],
                                 np.zeros(1, dtype=np.int64), self._kargs[3][None, :])
+            self._bind_step()
+        self._y0 = float(params.initstate.coordinates[1])
+
+    def _bind_step(self) -> None:
+        """The compiled step's function for the types of this env's arrays, which
+        :meth:`_step_compiled` calls without numba's type dispatch (with arrays of exactly
+        these types: :func:`biped_env.physics.compiled.jit.bound`)."""
+        from biped_env.envs import compiled as K
+        from biped_env.physics.compiled.jit import bound
+        self._env_step = bound(K.env_step, self._x, np.zeros(4), *self._kargs,
+                               np.empty(self.config.obs_size), self._res, self._work,
+                               self._iwork)
 
     @property
     def backend(self) -> str:
@@ -447,35 +462,37 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
     def _step_compiled(self, action):
         """The whole step in one compiled call (:func:`biped_env.envs.compiled.env_step`): the
         same operations as :meth:`_step_reference`, on the compiled simulator."""
-        from biped_env.envs import compiled as K
         a = self._as_action(action)
+        if not (a.flags.c_contiguous and a.flags.aligned):
+            a = a.copy()    # the bound function takes aligned C-contiguous arrays only
         x, res = self._x, self._res
         obs = np.empty(self.config.obs_size)
-        K.env_step(x, a, *self._kargs, obs, res, self._work, self._iwork)
-        r = res.tolist()
-        if r[K.RES_BAD_ACTION]:
+        self._env_step(x, a, *self._kargs, obs, res, self._work, self._iwork)
+        (reward, r_fwd, r_ctrl, r_surv, x_velocity, _, diverged, terminated, s_l, s_r, _, _, _,
+         _, bad, clipped, energy, work, solves) = res.tolist()
+        if bad:
             raise ValueError(f"action must be finite, got {a.tolist()}")
-        diverged = r[K.RES_DIVERGED] != 0.0
         if not diverged:
             self._t += self.params.st
-        self._sens[:] = res[K.RES_SL:K.RES_FRY + 1]
+        sens = self._sens
+        sens[:] = res[_RES_SENSORS]
         info = {
-            "x_position": float(x[0]),
-            "z_distance_from_origin": float(x[1]) - self._y_start,
-            "x_velocity": r[K.RES_X_VELOCITY],
-            "reward_forward": r[K.RES_FORWARD],
-            "reward_ctrl": r[K.RES_CTRL],
-            "reward_survive": r[K.RES_SURVIVE],
-            "tip_forces": res[K.RES_FLX:K.RES_FRY + 1].copy(),
-            "s_L": r[K.RES_SL], "s_R": r[K.RES_SR],
+            "x_position": x.item(0),
+            "z_distance_from_origin": x.item(1) - self._y0,
+            "x_velocity": x_velocity,
+            "reward_forward": r_fwd,
+            "reward_ctrl": r_ctrl,
+            "reward_survive": r_surv,
+            "tip_forces": sens[2:6].copy(),
+            "s_L": s_l, "s_R": s_r,
             "gcstate": x[14:18].copy(),
-            "action_clipped": r[K.RES_CLIPPED] != 0.0,
-            "diverged": diverged,
-            "energy": r[K.RES_ENERGY],
-            "work_moments": r[K.RES_WORK],
-            "substeps": int(r[K.RES_SOLVES]),
+            "action_clipped": clipped != 0.0,
+            "diverged": diverged != 0.0,
+            "energy": energy,
+            "work_moments": work,
+            "substeps": int(solves),
         }
-        return obs, r[K.RES_REWARD], r[K.RES_TERMINATED] != 0.0, info
+        return obs, reward, terminated != 0.0, info
 
     def _step_reference(self, action):
         """The step in plain Python on the reference simulator: the slow, obvious path that
@@ -503,7 +520,7 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
         terminated = diverged or ((not healthy) and c.terminate_when_unhealthy)
         info = {
             "x_position": float(new.coordinates[0]),
-            "z_distance_from_origin": float(new.coordinates[1]) - self._y_start,
+            "z_distance_from_origin": float(new.coordinates[1]) - self._y0,
             "x_velocity": float(x_velocity),
             # Python floats, as the compiled step gives (the backends' infos of one type)
             "reward_forward": float(r_fwd), "reward_ctrl": float(r_ctrl), "reward_survive": float(r_surv),
@@ -517,10 +534,6 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
             "substeps": int(counts.get("solves", 0)),
         }
         return self._get_obs(), float(reward), bool(terminated), info
-
-    @property
-    def _y_start(self) -> float:
-        return float(self.params.initstate.coordinates[1])
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Gymnasium's reset; ``seed`` None or a whole number >= 0 (``ValueError`` otherwise),
@@ -597,7 +610,13 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
         # own on its first render
         state = dict(self.__dict__)
         state["_renderer"] = None
+        state.pop("_env_step", None)    # compiled code is bound again where it is unpickled
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if self._backend == "compiled":
+            self._bind_step()
 
     def close(self):
         if self._renderer is not None:

@@ -305,6 +305,50 @@ def test_compiled_step_equals_reference_step():
     assert {c for _, c in kinds} == {False, True} and {t for t, _ in kinds} == {False, True}
 
 
+def test_bound_step_equals_the_dispatched_step():
+    """The single env calls its compiled step without numba's type dispatch
+    (``jit.bound``); the dispatcher's call of the same function on copies of the env's
+    arrays gives the same state, observation and result row bit for bit, along a run with
+    falls and resets; and an action of another layout (float32, strided, read-only,
+    a list) steps as its float64 copy does."""
+    from biped_env.envs import compiled as K
+    from biped_env.envs.env import _RES_SENSORS
+    # the env unpacks the result row by position
+    assert (_RES_SENSORS.start, _RES_SENSORS.stop) == (K.RES_SL, K.RES_FRY + 1)
+    assert (K.RES_REWARD, K.RES_X_VELOCITY, K.RES_DIVERGED, K.RES_TERMINATED, K.RES_BAD_ACTION,
+            K.RES_ENERGY, K.NRES) == (0, 4, 6, 7, 14, 16, 19)
+    rng = np.random.default_rng(7)
+    env = FiveLinkBipedEnv()
+    env.reset(seed=5)
+    for _ in range(150):
+        a = rng.uniform(-1.2, 1.2, 4)
+        x, res, work, iwork = env._x.copy(), env._res.copy(), env._work.copy(), env._iwork.copy()
+        obs = np.empty(env.config.obs_size)
+        K.env_step(x, a, *env._kargs, obs, res, work, iwork)
+        o, r, term, _, info = env.step(a)
+        np.testing.assert_array_equal(env._x, x)
+        np.testing.assert_array_equal(env._res, res)
+        np.testing.assert_array_equal(o, obs)
+        assert r == res[K.RES_REWARD] and info["substeps"] == res[K.RES_SOLVES]
+        if term:
+            env.reset()
+    twin = FiveLinkBipedEnv()
+    a = np.array([0.4, -0.7, 0.9, -0.1])
+    strided = np.zeros((4, 3))
+    strided[:, 1] = a
+    frozen = a.copy()
+    frozen.setflags(write=False)
+    assert not strided[:, 1].flags.c_contiguous
+    for other in (a.astype(np.float32), strided[:, 1], frozen, a.tolist()):
+        env.reset(seed=2)
+        twin.reset(seed=2)
+        o1, r1, *_ = env.step(np.array(other, dtype=np.float64))
+        o2, r2, *_ = twin.step(other)
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(env._x, twin._x)
+        assert r1 == r2
+
+
 def test_compiled_action_errors_leave_the_env_as_it_was():
     env = gym.make(ENV_ID).unwrapped
     env.reset(seed=0)

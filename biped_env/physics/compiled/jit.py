@@ -7,6 +7,7 @@ once in the subset numba compiles and called as plain Python elsewhere."""
 from __future__ import annotations
 
 from numba import njit as _numba_njit
+from numba import typeof
 from numba.extending import intrinsic, register_jitable
 from numba.np.arrayobj import make_array, populate_array
 
@@ -51,6 +52,19 @@ def register(module) -> None:
 
 for _module in (groundtable, stepping, penalties):
     register(_module)
+
+
+def bound(dispatcher, *args):
+    """The compiled function of ``dispatcher`` for the numba types of ``args``, compiled (or
+    loaded from the cache) where needed: a call to it skips the dispatcher's resolution of
+    the arguments' types (about 2 us for ten arrays, a fifth of a single env's step).
+
+    It must be called with arguments of exactly those types only (for arrays: dtype,
+    dimensions, C layout), which it does not check; the caller owns that guarantee (the
+    single env passes its own work arrays and a C-contiguous float64 action)."""
+    sig = tuple(typeof(a) for a in args)
+    dispatcher.compile(sig)
+    return dispatcher.overloads[sig].entry_point
 
 
 @njit
