@@ -91,6 +91,11 @@ def run_scenario(policy: Any, kwargs: Mapping[str, Any], episodes: int,
     import biped_env  # noqa: F401  (registers the env)
     from biped_env.envs import compiled as _kernel
 
+    from biped_env.tool.policies import policy_env_kwargs
+
+    # the settings the policy was trained with (what it observes, its moment scale), then
+    # the scenario's world
+    kwargs = {**policy_env_kwargs(policy), **kwargs}
     steps = int(round(seconds / 0.01))
     env = gym.make_vec(biped_env.ENV_ID, num_envs=episodes, vectorization_mode="vector_entry_point",
                        max_episode_steps=steps, num_threads=num_threads, **kwargs)

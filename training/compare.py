@@ -40,7 +40,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 from biped_env.tool.backend import resolve_backend
-from biped_env.tool.policies import load_policy
+from biped_env.tool.policies import load_policy, policy_env_kwargs
 from biped_env.util.atomic import atomic_savefig, atomic_write_text
 
 #: Columns of the Markdown table: (metric key of baselines.metrics, header, format).
@@ -88,15 +88,21 @@ def compare(policies: Sequence[tuple[str, str]], episodes: int = 10, seconds: fl
     results, rollouts = {}, {}
     for label, spec in policies:
         policy = load_policy(spec, env)
-        res = evaluate.evaluate(policy, env, episodes, seed)
+        kept = policy_env_kwargs(policy)
+        # a policy trained with other env settings (what it observes) runs in its own env
+        penv = evaluate.make_env(seconds, groundp, backend=resolve_backend(backend), **kept) \
+            if kept else env
+        res = evaluate.evaluate(policy, penv, episodes, seed)
         res["spec"] = spec
         res["survived"] = int(sum(1 for ep in res["episodes"]
                                   if not ep["terminated"] and round(ep["time"] / base.params.st) >= steps))
         res["episodes_run"] = episodes
         results[label] = res
         # The first episode again, for the plots (policy and env are deterministic for a seed).
-        rollouts[label] = evaluate.rollout(policy, env, seed=seed)
+        rollouts[label] = evaluate.rollout(policy, penv, seed=seed)
         res["equivariance_residual"] = equivariance(policy, rollouts[label])
+        if penv is not env:
+            penv.close()
     env.close()
     return {"results": results, "rollouts": rollouts, "params": base.params}
 

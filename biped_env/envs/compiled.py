@@ -36,7 +36,8 @@ jit.register(rules)
 #: Env-level settings of :func:`env_step` (``envcfg``); ``ENV_MOTOR`` is the first of four
 #: motor strengths, the factors on the moments [ML1, MR1, ML2, MR2] (1 unless randomized).
 (ENV_MAX_TORQUE, ENV_FORWARD_W, ENV_CTRL_W, ENV_HEALTHY_REWARD, ENV_TERMINATE, ENV_Z_LOW,
- ENV_Z_HIGH, ENV_ANGLE_LOW, ENV_ANGLE_HIGH, ENV_EXCLUDE_X0, ENV_ST, ENV_MOTOR) = range(12)
+ ENV_Z_HIGH, ENV_ANGLE_LOW, ENV_ANGLE_HIGH, ENV_EXCLUDE_X0, ENV_ST, ENV_ABOVE_GROUND,
+ ENV_MOTOR) = range(13)
 NENV = ENV_MOTOR + 4
 
 #: Layout of :func:`env_step`'s result row (``res``, float64): reward and its terms, the
@@ -64,6 +65,7 @@ def make_envcfg(config, st: float, motor_strength=(1.0, 1.0, 1.0, 1.0)) -> np.nd
     c[ENV_ANGLE_LOW], c[ENV_ANGLE_HIGH] = config.healthy_angle_range
     c[ENV_EXCLUDE_X0] = float(config.exclude_current_positions_from_observation)
     c[ENV_ST] = st
+    c[ENV_ABOVE_GROUND] = float(config.height_above_ground)
     c[ENV_MOTOR:ENV_MOTOR + 4] = motor_strength
     return c
 
@@ -174,7 +176,8 @@ def _env_step(x, action_in, p, cfg, ground, envcfg, obs, res, work_in, iwork_in)
         x_velocity, action, healthy, envcfg[ENV_FORWARD_W], envcfg[ENV_CTRL_W],
         envcfg[ENV_HEALTHY_REWARD])
     terminated = diverged or ((not healthy) and envcfg[ENV_TERMINATE] != 0.0)
-    rules.observation(q, qd, sens[0:2], envcfg[ENV_EXCLUDE_X0] != 0.0, obs)
+    rules.observation(q, qd, sens[0:2], envcfg[ENV_EXCLUDE_X0] != 0.0,
+                      envcfg[ENV_ABOVE_GROUND] != 0.0, ground, obs)
     res[RES_REWARD] = reward
     res[RES_FORWARD] = r_fwd
     res[RES_CTRL] = r_ctrl
@@ -197,7 +200,8 @@ def _env_reset(x, p, cfg, ground, envcfg, obs, res, work_in, iwork_in):
     sense(x, as_tuple10(p), cfg, ground, sens, J, tv, force, knee, segt, modes, hints)
     for i in range(6):
         res[RES_SL + i] = sens[i]
-    rules.observation(x[0:7], x[7:14], sens[0:2], envcfg[ENV_EXCLUDE_X0] != 0.0, obs)
+    rules.observation(x[0:7], x[7:14], sens[0:2], envcfg[ENV_EXCLUDE_X0] != 0.0,
+                      envcfg[ENV_ABOVE_GROUND] != 0.0, ground, obs)
 
 
 @njit(inline="always")

@@ -39,8 +39,9 @@ class EnvConfig:
     construction (``ValueError`` naming the field): the weights, ``healthy_reward`` and
     ``max_torque`` are real numbers of magnitude at most :data:`MAX_WEIGHT` (``max_torque``
     positive), ``reset_noise_scale`` in [0, :data:`MAX_RESET_NOISE`], the ranges two
-    numbers (low < high, either may be infinite), and ``terminate_when_unhealthy`` and
-    ``exclude_current_positions_from_observation`` real bools (True/False, not 'no' or 0)."""
+    numbers (low < high, either may be infinite), and ``terminate_when_unhealthy``,
+    ``exclude_current_positions_from_observation`` and ``height_above_ground`` real bools
+    (True/False, not 'no' or 0)."""
 
     max_torque: float = DEFAULT_MAX_TORQUE
     forward_reward_weight: float = 1.0
@@ -51,6 +52,7 @@ class EnvConfig:
     healthy_angle_range: tuple[float, float] = (-1.0, 1.0)
     reset_noise_scale: float = 5e-3
     exclude_current_positions_from_observation: bool = False
+    height_above_ground: bool = False
 
     def __post_init__(self):
         for f in ("max_torque", "forward_reward_weight", "ctrl_cost_weight", "healthy_reward",
@@ -87,7 +89,8 @@ class EnvConfig:
             if not lo < hi:
                 raise ValueError(f"{f} must be (low, high) with low < high, got {rng!r}")
             object.__setattr__(self, f, (lo, hi))
-        for f in ("terminate_when_unhealthy", "exclude_current_positions_from_observation"):
+        for f in ("terminate_when_unhealthy", "exclude_current_positions_from_observation",
+                  "height_above_ground"):
             v = getattr(self, f)
             if not isinstance(v, (bool, np.bool_)):
                 raise ValueError(f"{f} must be True or False, got {v!r}")
@@ -166,6 +169,12 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
     | 15    | s_R, right tip touch sensor                   | -     |
 
     With ``exclude_current_positions_from_observation=True`` index 0 is left out (15 values).
+    With ``height_above_ground=True`` the y0 entry is the torso's height above the ground
+    under it, ``y0 - ground(x0)``, the quantity the health rule checks, instead of its world
+    coordinate: the same on the default flat ground at height 0, but on a slope or steps
+    the world height drifts as the robot walks (15 m down a 3 deg slope lowers it by
+    0.8 m), out of any range a policy saw in training. A policy meant for varied terrain
+    should observe the height above the ground.
 
     ## Rewards
     As Walker2d-v5: ``reward = reward_forward + reward_ctrl + reward_survive`` with
@@ -239,6 +248,7 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
     | ``healthy_angle_range`` | (-1.0, 1.0) | healthy torso angles alpha (rad) |
     | ``reset_noise_scale`` | 5e-3 | half-width of the uniform reset noise |
     | ``exclude_current_positions_from_observation`` | False | leave x0 out of the observation |
+    | ``height_above_ground`` | False | observe y0 - ground(x0) in place of y0 |
     | ``backend`` | "compiled" | simulator backend: "compiled" (numba) or "reference" (numpy), equal to 1e-12 per step (:class:`biped_env.physics.simulator.Simulator`) |
     | ``render_mode`` | None | "rgb_array" or "human" |
     | ``width``, ``height`` | 480, 360 | rendered image size (pixels): whole numbers from 16 to 8192 |
@@ -271,6 +281,7 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
                  reset_noise_scale: float = _D.reset_noise_scale,
                  exclude_current_positions_from_observation: bool =
                  _D.exclude_current_positions_from_observation,
+                 height_above_ground: bool = _D.height_above_ground,
                  backend: str = "compiled",
                  render_mode: str | None = None,
                  width: int = 480, height: int = 360,
@@ -282,7 +293,7 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
         self.config = EnvConfig(max_torque, forward_reward_weight, ctrl_cost_weight,
                                 healthy_reward, terminate_when_unhealthy, healthy_z_range,
                                 healthy_angle_range, reset_noise_scale,
-                                exclude_current_positions_from_observation)
+                                exclude_current_positions_from_observation, height_above_ground)
         # the per-episode worlds (biped_env.envs.terrain, biped_env.envs.worlds): specs checked here
         self.terrain_spec = None if terrain is None else _terrain.parse_spec(terrain)
         self.randomize_spec = worlds.parse_randomize(randomize, self.config.obs_size)
@@ -392,8 +403,10 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
 
     def _get_obs(self) -> np.ndarray:
         obs = np.empty(self.config.obs_size)
+        c = self.config
         rules.observation(self._x[0:7], self._x[7:14], self._sens[0:2],
-                            self.config.exclude_current_positions_from_observation, obs)
+                          c.exclude_current_positions_from_observation, c.height_above_ground,
+                          self._sim.ground_table, obs)
         return obs
 
     # -- health -------------------------------------------------------------------------

@@ -52,12 +52,16 @@ def reward_terms(x_velocity: float, action: np.ndarray, healthy: bool,
     return reward, reward_forward, reward_ctrl, reward_survive
 
 def observation(q: np.ndarray, qd: np.ndarray, touch: np.ndarray, exclude_x0: bool,
-                out: np.ndarray) -> None:
-    """The observation [q, qd, s_L, s_R] (16,), or without x0 (15,), into ``out``."""
+                above_ground: bool, table: np.ndarray, out: np.ndarray) -> None:
+    """The observation [q, qd, s_L, s_R] (16,), or without x0 (15,), into ``out``; with
+    ``above_ground`` its y0 is the torso's height above the ground under it,
+    y0 - ground(x0) (the ground ``table``), instead of its world coordinate."""
     start = 1 if exclude_x0 else 0
     j = 0
     for i in range(start, 7):
         out[j] = q[i]
+        if i == 1 and above_ground:
+            out[j] = q[1] - ground_height(table, q[0])
         j += 1
     for i in range(7):
         out[j] = qd[i]

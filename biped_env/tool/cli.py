@@ -115,12 +115,14 @@ def prepare_run(controller: str, params: str | None = None, extra: str | None = 
 
     ns = argparse.Namespace(params=params, max_torque=max_torque, backend=backend)
     kw = _env_kwargs(ns)
-    if "max_torque" not in kw:
-        from biped_env.tool.policies import run_env_kwargs
-        try:
-            kw.update(run_env_kwargs(controller))
-        except ValueError as exc:
-            raise CommandError(str(exc)) from None
+    from biped_env.tool.policies import run_env_kwargs
+    try:
+        kept = run_env_kwargs(controller)   # what the policy observes, its moment scale
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    if "max_torque" in kw:
+        kept.pop("max_torque", None)   # the one given here wins
+    kw.update(kept)
     init = None
     if initstate:
         try:

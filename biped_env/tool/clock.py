@@ -83,6 +83,12 @@ class ClockPolicy:
         self.period = check_period(period)
         self.name = self.description = name or f"clock:{getattr(learned, 'name', 'learned')}"
 
+    @property
+    def env_kwargs(self) -> dict:
+        """The env settings of the learned policy under the clock
+        (:func:`biped_env.tool.policies.policy_env_kwargs`)."""
+        return dict(getattr(self.learned, "env_kwargs", None) or {})
+
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         obs = np.asarray(observation, dtype=np.float64)

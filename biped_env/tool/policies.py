@@ -168,14 +168,35 @@ def run_config(model_path: str | Path) -> dict[str, Any] | None:
     return cfg
 
 
+#: The env settings of a training run that a run of its policy must keep: the moment of a
+#: full action, and what the policy observes.
+RUN_ENV_KEYS = ("max_torque", "height_above_ground")
+
+
+def _kept_env_kwargs(cfg: dict[str, Any] | None) -> dict[str, Any]:
+    kw = (cfg or {}).get("env_kwargs") or {}
+    if not isinstance(kw, dict):
+        return {}
+    out: dict[str, Any] = {}
+    if "max_torque" in kw:
+        out["max_torque"] = float(kw["max_torque"])
+    if "height_above_ground" in kw:
+        out["height_above_ground"] = kw["height_above_ground"]   # the env checks it is a bool
+    return out
+
+
 def run_env_kwargs(spec: str | Path) -> dict[str, Any]:
-    """The env settings a policy was trained with that a run of it should keep:
-    ``max_torque`` from a training run's config, for an SB3 model; {} otherwise."""
+    """The env settings a policy was trained with that a run of it should keep
+    (:data:`RUN_ENV_KEYS`, from a training run's config, for an SB3 model); {} otherwise."""
     if Path(spec).suffix.lower() != ".zip":
         return {}
-    cfg = run_config(spec) or {}
-    kw = cfg.get("env_kwargs") or {}
-    return {"max_torque": float(kw["max_torque"])} if isinstance(kw, dict) and "max_torque" in kw else {}
+    return _kept_env_kwargs(run_config(spec))
+
+
+def policy_env_kwargs(policy: Any) -> dict[str, Any]:
+    """The env settings ``policy`` must be run with (its ``env_kwargs``: a loaded SB3 model's
+    :func:`run_env_kwargs`, also through a clock or a residual); {} for the controllers."""
+    return dict(getattr(policy, "env_kwargs", None) or {})
 
 
 class SB3Policy:
@@ -200,6 +221,8 @@ class SB3Policy:
         self.exclude_x0 = self.n_obs == 15 + extra
         self.name = name
         self.description = description or name
+        #: the env settings to run it with (:func:`policy_env_kwargs`); set by :func:`load_sb3`
+        self.env_kwargs: dict[str, Any] = {}
 
     def _prepare(self, observation: np.ndarray) -> np.ndarray:
         obs = np.asarray(observation, dtype=np.float64)
@@ -275,6 +298,7 @@ def load_sb3(path: str | Path, env: Any = None, device: str = "cpu") -> Any:
                         name=f"{algo_name.lower()}:{path.name}",
                         description=f"{algo_name}:{path.name}" + (f" + {vn.name}" if vn else ""),
                         extra=0 if clock is None else CLOCK_SIZE)
+    learned.env_kwargs = _kept_env_kwargs(cfg)
     if clock is not None:
         # the clock of the run's own env step (st), as training counted it
         learned = ClockPolicy(learned, _run_env(cfg).params.st, clock["period"],
@@ -320,6 +344,11 @@ class ResidualPolicy:
         self.base = base
         self.name = self.description = name or f"residual:{getattr(learned, 'name', 'learned')}"
 
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        """The learned part's (:func:`policy_env_kwargs`)."""
+        return policy_env_kwargs(self.learned)
+
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         base_action, memory = self.base.predict(observation, state, episode_start)
@@ -329,5 +358,5 @@ class ResidualPolicy:
 
 
 __all__ = ["load_policy", "load_sb3", "controller_names", "vecnormalize_path", "run_config_path",
-           "run_config", "run_env_kwargs", "SB3Policy", "ResidualPolicy", "check_residual_scale",
-           "CONTROLLER_GROUP", "SB3_ALGOS", "DEFAULT_RESIDUAL_SCALE"]
+           "run_config", "run_env_kwargs", "policy_env_kwargs", "RUN_ENV_KEYS", "SB3Policy",
+           "ResidualPolicy", "check_residual_scale", "CONTROLLER_GROUP", "SB3_ALGOS", "DEFAULT_RESIDUAL_SCALE"]

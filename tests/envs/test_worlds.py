@@ -590,3 +590,55 @@ def test_open_loop_replay_refuses_worlds_between_controls_and_robot():
     data = biped_env.simulate(pd, 0.3, seed=0, randomize={"mass": 0.1, "friction": (0.8, 1.2)})
     again = data.replay(0.0, 0.2)
     np.testing.assert_allclose(again.state, data.state[:len(again.state)], rtol=0, atol=1e-12)
+
+
+# -- the height above the ground in the observation -------------------------------------------
+def test_height_above_ground_is_observed_as_defined_in_both_backends():
+    """``height_above_ground=True``: the observation's y0 is y0 - ground(x0) of the state,
+    on the episode's own terrain, on both backends; every other entry is as without it; on
+    the default flat ground the two observations are the same bit for bit."""
+    from biped_env.physics.groundtable import ground_height
+    from biped_env.envs.env import FiveLinkBipedEnv
+    rng = np.random.default_rng(3)
+    actions = rng.uniform(-0.3, 0.3, (60, 4))
+    for kwargs in ({"terrain": {"family": "slope", "degrees": -5.0}},
+                   {"terrain": {"family": "steps", "height": 0.04, "tread": (0.3, 0.4)}}, {}):
+        for backend in ("compiled", "reference"):
+            env = FiveLinkBipedEnv(backend=backend, height_above_ground=True, **kwargs)
+            world = FiveLinkBipedEnv(backend=backend, **kwargs)
+            o, _ = env.reset(seed=4)
+            w, _ = world.reset(seed=4)
+            # the robot moved 3 m on, onto the terrain, its height kept above the ground
+            s = env.get_state()
+            table = env._sim.ground_table
+            x0, y0 = s["coordinates"][0:2]
+            s["coordinates"][0:2] = x0 + 3.0, y0 + ground_height(table, x0 + 3.0) - ground_height(table, x0)
+            env.set_state(s)
+            world.set_state(s)
+            seen = []
+            for a in actions:
+                o, _, term, _, _ = env.step(a)
+                w, _, term_w, _, _ = world.step(a)
+                q = env.get_state()["coordinates"]
+                height = q[1] - ground_height(table, q[0])
+                assert o[1] == height and w[1] == q[1], (kwargs, backend)
+                np.testing.assert_array_equal(np.delete(o, 1), np.delete(w, 1))
+                assert term == term_w
+                seen.append(q[1] - height)
+                if term:
+                    break
+            if kwargs:
+                # the ground under the robot was not at height 0
+                assert min(abs(g) for g in seen) > 1e-3, (kwargs, backend)
+            else:
+                assert max(abs(g) for g in seen) == 0.0
+
+
+def test_vector_env_observes_the_height_above_each_envs_ground():
+    native, oracle = _pair(4, height_above_ground=True, terrain="mixed")
+    _run(native, oracle, 60, seed=8)
+
+
+def test_height_above_ground_must_be_a_bool():
+    with pytest.raises(ValueError, match="height_above_ground"):
+        gym.make(ENV_ID, height_above_ground="yes")

@@ -189,3 +189,52 @@ def test_the_tools_run_a_model_end_to_end(models, tmp_path, capsys):
     out = compare.compare([("residual", spec), ("cr", str(models["mat"]))], episodes=1, seconds=0.1)
     assert set(out["results"]) == {"residual", "cr"}
     assert policies.run_env_kwargs(spec) == {}
+
+
+def test_a_run_that_observes_the_height_above_ground_keeps_it_everywhere(models, tmp_path):
+    """A run whose config has ``height_above_ground``: its policy says so (also under a
+    residual), and the suite and the comparison make their envs with it; a controller has
+    none."""
+    from baselines import suite as S
+    from biped_env.tool.policies import policy_env_kwargs
+
+    run = tmp_path / "above"
+    run.mkdir()
+    for name, residual in (("plain", None), ("residual", {"policy": "pd", "scale": 0.2})):
+        (run / "config.yaml").write_text(yaml.safe_dump(
+            {"algo": "ppo", "env_kwargs": {"backend": "compiled", "height_above_ground": True},
+             "normalize": {"norm_obs": True}, "residual": residual}))
+        models["model"].save(run / f"{name}.zip")
+        models["venv"].save(str(run / f"{name}_vecnormalize.pkl"))
+        policy = load_policy(str(run / f"{name}.zip"))
+        assert policy_env_kwargs(policy) == {"height_above_ground": True}, name
+        assert policies.run_env_kwargs(run / f"{name}.zip") == {"height_above_ground": True}
+    assert policy_env_kwargs(load_policy("pd")) == {}
+    made = []
+    original = gym.make_vec
+
+    def spy(*args, **kwargs):
+        made.append(kwargs)
+        return original(*args, **kwargs)
+
+    gym.make_vec = spy
+    try:
+        S.run_scenario(policy, {"terrain": {"family": "slope", "degrees": -3.0}}, 2, seconds=0.1)
+    finally:
+        gym.make_vec = original
+    assert made[0]["height_above_ground"] is True and made[0]["terrain"]["degrees"] == -3.0
+    envs = []
+    make_env = evaluate.make_env
+
+    def spy_env(*args, **kwargs):
+        envs.append(kwargs)
+        return make_env(*args, **kwargs)
+
+    evaluate.make_env = spy_env
+    try:
+        out = compare.compare([("learned", str(run / "plain.zip")), ("pd", "pd")], episodes=1,
+                              seconds=0.1)
+    finally:
+        evaluate.make_env = make_env
+    assert set(out["results"]) == {"learned", "pd"}
+    assert [kw.get("height_above_ground") for kw in envs] == [None, True]
