@@ -10,7 +10,8 @@ algo: ppo
 env_kwargs:
   backend: auto                 # 'compiled' when it exists, else 'reference' (slow)
   exclude_current_positions_from_observation: true   # a walking policy must not see x0
-  height_above_ground: true     # y0 - ground(x0): on terrain a world height drifts out of range
+  # height_above_ground: true   # y0 - ground(x0) observed; the shipped run saw the world y0
+                                # (training/results/height_above_ground: set it for a new run)
   forward_reward_weight: 3.0    # reward per (m/s) of torso speed, per 10 ms step
   healthy_reward: 1.0           # per healthy step
   ctrl_cost_weight: 5.0e-2      # per step, on sum(action**2) with actions in [-1, 1]
