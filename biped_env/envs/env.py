@@ -343,18 +343,20 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
             self._work, self._iwork = _kernel.make_work()
             self._batch_args = (p[None, :], cfg[None, :], ground[None, :, :],
                                 np.zeros(1, dtype=np.int64), self._kargs[3][None, :])
-            self._bind_step()
+            self._env_step = None   # bound at the first step (the vector env never steps it)
         self._y0 = float(params.initstate.coordinates[1])
 
-    def _bind_step(self) -> None:
+    def _bind_step(self):
         """The compiled step's function for the types of this env's arrays, which
         :meth:`_step_compiled` calls without numba's type dispatch (with arrays of exactly
-        these types: :func:`biped_env.physics.compiled.jit.bound`)."""
+        these types: :func:`biped_env.physics.compiled.jit.bound`); kept until the
+        parameters change."""
         from biped_env.envs import compiled as K
         from biped_env.physics.compiled.jit import bound
         self._env_step = bound(K.env_step, self._x, np.zeros(4), *self._kargs,
                                np.empty(self.config.obs_size), self._res, self._work,
                                self._iwork)
+        return self._env_step
 
     @property
     def backend(self) -> str:
@@ -480,7 +482,7 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
             a = a.copy()    # the bound function takes aligned C-contiguous arrays only
         x, res = self._x, self._res
         obs = np.empty(self.config.obs_size)
-        self._env_step(x, a, *self._kargs, obs, res, self._work, self._iwork)
+        (self._env_step or self._bind_step())(x, a, *self._kargs, obs, res, self._work, self._iwork)
         (reward, r_fwd, r_ctrl, r_surv, x_velocity, _, diverged, terminated, s_l, s_r, _, _, _,
          _, bad, clipped, energy, work, solves) = res.tolist()
         if bad:
@@ -623,13 +625,8 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
         # own on its first render
         state = dict(self.__dict__)
         state["_renderer"] = None
-        state.pop("_env_step", None)    # compiled code is bound again where it is unpickled
+        state["_env_step"] = None   # compiled code: bound again at the copy's first step
         return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        if self._backend == "compiled":
-            self._bind_step()
 
     def close(self):
         if self._renderer is not None:
