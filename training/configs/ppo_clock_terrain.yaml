@@ -1,8 +1,8 @@
 # PPO fine-tuning of the clock walk (training/policies/clock) on mixed terrain: this is
 # configs/ppo_clock.yaml with a terrain of flat ground, slopes of up to 4 degrees either way, rough
 # ground of up to 2 cm and steps of up to 2 cm up or down, in segments of 2 to 5 m (no stairs),
-# drawn afresh for every episode; no randomization, no pushes, no curriculum. The walk of
-# training/policies/terrain:
+# drawn afresh for every episode, observed with the torso's height above the ground; no
+# randomization, no pushes, no curriculum. The walk of training/policies/terrain:
 #   --init-from training/policies/clock/ppo_clock.zip --timesteps 6000000 --seed 0
 # Every value is plain YAML; see training/config.py (CONFIG_KEYS) for what each key means and
 # training/README.md for the measurements behind the choices.
@@ -10,8 +10,7 @@ algo: ppo
 env_kwargs:
   backend: auto                 # 'compiled' when it exists, else 'reference' (slow)
   exclude_current_positions_from_observation: true   # a walking policy must not see x0
-  # height_above_ground: true   # y0 - ground(x0) observed; the shipped run saw the world y0
-                                # (training/results/height_above_ground: set it for a new run)
+  height_above_ground: true     # observe y0 - ground(x0): a world height drifts out of range on slopes
   forward_reward_weight: 3.0    # reward per (m/s) of torso speed, per 10 ms step
   healthy_reward: 1.0           # per healthy step
   ctrl_cost_weight: 5.0e-2      # per step, on sum(action**2) with actions in [-1, 1]
@@ -33,7 +32,7 @@ hyperparams:
   n_epochs: 2
   gamma: 0.99
   gae_lambda: 0.95
-  learning_rate: 3.0e-4         # fine-tuning a walk: 1e-3 with a stronger energy term fell
+  learning_rate: 1.0e-4         # 3e-4 climbed as well but broke the clock's rhythm on flat ground
   clip_range: 0.2
   ent_coef: 0.0
   vf_coef: 0.5
