@@ -20,6 +20,10 @@ env_kwargs:
     riser:
     - 0.0
     - 0.0
+  randomize:
+    motor_strength:
+    - 0.65
+    - 1.0
 max_episode_steps: 1000
 forward_speed_target: 0.8
 n_envs: 256
