@@ -57,7 +57,8 @@ for _module in (groundtable, stepping, penalties):
 def bound(dispatcher, *args):
     """The compiled function of ``dispatcher`` for the numba types of ``args``, compiled (or
     loaded from the cache) where needed: a call to it skips the dispatcher's resolution of
-    the arguments' types (about 2 us for ten arrays, a fifth of a single env's step).
+    the arguments' types (about 2 us for ten arrays, beside a kernel step of 10 us from the
+    report's initial state).
 
     It must be called with arguments of exactly those types only (for arrays: dtype,
     dimensions, C layout), which it does not check; the caller owns that guarantee (the
