@@ -87,7 +87,8 @@ class ClockPolicy:
     def env_kwargs(self) -> dict:
         """The env settings of the learned policy under the clock
         (:func:`biped_env.tool.policies.policy_env_kwargs`)."""
-        return dict(getattr(self.learned, "env_kwargs", None) or {})
+        from biped_env.tool.policies import policy_env_kwargs
+        return policy_env_kwargs(self.learned)
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:

@@ -177,11 +177,9 @@ def _kept_env_kwargs(cfg: dict[str, Any] | None) -> dict[str, Any]:
     kw = (cfg or {}).get("env_kwargs") or {}
     if not isinstance(kw, dict):
         return {}
-    out: dict[str, Any] = {}
-    if "max_torque" in kw:
-        out["max_torque"] = float(kw["max_torque"])
-    if "height_above_ground" in kw:
-        out["height_above_ground"] = kw["height_above_ground"]   # the env checks it is a bool
+    out = {key: kw[key] for key in RUN_ENV_KEYS if key in kw}   # the env checks each value
+    if "max_torque" in out:
+        out["max_torque"] = float(out["max_torque"])
     return out
 
 

@@ -191,7 +191,22 @@ def test_the_tools_run_a_model_end_to_end(models, tmp_path, capsys):
     assert policies.run_env_kwargs(spec) == {}
 
 
-def test_a_run_that_observes_the_height_above_ground_keeps_it_everywhere(models, tmp_path):
+def _spy(monkeypatch, owner, name: str) -> list[dict]:
+    """Replace ``owner.name`` (for this test) by a wrapper that records each call's keyword
+    arguments in the returned list and then calls the original."""
+    calls: list[dict] = []
+    original = getattr(owner, name)
+
+    def spy(*args, **kwargs):
+        calls.append(kwargs)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(owner, name, spy)
+    return calls
+
+
+def test_a_run_that_observes_the_height_above_ground_keeps_it_everywhere(models, tmp_path,
+                                                                          monkeypatch):
     """A run whose config has ``height_above_ground``: its policy says so (also under a
     residual), and the suite and the comparison make their envs with it; a controller has
     none."""
@@ -210,31 +225,11 @@ def test_a_run_that_observes_the_height_above_ground_keeps_it_everywhere(models,
         assert policy_env_kwargs(policy) == {"height_above_ground": True}, name
         assert policies.run_env_kwargs(run / f"{name}.zip") == {"height_above_ground": True}
     assert policy_env_kwargs(load_policy("pd")) == {}
-    made = []
-    original = gym.make_vec
-
-    def spy(*args, **kwargs):
-        made.append(kwargs)
-        return original(*args, **kwargs)
-
-    gym.make_vec = spy
-    try:
-        S.run_scenario(policy, {"terrain": {"family": "slope", "degrees": -3.0}}, 2, seconds=0.1)
-    finally:
-        gym.make_vec = original
+    made = _spy(monkeypatch, gym, "make_vec")
+    S.run_scenario(policy, {"terrain": {"family": "slope", "degrees": -3.0}}, 2, seconds=0.1)
     assert made[0]["height_above_ground"] is True and made[0]["terrain"]["degrees"] == -3.0
-    envs = []
-    make_env = evaluate.make_env
-
-    def spy_env(*args, **kwargs):
-        envs.append(kwargs)
-        return make_env(*args, **kwargs)
-
-    evaluate.make_env = spy_env
-    try:
-        out = compare.compare([("learned", str(run / "plain.zip")), ("pd", "pd")], episodes=1,
-                              seconds=0.1)
-    finally:
-        evaluate.make_env = make_env
+    envs = _spy(monkeypatch, evaluate, "make_env")
+    out = compare.compare([("learned", str(run / "plain.zip")), ("pd", "pd")], episodes=1,
+                          seconds=0.1)
     assert set(out["results"]) == {"learned", "pd"}
     assert [kw.get("height_above_ground") for kw in envs] == [None, True]
