@@ -14,10 +14,21 @@ from numba.np.arrayobj import make_array, populate_array
 from biped_env.physics import groundtable, penalties, stepping
 
 
+#: The one fast-math flag the kernel is compiled with: ``contract``, which lets LLVM fuse a
+#: multiply and an add into one fused multiply-add (one rounding instead of two) where the
+#: CPU has them. It made the vector env 17 % faster under random actions (N = 256, one
+#: thread: 55.5k against 47.3k env steps/s, the same run); the results differ from the
+#: unfused ones by rounding only, and a state still replays bit for bit on the same machine.
+#: The other flags gained nothing more, and ``nnan`` / ``ninf`` would let LLVM drop the
+#: checks that report a diverged step, so none of them is used.
+FASTMATH = frozenset({"contract"})
+
+
 def njit(*args, **kwargs):
-    """numba.njit with numpy's error model: a zero pivot gives inf or NaN (the env then
-    reports a diverged step) instead of raising inside the kernel."""
+    """numba.njit with numpy's error model (a zero pivot gives inf or NaN, and the env then
+    reports a diverged step, instead of raising inside the kernel) and :data:`FASTMATH`."""
     kwargs.setdefault("error_model", "numpy")
+    kwargs.setdefault("fastmath", set(FASTMATH))
     return _numba_njit(*args, **kwargs)
 
 

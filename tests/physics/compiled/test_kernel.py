@@ -31,8 +31,9 @@ from biped_env.physics.simulator import SimState, Simulator
 #: Per step, every component of [q, qd, gcstate] (m, rad, m/s, rad/s) within
 #: STEP_TOL * (1 + |value|): rounding-level differences of A and b (here L D L^T and shared
 #: trig, in the reference LAPACK's LU) grow by cond(A) ~ 1e4 in qdd, to about 1e-12 rad/s
-#: per step where the knee limiter stops a knee swinging at several rad/s.
-STEP_TOL = 1e-12
+#: per step where the knee limiter stops a knee swinging at several rad/s (9e-13 at most
+#: here), and to 1.5e-12 with the kernel's fused multiply-adds (jit.FASTMATH; standing).
+STEP_TOL = 3e-12
 TRAJECTORY_TOL = 1e-9
 STEPS = 100  # 1 s at st = 0.01
 
