@@ -213,7 +213,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "the hip/knee and torso-angle rules")
     ap.add_argument("--json", type=str, default=None, help="write the results here")
     ap.add_argument("--suite", type=str, default=None,
-                    help="run a robustness suite (standard) instead of one world")
+                    help="run a robustness suite instead of one world: standard, or pushes (the "
+                         "push ladder, 1 to 15 N s each way)")
     ap.add_argument("--out", type=str, default=None,
                     help="with --suite: write suite.md, suite.json and suite.png here")
     args = ap.parse_args(argv)

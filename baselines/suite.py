@@ -11,6 +11,9 @@ distance walked (m, all episodes, up to a fall) and the mean cost of transport o
 successful episodes (sum over the joints of |moment x joint rate| dt over m g distance,
 the moments as the motors apply them; NaN where none succeeded).
 
+``--suite pushes`` runs the push ladder (:data:`PUSHES`) the same way: the standard
+suite's pushes from 1 to 15 N s each way, to find the largest push a policy walks through.
+
 Changing a scenario changes :data:`VERSION`.
 """
 
@@ -65,7 +68,15 @@ STANDARD: dict[str, dict[str, Any]] = {
     "latency_2": {"randomize": {"latency": 2}},
     "obs_noise": {"randomize": {"obs_noise": _OBS_NOISE}},
 }
-SUITES = {"standard": STANDARD}
+#: The impulses (N s) of the push ladder, :data:`PUSHES`.
+PUSH_LADDER = (1.0, 2.0, 3.0, 5.0, 8.0, 15.0)
+#: The push ladder (``--suite pushes``): the standard suite's pushes (every 3 to 5 s for
+#: 0.1 s on the torso's centre of mass) from 1 to 15 N s forward and backward, to find the
+#: largest push a policy walks through; its 15 N s scenarios are the standard ones.
+PUSHES: dict[str, dict[str, Any]] = {
+    f"push_{short}_{i:g}": _push(direction, i)
+    for short, direction in (("fwd", "forward"), ("back", "backward")) for i in PUSH_LADDER}
+SUITES = {"standard": STANDARD, "pushes": PUSHES}
 #: The standard suite's moderate scenarios: the worlds a walking policy should handle
 #: (its success there is the first thing to compare); the others are the hard ones.
 MODERATE = ("flat", "slope_up_3", "slope_down_3", "rough_1cm", "rough_2cm", "steps_up_2cm",

@@ -392,6 +392,22 @@ def test_suite_scores_success_distance_and_cost_of_transport(tmp_path):
     assert len(suite.STANDARD) == 24 and set(suite.STANDARD) >= {"flat", "latency_2", "obs_noise"}
 
 
+def test_push_ladder_is_the_standard_push_from_gentle_to_felling():
+    from baselines import suite
+    from baselines.pd import PDController
+    assert len(suite.PUSHES) == 2 * len(suite.PUSH_LADDER) and suite.SUITES["pushes"] is suite.PUSHES
+    for short, direction in (("fwd", "forward"), ("back", "backward")):
+        standard = suite.STANDARD[f"push_{short}_15"]["pushes"]
+        for i in suite.PUSH_LADDER:
+            spec = suite.PUSHES[f"push_{short}_{i:g}"]["pushes"]
+            assert spec == {**standard, "impulse": (i, i)} and spec["direction"] == direction
+    assert suite.PUSHES["push_fwd_15"] == suite.STANDARD["push_fwd_15"]
+    # PD walks through the ladder's first push and falls at its last (one push in 8 s)
+    pd = PDController.from_env(gym.make(ENV_ID).unwrapped)
+    assert suite.run_scenario(pd, suite.PUSHES["push_fwd_1"], 2, seconds=8.0)["success"] == [True, True]
+    assert suite.run_scenario(pd, suite.PUSHES["push_fwd_15"], 2, seconds=8.0)["fell"] == [True, True]
+
+
 @pytest.mark.parametrize("family", terrain.FAMILIES)
 def test_vector_env_rebuilds_every_family_from_its_records(family):
     env = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point",

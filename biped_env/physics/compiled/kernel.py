@@ -21,6 +21,8 @@ What differs is only how it is computed:
   failed try did;
 - the ground segment of a tip is searched from the previous one, by bisection only when it
   moved further than one segment;
+- multiplies and adds are fused where the CPU has fused multiply-adds (numba's
+  ``fastmath={"contract"}``, :data:`.jit.FASTMATH`): one rounding instead of two;
 - everything runs in place on work arrays that the caller allocates once (:func:`make_work`;
   the env step allocates nothing, which also keeps the parallel batch free of contention on
   numba's allocator), passed as unmanaged views (no reference counting), and the stage
