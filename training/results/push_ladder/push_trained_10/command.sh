@@ -1,0 +1,1 @@
+python -m training.train --algo ppo --config training/configs/ppo_clock_terrain.yaml --init-from training/results/push_ladder/push_trained/best_model.zip --env-kwargs 'pushes={interval: [1.5, 3.0], impulse: [0.0, 10.0], duration: 0.1, direction: both}' --timesteps 6000000 --seed 0 --run-dir RUN
