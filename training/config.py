@@ -56,6 +56,10 @@ CONFIG_KEYS = {
     "curriculum": "null, or {up, down, step, start}: each env's terrain difficulty rises by step after "
                   "an episode of >= up metres, falls after one of < down (training.curriculum; needs "
                   "env_kwargs.terrain and vec_env: native)",
+    "push_curriculum": "null, or {up, down, step, start} (defaults 6, 6, 0.05, 0): each env's push level, a "
+                       "factor in [0, 1] on env_kwargs.pushes' impulses, rises by step after an "
+                       "episode of >= up metres, falls after one of < down (training.curriculum; "
+                       "needs env_kwargs.pushes and vec_env: native)",
 }
 #: The keys of ``residual`` (checked).
 RESIDUAL_KEYS = ("policy", "scale", "preset")
@@ -238,7 +242,7 @@ def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
             raise ValueError(f"residual must be null or a mapping with policy: pd (and scale, preset), "
                              f"got {residual!r}")
     from .clock import check_clock
-    from .curriculum import check_curriculum
+    from .curriculum import check_curriculum, check_push_curriculum
     from .reward import check_terms
     check_terms(cfg.get("reward_terms"))
     if check_clock(cfg.get("clock")) is not None and residual is not None:
@@ -249,6 +253,13 @@ def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
                              "{family: mixed}) whose difficulty it can set")
         if cfg.get("vec_env", "dummy") != "native":
             raise ValueError("curriculum: needs vec_env: native (its vector env sets one difficulty per env)")
+    if check_push_curriculum(cfg.get("push_curriculum")) is not None:
+        if not (cfg.get("env_kwargs") or {}).get("pushes"):
+            raise ValueError("push_curriculum: the training envs need pushes (env_kwargs.pushes, e.g. "
+                             "{impulse: [0, 15]}) whose size it can set")
+        if cfg.get("vec_env", "dummy") != "native":
+            raise ValueError("push_curriculum: needs vec_env: native (its vector env sets one push "
+                             "level per env)")
     for key, valid in (("eval", EVAL_KEYS), ("checkpoint", CHECKPOINT_KEYS), ("normalize", NORMALIZE_KEYS),
                        ("residual", RESIDUAL_KEYS)):
         value = cfg.get(key)

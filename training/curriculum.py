@@ -8,6 +8,12 @@ metres an easier one (its level falls by ``step``), levels kept in [0, 1]; in be
 stays. Every env starts at ``start``. So each env keeps itself near the edge of what the
 policy can do, and the spread of the levels shows how far the policy has come
 (``curriculum/difficulty_mean`` and ``curriculum/difficulty_max`` in the training log).
+
+A push curriculum (config key ``push_curriculum``; the envs need ``pushes`` in
+``env_kwargs``) follows the same rule with each env's push level (the native vector env's
+:meth:`set_push_level`, a factor in [0, 1] on the push spec's impulses): by default an
+episode that walked 6 m (in 10 s training episodes: it did not fall) raises its env's
+pushes, any other lowers them (``push_curriculum/level_mean``, ``..._max`` in the log).
 """
 
 from __future__ import annotations
@@ -20,23 +26,33 @@ from stable_baselines3.common.callbacks import BaseCallback
 #: The keys of ``curriculum`` and their defaults: 10 s training episodes, so 6 m is a steady
 #: 0.6 m/s walk and 2 m a fall within the first seconds.
 DEFAULTS = {"up": 6.0, "down": 2.0, "step": 0.05, "start": 0.0}
+#: The defaults of ``push_curriculum``: a fall lowers the pushes whatever the distance (a
+#: push fells a walk a few metres on, which the terrain's rule would leave in between).
+PUSH_DEFAULTS = {"up": 6.0, "down": 6.0, "step": 0.05, "start": 0.0}
 
 
-def check_curriculum(spec: Any) -> dict[str, float] | None:
-    """``curriculum`` of a config (None: no curriculum) with its defaults filled in."""
+def check_curriculum(spec: Any, key: str = "curriculum",
+                     defaults: dict[str, float] = DEFAULTS) -> dict[str, float] | None:
+    """``curriculum`` (or the config key ``key`` with its ``defaults``) of a config (None:
+    no curriculum) with its defaults filled in."""
     from biped_env.util.checks import finite_number, known_fields
 
     if spec is None:
         return None
-    known_fields("curriculum", spec, DEFAULTS, kind="a mapping or null")
-    out = {k: finite_number(f"curriculum.{k}", spec.get(k, v)) for k, v in DEFAULTS.items()}
+    known_fields(key, spec, defaults, kind="a mapping or null")
+    out = {k: finite_number(f"{key}.{k}", spec.get(k, v)) for k, v in defaults.items()}
     if not out["down"] <= out["up"]:
-        raise ValueError(f"curriculum: down ({out['down']}) must be at most up ({out['up']})")
+        raise ValueError(f"{key}: down ({out['down']}) must be at most up ({out['up']})")
     if not 0.0 < out["step"] <= 1.0:
-        raise ValueError(f"curriculum.step must lie in (0, 1], got {out['step']}")
+        raise ValueError(f"{key}.step must lie in (0, 1], got {out['step']}")
     if not 0.0 <= out["start"] <= 1.0:
-        raise ValueError(f"curriculum.start must lie in [0, 1], got {out['start']}")
+        raise ValueError(f"{key}.start must lie in [0, 1], got {out['start']}")
     return out
+
+
+def check_push_curriculum(spec: Any) -> dict[str, float] | None:
+    """``push_curriculum`` of a config (None: none) with :data:`PUSH_DEFAULTS` filled in."""
+    return check_curriculum(spec, "push_curriculum", PUSH_DEFAULTS)
 
 
 def next_levels(levels: np.ndarray, ended: np.ndarray, distances: np.ndarray, up: float, down: float,
@@ -48,19 +64,23 @@ def next_levels(levels: np.ndarray, ended: np.ndarray, distances: np.ndarray, up
     return np.clip(out, 0.0, 1.0)
 
 
-class TerrainCurriculum(BaseCallback):
-    """Sets each env's terrain difficulty from its last episode's distance: the episode's
-    final ``x_position`` in VecMonitor's episode info (every episode starts at x = 0)."""
+class LevelCurriculum(BaseCallback):
+    """Sets each env's level from its last episode's distance (:func:`next_levels`): the
+    episode's final ``x_position`` in VecMonitor's episode info (every episode starts at
+    x = 0), through the vector env's method ``setter``; logs ``<log>_mean`` and
+    ``<log>_max``."""
 
-    def __init__(self, n_envs: int, up: float = DEFAULTS["up"], down: float = DEFAULTS["down"],
-                 step: float = DEFAULTS["step"], start: float = DEFAULTS["start"], verbose: int = 0):
+    setter = ""
+    log = ""
+
+    def __init__(self, n_envs: int, up: float, down: float, step: float, start: float,
+                 verbose: int = 0):
         super().__init__(verbose)
-        cfg = check_curriculum({"up": up, "down": down, "step": step, "start": start})
-        self.up, self.down, self.step_size = cfg["up"], cfg["down"], cfg["step"]
-        self.levels = np.full(int(n_envs), cfg["start"])
+        self.up, self.down, self.step_size = up, down, step
+        self.levels = np.full(int(n_envs), start)
 
     def _on_training_start(self) -> None:
-        self.training_env.env_method("set_difficulty", self.levels.copy())
+        self.training_env.env_method(self.setter, self.levels.copy())
 
     def _on_step(self) -> bool:
         dones = np.asarray(self.locals["dones"], dtype=bool)
@@ -74,7 +94,32 @@ class TerrainCurriculum(BaseCallback):
         new = next_levels(self.levels, dones, distances, self.up, self.down, self.step_size)
         if not np.array_equal(new, self.levels):
             self.levels = new
-            self.training_env.env_method("set_difficulty", new.copy())
-        self.logger.record("curriculum/difficulty_mean", float(self.levels.mean()))
-        self.logger.record("curriculum/difficulty_max", float(self.levels.max()))
+            self.training_env.env_method(self.setter, new.copy())
+        self.logger.record(f"{self.log}_mean", float(self.levels.mean()))
+        self.logger.record(f"{self.log}_max", float(self.levels.max()))
         return True
+
+
+class TerrainCurriculum(LevelCurriculum):
+    """Each env's terrain difficulty (``set_difficulty``) from its last episode's distance."""
+
+    setter = "set_difficulty"
+    log = "curriculum/difficulty"
+
+    def __init__(self, n_envs: int, up: float = DEFAULTS["up"], down: float = DEFAULTS["down"],
+                 step: float = DEFAULTS["step"], start: float = DEFAULTS["start"], verbose: int = 0):
+        cfg = check_curriculum({"up": up, "down": down, "step": step, "start": start})
+        super().__init__(n_envs, verbose=verbose, **cfg)
+
+
+class PushCurriculum(LevelCurriculum):
+    """Each env's push level (``set_push_level``) from its last episode's distance."""
+
+    setter = "set_push_level"
+    log = "push_curriculum/level"
+
+    def __init__(self, n_envs: int, up: float = PUSH_DEFAULTS["up"],
+                 down: float = PUSH_DEFAULTS["down"], step: float = PUSH_DEFAULTS["step"],
+                 start: float = PUSH_DEFAULTS["start"], verbose: int = 0):
+        cfg = check_push_curriculum({"up": up, "down": down, "step": step, "start": start})
+        super().__init__(n_envs, verbose=verbose, **cfg)

@@ -27,6 +27,22 @@ PARALLEL_FROM = 8
 PARALLEL_CHUNK = 4
 
 
+
+def _levels(method: str, what: str, values: Any, n: int) -> np.ndarray:
+    """``values`` as n levels in [0, 1], one per env; ValueError naming ``method`` and the
+    first bad env."""
+    try:
+        v = np.asarray(values, dtype=np.float64)
+        ok = np.asarray(values).dtype.kind in "iuf"
+    except (TypeError, ValueError):
+        ok = False
+    if not ok or v.shape != (n,):
+        raise ValueError(f"{method}: values must be {n} numbers, one per env, got {values!r}")
+    bad = np.flatnonzero(~(np.isfinite(v) & (v >= 0.0) & (v <= 1.0)))
+    if bad.size:
+        raise ValueError(f"{what} must lie in [0, 1]; env {int(bad[0])} got {v[bad[0]]}")
+    return v
+
 class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
     r"""
     ``num_envs`` copies of :class:`biped_env.envs.env.FiveLinkBipedEnv` stepped together by the
@@ -156,6 +172,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         self._push_begin = np.zeros(n, dtype=np.int64)
         self._push_end = np.zeros(n, dtype=np.int64)
         self._push_force = np.zeros(n)
+        self._push_level = np.ones(n)   # each env's factor on the push spec's impulses
         init = self.params.initstate
         self._X = np.tile(np.concatenate([init.coordinates, init.speeds, init.gcstate]), (n, 1))
         self._t = np.zeros(n)
@@ -196,23 +213,25 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         (explicit ranges of the terrain spec stay as they are)."""
         if self._tspec is None:
             raise ValueError("set_difficulty: this env has no terrain (make it with terrain=...)")
-        try:
-            v = np.asarray(values, dtype=np.float64)
-            ok = np.asarray(values).dtype.kind in "iuf"
-        except (TypeError, ValueError):
-            ok = False
-        if not ok or v.shape != (self.num_envs,):
-            raise ValueError(f"set_difficulty: values must be {self.num_envs} numbers, one per env, "
-                             f"got {values!r}")
-        bad = np.flatnonzero(~(np.isfinite(v) & (v >= 0.0) & (v <= 1.0)))
-        if bad.size:
-            raise ValueError(f"terrain.difficulty must lie in [0, 1]; env {int(bad[0])} got "
-                             f"{v[bad[0]]}")
+        v = _levels("set_difficulty", "terrain.difficulty", values, self.num_envs)
         made: dict[float, Any] = {}
         for i, d in enumerate(v.tolist()):
             if d not in made:
                 made[d] = self._tspec.with_difficulty(d)
             self._tspecs[i] = made[d]
+
+    def set_push_level(self, values: Any) -> None:
+        """Each env's push level (N values in [0, 1]): the factor on the push spec's
+        impulses from its next episode on (its push record holds the impulses it got, so a
+        record replays as drawn). All start at 1, the spec itself."""
+        if self._single.push_spec is None:
+            raise ValueError("set_push_level: this env has no pushes (make it with pushes=...)")
+        self._push_level[:] = _levels("set_push_level", "push level", values, self.num_envs)
+
+    @property
+    def push_levels(self) -> np.ndarray | None:
+        """Each env's push level (None without pushes)."""
+        return None if self._single.push_spec is None else self._push_level.copy()
 
     @property
     def difficulties(self) -> np.ndarray | None:
@@ -236,6 +255,10 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
                 self.env_np_random(i).random(out=U[j])
         tspecs = [self._tspecs[i] for i in idx.tolist()] if self._tspec is not None else [None]
         cols = worlds.world_columns(U, tspecs, rspec, pspec) if k else {}
+        if "pushes" in cols:
+            level = self._push_level[idx]
+            if (level != 1.0).any():
+                cols["pushes"]["impulse"] = cols["pushes"]["impulse"] * level[:, None]
         for j, i in enumerate(idx.tolist()):
             self._worlds[i] = (cols, j)
         self._base_rows(idx)

@@ -392,6 +392,42 @@ def test_suite_scores_success_distance_and_cost_of_transport(tmp_path):
     assert len(suite.STANDARD) == 24 and set(suite.STANDARD) >= {"flat", "latency_2", "obs_noise"}
 
 
+def _push_forces(env, steps, actions=None):
+    """The largest push force |Fx| (N) of each env of a vector env over ``steps`` steps."""
+    top = np.zeros(env.num_envs)
+    for _ in range(steps):
+        _, _, _, _, info = env.step(np.zeros((env.num_envs, 4)) if actions is None else actions)
+        if "push" in info:
+            top = np.maximum(top, np.abs(info["push"][:, 0]))
+    return top
+
+
+def test_push_levels_scale_each_envs_impulses_and_their_records():
+    spec = {"interval": (0.2, 0.3), "impulse": (10.0, 10.0), "duration": 0.1, "direction": "forward"}
+    env = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point",
+                       pushes=spec).unwrapped
+    np.testing.assert_array_equal(env.push_levels, np.ones(3))
+    env.set_push_level([0.0, 0.5, 1.0])
+    np.testing.assert_array_equal(env.push_levels, [0.0, 0.5, 1.0])
+    _, info = env.reset(seed=3)
+    recs = worlds.vector_records(info, "pushes", 3)
+    assert [list(r["impulse"]) for r in recs] == [[0.0, 0.0], [5.0, 5.0], [10.0, 10.0]]
+    np.testing.assert_allclose(_push_forces(env, 40), [0.0, 50.0, 100.0])   # impulse / 0.1 s
+    # the records replay as drawn in an env at the spec's own level
+    again = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point",
+                         pushes=spec).unwrapped
+    again.reset(seed=3, options={"pushes": recs})
+    np.testing.assert_allclose(_push_forces(again, 40), [0.0, 50.0, 100.0])
+    with pytest.raises(ValueError, match="push level must lie in"):
+        env.set_push_level([0.0, 1.5, 1.0])
+    with pytest.raises(ValueError, match="3 numbers, one per env"):
+        env.set_push_level([0.5, 0.5])
+    plain = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point").unwrapped
+    assert plain.push_levels is None
+    with pytest.raises(ValueError, match="no pushes"):
+        plain.set_push_level([1.0, 1.0])
+
+
 def test_push_ladder_is_the_standard_push_from_gentle_to_felling():
     from baselines import suite
     from baselines.pd import PDController

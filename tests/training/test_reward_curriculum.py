@@ -8,7 +8,8 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from training import config as C  # noqa: E402
-from training.curriculum import TerrainCurriculum, check_curriculum, next_levels  # noqa: E402
+from training.curriculum import (PushCurriculum, TerrainCurriculum, check_curriculum,  # noqa: E402
+                                 check_push_curriculum, next_levels)
 from training.envs import make_vec_env  # noqa: E402
 from training.reward import GaitReward, check_terms  # noqa: E402
 
@@ -159,10 +160,8 @@ def test_levels_follow_the_distance_walked():
                                [0.1, 0.4, 1.0, 0.5, 0.3])
 
 
-def test_the_callback_sets_each_envs_difficulty():
-    venv = make_vec_env({**KW, "terrain": {"family": "rough"}}, 4, 40, "native")
-    cb = TerrainCurriculum(4, up=0.05, down=0.0, step=0.25)
-
+def _start(cb, venv):
+    """Start the curriculum callback ``cb`` on ``venv`` as SB3's learn() would."""
     from stable_baselines3.common.logger import Logger
 
     class Model:
@@ -173,12 +172,47 @@ def test_the_callback_sets_each_envs_difficulty():
             return venv
     cb.init_callback(Model())
     cb.on_training_start({}, {})
+
+
+def test_the_callback_sets_each_envs_difficulty():
+    venv = make_vec_env({**KW, "terrain": {"family": "rough"}}, 4, 40, "native")
+    cb = TerrainCurriculum(4, up=0.05, down=0.0, step=0.25)
+    _start(cb, venv)
     np.testing.assert_array_equal(venv.get_attr("difficulties")[0], np.zeros(4))
     infos = [{"episode": {"x_position": x}} for x in (0.3, -0.2, 0.1, 0.0)]
     cb.locals = {"dones": np.array([True, True, False, True]), "infos": infos}
     cb.on_step()
     np.testing.assert_allclose(venv.get_attr("difficulties")[0], [0.25, 0.0, 0.0, 0.0])
     venv.close()
+
+
+def test_the_push_curriculum_sets_each_envs_push_level():
+    pushes = {"interval": (1.0, 2.0), "impulse": (0.0, 6.0), "duration": 0.1, "direction": "both"}
+    venv = make_vec_env({**KW, "pushes": pushes}, 3, 40, "native")
+    cb = PushCurriculum(3, step=0.25)
+    assert (cb.up, cb.down) == (6.0, 6.0)   # a fall lowers the pushes, a walk raises them
+    _start(cb, venv)
+    np.testing.assert_array_equal(venv.get_attr("push_levels")[0], np.zeros(3))
+    infos = [{"episode": {"x_position": x}} for x in (7.0, 3.0, 9.0)]
+    cb.locals = {"dones": np.array([True, True, False]), "infos": infos}
+    cb.on_step()
+    np.testing.assert_allclose(venv.get_attr("push_levels")[0], [0.25, 0.0, 0.0])
+    venv.close()
+
+
+def test_config_checks_the_push_curriculum():
+    cfg = C.load_config("ppo")
+    with pytest.raises(ValueError, match="push_curriculum: the training envs need pushes"):
+        C.check_config("ppo", {**cfg, "push_curriculum": {}})
+    good = {**cfg, "push_curriculum": {"step": 0.1},
+            "env_kwargs": {**cfg["env_kwargs"], "pushes": {"impulse": [0.0, 15.0]}}}
+    C.check_config("ppo", good)
+    with pytest.raises(ValueError, match="push_curriculum: needs vec_env: native"):
+        C.check_config("ppo", {**good, "vec_env": "dummy"})
+    with pytest.raises(ValueError, match="push_curriculum: unknown key"):
+        check_push_curriculum({"upp": 3})
+    assert check_push_curriculum(None) is None
+    assert check_push_curriculum({}) == {"up": 6.0, "down": 6.0, "step": 0.05, "start": 0.0}
 
 
 def test_config_checks_the_curriculum_and_the_terms():

@@ -1,0 +1,1 @@
+python -m training.train --algo ppo --config training/configs/ppo_clock_terrain.yaml --init-from training/policies/terrain/ppo_terrain.zip --env-kwargs 'pushes={interval: [1.5, 3.0], impulse: [0.0, 15.0], duration: 0.1, direction: both}' --set 'push_curriculum={step: 0.05}' --timesteps 8000000 --seed 0 --run-dir RUN
