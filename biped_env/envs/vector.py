@@ -27,7 +27,6 @@ PARALLEL_FROM = 8
 PARALLEL_CHUNK = 4
 
 
-
 def _levels(method: str, what: str, values: Any, n: int) -> np.ndarray:
     """``values`` as n levels in [0, 1], one per env; ValueError naming ``method`` and the
     first bad env."""
@@ -42,6 +41,7 @@ def _levels(method: str, what: str, values: Any, n: int) -> np.ndarray:
     if bad.size:
         raise ValueError(f"{what} must lie in [0, 1]; env {int(bad[0])} got {v[bad[0]]}")
     return v
+
 
 class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
     r"""
@@ -92,7 +92,8 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
     ``_key`` masks; :func:`biped_env.envs.worlds.vector_records` turns them back into one dict
     per env), and ``reset(options={"terrain": [...], "randomization": [...], "pushes":
     [...], "reset_mask": ...})`` replays them: a list of one record (or None: drawn) per
-    env. :meth:`set_difficulty` sets each env's terrain difficulty from its next episode.
+    env. :meth:`set_difficulty` sets each env's terrain difficulty from its next episode,
+    :meth:`set_push_level` each env's factor on the push spec's impulses.
     """
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None,
