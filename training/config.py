@@ -247,19 +247,18 @@ def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
     check_terms(cfg.get("reward_terms"))
     if check_clock(cfg.get("clock")) is not None and residual is not None:
         raise ValueError("clock: a residual policy with a clock is not supported (set one of them to null)")
-    if check_curriculum(cfg.get("curriculum")) is not None:
-        if not (cfg.get("env_kwargs") or {}).get("terrain"):
-            raise ValueError("curriculum: the training envs need a terrain (env_kwargs.terrain, e.g. "
-                             "{family: mixed}) whose difficulty it can set")
+    # each curriculum: its check, the world it sets (an env_kwargs key) and what it sets
+    for key, check, world, needs, sets in (
+            ("curriculum", check_curriculum, "terrain", "a terrain (env_kwargs.terrain, e.g. "
+             "{family: mixed}) whose difficulty it can set", "one difficulty"),
+            ("push_curriculum", check_push_curriculum, "pushes", "pushes (env_kwargs.pushes, "
+             "e.g. {impulse: [0, 15]}) whose size it can set", "one push level")):
+        if check(cfg.get(key)) is None:
+            continue
+        if not (cfg.get("env_kwargs") or {}).get(world):
+            raise ValueError(f"{key}: the training envs need {needs}")
         if cfg.get("vec_env", "dummy") != "native":
-            raise ValueError("curriculum: needs vec_env: native (its vector env sets one difficulty per env)")
-    if check_push_curriculum(cfg.get("push_curriculum")) is not None:
-        if not (cfg.get("env_kwargs") or {}).get("pushes"):
-            raise ValueError("push_curriculum: the training envs need pushes (env_kwargs.pushes, e.g. "
-                             "{impulse: [0, 15]}) whose size it can set")
-        if cfg.get("vec_env", "dummy") != "native":
-            raise ValueError("push_curriculum: needs vec_env: native (its vector env sets one push "
-                             "level per env)")
+            raise ValueError(f"{key}: needs vec_env: native (its vector env sets {sets} per env)")
     for key, valid in (("eval", EVAL_KEYS), ("checkpoint", CHECKPOINT_KEYS), ("normalize", NORMALIZE_KEYS),
                        ("residual", RESIDUAL_KEYS)):
         value = cfg.get(key)

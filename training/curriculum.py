@@ -68,16 +68,19 @@ class LevelCurriculum(BaseCallback):
     """Sets each env's level from its last episode's distance (:func:`next_levels`): the
     episode's final ``x_position`` in VecMonitor's episode info (every episode starts at
     x = 0), through the vector env's method ``setter``; logs ``<log>_mean`` and
-    ``<log>_max``."""
+    ``<log>_max``. ``spec``: the config key ``key``'s fields (``up``, ``down``, ``step``,
+    ``start``; missing ones from ``defaults``), checked by :func:`check_curriculum`."""
 
     setter = ""
     log = ""
+    key = "curriculum"
+    defaults = DEFAULTS
 
-    def __init__(self, n_envs: int, up: float, down: float, step: float, start: float,
-                 verbose: int = 0):
+    def __init__(self, n_envs: int, verbose: int = 0, **spec: float):
         super().__init__(verbose)
-        self.up, self.down, self.step_size = up, down, step
-        self.levels = np.full(int(n_envs), start)
+        cfg = check_curriculum(spec, self.key, self.defaults)
+        self.up, self.down, self.step_size = cfg["up"], cfg["down"], cfg["step"]
+        self.levels = np.full(int(n_envs), cfg["start"])
 
     def _on_training_start(self) -> None:
         self.training_env.env_method(self.setter, self.levels.copy())
@@ -101,25 +104,18 @@ class LevelCurriculum(BaseCallback):
 
 
 class TerrainCurriculum(LevelCurriculum):
-    """Each env's terrain difficulty (``set_difficulty``) from its last episode's distance."""
+    """Each env's terrain difficulty (``set_difficulty``) from its last episode's distance
+    (config key ``curriculum``, :data:`DEFAULTS`)."""
 
     setter = "set_difficulty"
     log = "curriculum/difficulty"
 
-    def __init__(self, n_envs: int, up: float = DEFAULTS["up"], down: float = DEFAULTS["down"],
-                 step: float = DEFAULTS["step"], start: float = DEFAULTS["start"], verbose: int = 0):
-        cfg = check_curriculum({"up": up, "down": down, "step": step, "start": start})
-        super().__init__(n_envs, verbose=verbose, **cfg)
-
 
 class PushCurriculum(LevelCurriculum):
-    """Each env's push level (``set_push_level``) from its last episode's distance."""
+    """Each env's push level (``set_push_level``) from its last episode's distance (config
+    key ``push_curriculum``, :data:`PUSH_DEFAULTS`)."""
 
     setter = "set_push_level"
     log = "push_curriculum/level"
-
-    def __init__(self, n_envs: int, up: float = PUSH_DEFAULTS["up"],
-                 down: float = PUSH_DEFAULTS["down"], step: float = PUSH_DEFAULTS["step"],
-                 start: float = PUSH_DEFAULTS["start"], verbose: int = 0):
-        cfg = check_push_curriculum({"up": up, "down": down, "step": step, "start": start})
-        super().__init__(n_envs, verbose=verbose, **cfg)
+    key = "push_curriculum"
+    defaults = PUSH_DEFAULTS

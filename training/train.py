@@ -343,13 +343,10 @@ def train(args: Args) -> Path:
         log_path=str(run_dir), verbose=1 if args.verbose >= 1 else 0,
         callback_on_new_best=SaveVecNormalize(str(run_dir / "best_model_vecnormalize.pkl")),
         curve_path=str(run_dir / "curve.csv"), start_time=t_start)]
-    from .curriculum import PushCurriculum, TerrainCurriculum, check_curriculum, check_push_curriculum
-    curriculum = check_curriculum(cfg.get("curriculum"))
-    if curriculum is not None:
-        callbacks.append(TerrainCurriculum(n_envs, **curriculum))
-    push_curriculum = check_push_curriculum(cfg.get("push_curriculum"))
-    if push_curriculum is not None:
-        callbacks.append(PushCurriculum(n_envs, **push_curriculum))
+    from .curriculum import PushCurriculum, TerrainCurriculum
+    for curriculum in (TerrainCurriculum, PushCurriculum):   # each checks its config key
+        if cfg.get(curriculum.key) is not None:
+            callbacks.append(curriculum(n_envs, **cfg[curriculum.key]))
     if ckpt_freq > 0:
         callbacks.append(CheckpointCallback(max(ckpt_freq // n_envs, 1), str(run_dir / "checkpoints"),
                                             name_prefix="model", save_vecnormalize=True))

@@ -257,9 +257,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         tspecs = [self._tspecs[i] for i in idx.tolist()] if self._tspec is not None else [None]
         cols = worlds.world_columns(U, tspecs, rspec, pspec) if k else {}
         if "pushes" in cols:
-            level = self._push_level[idx]
-            if (level != 1.0).any():
-                cols["pushes"]["impulse"] = cols["pushes"]["impulse"] * level[:, None]
+            cols["pushes"]["impulse"] = cols["pushes"]["impulse"] * self._push_level[idx, None]
         for j, i in enumerate(idx.tolist()):
             self._worlds[i] = (cols, j)
         self._base_rows(idx)

@@ -392,11 +392,12 @@ def test_suite_scores_success_distance_and_cost_of_transport(tmp_path):
     assert len(suite.STANDARD) == 24 and set(suite.STANDARD) >= {"flat", "latency_2", "obs_noise"}
 
 
-def _push_forces(env, steps, actions=None):
-    """The largest push force |Fx| (N) of each env of a vector env over ``steps`` steps."""
+def _push_forces(env, steps):
+    """The largest push force |Fx| (N) of each env of a vector env over ``steps`` steps of
+    limp joints."""
     top = np.zeros(env.num_envs)
     for _ in range(steps):
-        _, _, _, _, info = env.step(np.zeros((env.num_envs, 4)) if actions is None else actions)
+        _, _, _, _, info = env.step(np.zeros((env.num_envs, 4)))
         if "push" in info:
             top = np.maximum(top, np.abs(info["push"][:, 0]))
     return top
