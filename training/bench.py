@@ -75,8 +75,6 @@ def setups(ppo_updates: int, sac_steps: int) -> dict[str, dict[str, dict[str, An
 
 def build(algo: str, sets: list[str], seed: int = 0, env_threads: int = 1):
     """(model, venv) as the training script builds them, without callbacks."""
-    from stable_baselines3.common.vec_env import VecNormalize
-
     from . import train as T
 
     cfg = T.apply_overrides(T.load_config(algo), [], sets)
@@ -89,13 +87,14 @@ def build(algo: str, sets: list[str], seed: int = 0, env_threads: int = 1):
                           cfg.get("vec_env", "dummy"), forward_speed_target=None if target is None else float(target),
                           env_threads=env_threads)
     venv = T.wrap_envs(cfg, venv)
+    policy, normalizer = T.policy_and_normalizer(cfg)
     norm = cfg.get("normalize")
     if norm is not None:
-        venv = VecNormalize(venv, **{"gamma": hyper.get("gamma", 0.99), **norm})
+        venv = normalizer(venv, **{"gamma": hyper.get("gamma", 0.99), **norm})
     noise = T.build_action_noise(cfg.get("action_noise"), 4)
     if noise is not None:
         hyper["action_noise"] = noise
-    model = T.model_class(algo, cfg, hyper)(cfg.get("policy", "MlpPolicy"), venv, seed=seed, device="cpu",
+    model = T.model_class(algo, cfg, hyper)(policy, venv, seed=seed, device="cpu",
                                policy_kwargs=T.build_policy_kwargs(cfg.get("policy_kwargs")), verbose=0,
                                **hyper)
     return model, venv, cfg

@@ -36,7 +36,8 @@ CONFIG_KEYS = {
     "n_envs": "number of training envs",
     "vec_env": "dummy (one process), subproc (one process per env) or native (the compiled vector env)",
     "normalize": "VecNormalize kwargs (norm_obs, norm_reward, clip_obs, clip_reward), or null for none",
-    "policy": "SB3 policy name, e.g. MlpPolicy",
+    "policy": "SB3 policy name, e.g. MlpPolicy; or EquivariantMlpPolicy (PPO): MlpPolicy made exactly "
+              "left-right equivariant, normalized by mirror-symmetric statistics (training.symmetry)",
     "policy_kwargs": "net_arch (list or dict of lists), activation_fn (a name), log_std_init, ...",
     "hyperparams": "the algorithm's constructor arguments; a schedule is {schedule: linear, initial, final}",
     "action_noise": "TD3/SAC exploration noise: {type: normal|ornstein_uhlenbeck, sigma}, or null",
@@ -212,6 +213,23 @@ def build_policy_kwargs(pk: Mapping[str, Any] | None) -> dict[str, Any]:
     return out
 
 
+#: The config's name of :class:`training.symmetry.EquivariantPolicy`.
+EQUIVARIANT_POLICY = "EquivariantMlpPolicy"
+
+
+def policy_and_normalizer(cfg: Mapping[str, Any]) -> tuple[Any, type]:
+    """The policy argument of the SB3 model (a name, or :class:`training.symmetry.
+    EquivariantPolicy`) and the VecNormalize class for the config's ``policy``: the
+    equivariant policy needs :class:`training.symmetry.MirrorVecNormalize`."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    name = cfg.get("policy", "MlpPolicy")
+    if name == EQUIVARIANT_POLICY:
+        from .symmetry import EquivariantPolicy, MirrorVecNormalize
+        return EquivariantPolicy, MirrorVecNormalize
+    return name, VecNormalize
+
+
 def algo_class(algo: str) -> Any:
     """The SB3 class of ``algo``."""
     import stable_baselines3 as sb3
@@ -236,6 +254,13 @@ def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
         if mirror > 0 and algo != "ppo":
             raise ValueError(f"mirror_coef: the mirror loss is built into PPO's update; {algo.upper()} "
                              f"takes none (set it to 0 or null)")
+    if cfg.get("policy") == EQUIVARIANT_POLICY:
+        if algo != "ppo":
+            raise ValueError(f"policy: {EQUIVARIANT_POLICY} is an actor-critic policy for PPO, not "
+                             f"{algo.upper()}")
+        if mirror:
+            raise ValueError(f"mirror_coef: {EQUIVARIANT_POLICY} is equivariant by construction, its "
+                             f"mirror loss is zero (set mirror_coef to 0 or null)")
     residual = cfg.get("residual")
     if residual is not None:
         if not isinstance(residual, Mapping) or residual.get("policy") != "pd":

@@ -16,6 +16,15 @@ symmetric in general; the mirror is therefore taken in the env's own units (unno
 mirror, normalize again) so that the loss means the same thing with and without the
 normalizer; a value the normalizer clipped (beyond ``clip_obs`` standard deviations) comes
 back as its clipped value.
+
+:class:`EquivariantPolicy` (``policy: EquivariantMlpPolicy`` in a config) is equivariant by
+construction instead: its mean action and value are averaged over the observation and its
+mirror, ``mu(o) = (f(o) + mirror_action(f(mirror_obs(o)))) / 2``, and its standard
+deviations are tied across the legs, so that ``pi(mirror_obs(o))`` is the mirror of
+``pi(o)`` exactly, whatever the weights; it is trained beside a :class:`MirrorVecNormalize`,
+whose statistics are the same for a value and its mirror, so that mirroring commutes with
+normalizing. Its parameters are those of ``MlpPolicy`` of the same ``net_arch``, by name
+and shape, so a model of either loads into the other.
 """
 
 from __future__ import annotations
@@ -29,7 +38,12 @@ import torch as th
 import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3 import PPO
+from stable_baselines3.common.distributions import DiagGaussianDistribution
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.running_mean_std import RunningMeanStd
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor
 from stable_baselines3.common.utils import explained_variance
+from stable_baselines3.common.vec_env import VecNormalize
 
 from biped_env.envs.symmetry import MOMENT_MIRROR, mirror_action, mirror_observation, observation_mirror
 from biped_env.tool.clock import clock_mirror
@@ -59,6 +73,117 @@ def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -
     if not (np.array_equal(low[m], low) and np.array_equal(high[m], high)):
         raise ValueError("the mirror loss needs an action space whose bounds are the same for the "
                          "left and the right joints")
+
+
+class _FoldedLinear(th.nn.Linear):
+    """A linear head on a batch of 2 n latent rows, the first n of observations and the last
+    n of their mirrors: the mean of the first half's outputs and the second half's, whose
+    columns are first put through ``perm`` (the action's mirror; None for a value)."""
+
+    def __init__(self, linear: th.nn.Linear, perm: tuple[int, ...] | None):
+        super().__init__(linear.in_features, linear.out_features, bias=linear.bias is not None)
+        # the same Parameter objects: the optimizer built on the linear layer trains these
+        self.weight, self.bias = linear.weight, linear.bias
+        self.perm = None if perm is None else list(perm)
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        y = super().forward(x)
+        n = y.shape[0] // 2
+        mirrored = y[n:] if self.perm is None else y[n:, self.perm]
+        return 0.5 * (y[:n] + mirrored)
+
+
+class MirroredFlatten(BaseFeaturesExtractor):
+    """The features of :class:`EquivariantPolicy`: each observation of a batch of n, and
+    after them their mirrors (``obs[:, index] * sign``), 2 n rows of the observation's
+    values; no parameters."""
+
+    def __init__(self, observation_space: spaces.Box, index: tuple[int, ...], sign: tuple[float, ...]):
+        super().__init__(observation_space, int(observation_space.shape[0]))
+        self.index = list(index)
+        self.sign = None if all(s == 1.0 for s in sign) else tuple(float(s) for s in sign)
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        obs = obs.flatten(1)
+        mirrored = obs[:, self.index]
+        if self.sign is not None:
+            mirrored = mirrored * th.as_tensor(self.sign, dtype=obs.dtype, device=obs.device)
+        return th.cat([obs, mirrored])
+
+
+class EquivariantPolicy(ActorCriticPolicy):
+    """SB3's actor-critic MLP policy made exactly left-right equivariant (module docstring):
+    the features are each observation and its mirror in one batch (:class:`MirroredFlatten`),
+    and the action and value heads (:class:`_FoldedLinear`) average the two halves, the
+    mirror's mean action with the legs swapped back; the log standard deviations of the left
+    and right joints are averaged. Box observations of the biped (15 to 18 values, as the
+    mirror loss takes them) and its 4-moment action only; Gaussian actions without gSDE.
+
+    It mirrors the observations it is given: these must be normalized, where they are, with
+    statistics that are mirror-symmetric (:class:`MirrorVecNormalize`; ``training.train``
+    pairs them)."""
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, *args: Any,
+                 **kwargs: Any):
+        _check_spaces(observation_space, action_space)
+        if kwargs.get("use_sde"):
+            raise ValueError("EquivariantMlpPolicy: gSDE (use_sde) is not supported")
+        if kwargs.get("features_extractor_class", MirroredFlatten) not in (MirroredFlatten, FlattenExtractor):
+            raise ValueError("EquivariantMlpPolicy: its features are the observation and its mirror "
+                             "(MirroredFlatten); another features_extractor_class is not supported")
+        index, sign = observation_mirror_signs(observation_space.shape[0])
+        kwargs["features_extractor_class"] = MirroredFlatten
+        kwargs["features_extractor_kwargs"] = {"index": tuple(index), "sign": tuple(sign)}
+        self._act_perm = list(MOMENT_MIRROR)
+        super().__init__(observation_space, action_space, *args, **kwargs)
+
+    def _build(self, lr_schedule: Any) -> None:
+        super()._build(lr_schedule)
+        if not isinstance(self.action_dist, DiagGaussianDistribution):
+            raise ValueError(f"EquivariantMlpPolicy needs Gaussian actions, got {type(self.action_dist).__name__}")
+        self.action_net = _FoldedLinear(self.action_net, MOMENT_MIRROR)
+        self.value_net = _FoldedLinear(self.value_net, None)
+
+    def _get_action_dist_from_latent(self, latent_pi: th.Tensor) -> Any:
+        mean = self.action_net(latent_pi)
+        log_std = 0.5 * (self.log_std + self.log_std[self._act_perm])
+        return self.action_dist.proba_distribution(mean, log_std)
+
+
+def _mirror_stats(mean: np.ndarray, var: np.ndarray, index: np.ndarray, sign: np.ndarray) -> RunningMeanStd:
+    """Statistics of the observations pooled with their mirrors (the same count of each)."""
+    m2 = mean[index] * sign
+    v2 = var[index]
+    out = RunningMeanStd(shape=mean.shape)
+    out.mean = 0.5 * (mean + m2)
+    out.var = 0.5 * (var + v2) + 0.25 * (mean - m2) ** 2
+    return out
+
+
+class MirrorVecNormalize(VecNormalize):
+    """:class:`stable_baselines3.common.vec_env.VecNormalize` whose observations are normalized
+    with mirror-symmetric statistics: those of the observations seen pooled with their
+    mirrors (:func:`observation_mirror_signs`), so that normalizing a mirrored observation
+    gives the mirror of the normalized one, which :class:`EquivariantPolicy` needs. The
+    running statistics ``obs_rms`` are kept as VecNormalize keeps them (so statistics of
+    either class load into the other) and pooled where they are used."""
+
+    def __init__(self, venv: Any, *args: Any, **kwargs: Any):
+        super().__init__(venv, *args, **kwargs)
+        index, sign = observation_mirror_signs(self.observation_space.shape[0])
+        self.mirror_index = np.asarray(index)
+        self.mirror_sign = np.asarray(sign)
+
+    def mirrored_rms(self, obs_rms: RunningMeanStd) -> RunningMeanStd:
+        """``obs_rms`` pooled with its mirror."""
+        return _mirror_stats(np.asarray(obs_rms.mean), np.asarray(obs_rms.var), self.mirror_index,
+                             self.mirror_sign)
+
+    def _normalize_obs(self, obs: np.ndarray, obs_rms: RunningMeanStd) -> np.ndarray:
+        return super()._normalize_obs(obs, self.mirrored_rms(obs_rms))
+
+    def _unnormalize_obs(self, obs: np.ndarray, obs_rms: RunningMeanStd) -> np.ndarray:
+        return super()._unnormalize_obs(obs, self.mirrored_rms(obs_rms))
 
 
 class MirrorPPO(PPO):

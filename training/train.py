@@ -58,8 +58,7 @@ from .callbacks import _callbacks
 from .config import (ACTIVATIONS, ALGOS, CHECKPOINT_KEYS, CONFIG_DIR, CONFIG_KEYS, EVAL_KEYS, NORMALIZE_KEYS,
                      OPTIMIZERS, RESIDUAL_KEYS, algo_class, apply_overrides, build_action_noise,
                      build_hyperparams, build_policy_kwargs, check_config, check_env_kwargs, eval_settings,
-                     load_config,
-                     make_schedule, parse_assignment, resolve_backend, yaml)
+                     load_config, make_schedule, policy_and_normalizer, parse_assignment, resolve_backend, yaml)
 from .envs import ENV_ID, VEC_ENVS, TargetSpeedReward, _make_env_fn, make_vec_env, target_speed_reward
 from .loading import LearnedPolicy, load_policy
 from .records import (CURVE_FIELDS, _plain, machine_info, plot_curve, read_curve, read_monitor,
@@ -295,8 +294,6 @@ def train(args: Args) -> Path:
     from stable_baselines3.common.callbacks import CheckpointCallback, CallbackList
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.utils import set_random_seed
-    from stable_baselines3.common.vec_env import VecNormalize
-
     torch.set_num_threads(torch_threads)
     set_random_seed(args.seed)
 
@@ -315,11 +312,12 @@ def train(args: Args) -> Path:
     eval_venv = make_vec_env(env_kwargs, ev["n_envs"], int(ev["max_episode_steps"]), eval_kind,
                              forward_speed_target=target)
     venv, eval_venv = wrap_envs(cfg, venv), wrap_envs(cfg, eval_venv)
+    policy, normalizer = policy_and_normalizer(cfg)
     norm = cfg.get("normalize")
     if norm is not None:
         norm = {"gamma": hyperparams.get("gamma", 0.99), **norm}
-        venv = VecNormalize(venv, **norm)
-        eval_venv = VecNormalize(eval_venv, **{**norm, "norm_reward": False}, training=False)
+        venv = normalizer(venv, **norm)
+        eval_venv = normalizer(eval_venv, **{**norm, "norm_reward": False}, training=False)
     eval_venv.seed(args.seed + 10_000)
 
     # 4. Model.
@@ -327,7 +325,7 @@ def train(args: Args) -> Path:
     noise = build_action_noise(cfg.get("action_noise"), venv.action_space.shape[0])
     if noise is not None:
         hyperparams["action_noise"] = noise
-    model = algo_cls(cfg.get("policy", "MlpPolicy"), venv, seed=args.seed, device=args.device,
+    model = algo_cls(policy, venv, seed=args.seed, device=args.device,
                      policy_kwargs=build_policy_kwargs(cfg.get("policy_kwargs")),
                      verbose=1 if args.verbose >= 2 else 0, **hyperparams)
     if args.init_from is not None:
@@ -405,6 +403,7 @@ __all__ = ["Args", "parse_args", "train", "main", "wrap_envs", "model_class",
            "ACTIVATIONS", "ALGOS", "CHECKPOINT_KEYS", "CONFIG_DIR", "CONFIG_KEYS", "EVAL_KEYS", "NORMALIZE_KEYS",
            "OPTIMIZERS", "RESIDUAL_KEYS", "algo_class", "apply_overrides", "build_action_noise",
            "build_hyperparams", "build_policy_kwargs", "check_config", "check_env_kwargs", "load_config",
+           "policy_and_normalizer",
            "make_schedule", "parse_assignment", "resolve_backend",
            # envs
            "ENV_ID", "VEC_ENVS", "TargetSpeedReward", "make_vec_env", "target_speed_reward", "_make_env_fn",
