@@ -28,11 +28,25 @@ from biped_env.physics.compiled.layout import (
     IW_BRACKET, IW_END, IW_HINTS, IW_PIV, IW_REJECTS, IW_SOLVES, IW_STACK, IW_START, MAX_DEPTH,
     NIWORK_STEP, NMODES, NROWS, NSMALL, NSTACK, NWORK_SENSE, NWORK_STEP, SMALL_ROW, W_F_END, W_MATS,
     W_ROWS, W_SMALL, WS_FORCE, WS_J, WS_KNEE, WS_SEGT, WS_TV)
-from biped_env.physics.compiled.linalg import cholesky_solve, lu_factor, lu_solve
+from biped_env.physics.compiled.linalg import cholesky_solve, ldl_factor, ldl_solve, lu_factor, lu_solve
 from biped_env.physics.compiled.penalties import penalties, penalty_jacobians
 
 
 # -- substeps -------------------------------------------------------------------------------
+@njit(inline="always")
+def symmetric_branches(modes):
+    """Whether the penalty Jacobian of the branches ``modes`` is symmetric, which makes the
+    Rosenbrock matrix W = A0 - gamma h D - (gamma h)^2 K symmetric positive definite: no tip
+    slides with its normal force on (a sliding tip's friction is the normal force's, turned
+    into the tangent; a sticking tip's springs and dampers, the knees' and a free tip's
+    derivatives are symmetric and negative semidefinite)."""
+    for leg in range(2):
+        j = 2 + 3 * leg
+        if modes[j] != 0 and modes[j + 1] != 0 and modes[j + 2] != 0:
+            return False
+    return True
+
+
 @njit(inline="always")
 def substep(q, qd, gc, moments, modes, no_penalty, fk, retry, K, D, h, ground, cfg, pt, A,
              A0, W, Js, KQ, KV, V, b, b0, tvs, fs, piv, hints, yq, yv):
@@ -58,6 +72,7 @@ def substep(q, qd, gc, moments, modes, no_penalty, fk, retry, K, D, h, ground, c
         gh = cfg[CFG_GAMMA] * h
         ch = cfg[CFG_C21] / h
         a21 = cfg[CFG_A21]
+    symmetric = not no_penalty and symmetric_branches(modes)
     TMP, RV, RQ, RHS, SQ, SV = 0, 1, 2, 3, 4, 5
     for st in range(nstages):
         # the stage state
@@ -104,7 +119,10 @@ def substep(q, qd, gc, moments, modes, no_penalty, fk, retry, K, D, h, ground, c
             for i in range(7):
                 for j in range(7):
                     W[i, j] = A0[i, j] - gh * D[i, j] - ghgh * K[i, j]
-            lu_factor(W, piv)
+            if symmetric:
+                ldl_factor(W)
+            else:
+                lu_factor(W, piv)
             for i in range(7):
                 V[RQ, i] = qd[i]
                 V[RV, i] = b0[i]   # A0 @ rv with rv = A0^-1 b is b itself
@@ -124,7 +142,10 @@ def substep(q, qd, gc, moments, modes, no_penalty, fk, retry, K, D, h, ground, c
             for j in range(7):
                 s += K[i, j] * V[RQ, j]
             V[RHS, i] = gh * (V[RV, i] + gh * s)
-        lu_solve(W, piv, V, RHS, KV, st)
+        if symmetric:
+            ldl_solve(W, V, RHS, KV, st)
+        else:
+            lu_solve(W, piv, V, RHS, KV, st)
         for i in range(7):
             KQ[st, i] = gh * (V[RQ, i] + KV[st, i])
     # the local error estimate, into KQ[3], KV[3] (rows the stages leave free)

@@ -15,10 +15,11 @@ What differs is only how it is computed:
   A and b take them from the five link angles' only (:mod:`biped_env.physics.compiled.trig`);
 - qdd = A^-1 b by eliminating the constant x0, y0 rows first (A[0, 0] = A[1, 1] = total
   mass, A[0, 1] = 0) and an L D L^T (square-root-free Cholesky) factorization of the 5 x 5
-  rest; the Rosenbrock matrix W by an LU factorization with partial pivoting, factored once
-  per substep; ROS2's first stage uses A0 qdd = b directly instead of solving and
-  multiplying back, and keeps its evaluation when a piece of a substep starts where the
-  failed try did;
+  rest; the Rosenbrock matrix W, factored once per substep, by L D L^T without pivoting
+  where no tip slides (W is then symmetric positive definite: 2 to 5 % faster under random
+  actions) and by an LU factorization with partial pivoting where one does; ROS2's first
+  stage uses A0 qdd = b directly instead of solving and multiplying back, and keeps its
+  evaluation when a piece of a substep starts where the failed try did;
 - the ground segment of a tip is searched from the previous one, by bisection only when it
   moved further than one segment;
 - multiplies and adds are fused where the CPU has fused multiply-adds (numba's

@@ -1,8 +1,11 @@
 """The kernel's linear algebra on 7 x 7 systems, in place, results into a row of a 2-D
 array: qdd = A^-1 b by eliminating the constant x0, y0 rows first and an L D L^T
-factorization of the 5 x 5 rest (:func:`cholesky_solve`), and the Rosenbrock matrix by an LU
-factorization with partial pivoting (:func:`lu_factor`, :func:`lu_solve`). The reference
-integrator uses ``numpy.linalg.solve``; the tests compare the two."""
+factorization of the 5 x 5 rest (:func:`cholesky_solve`), and the Rosenbrock matrix by an
+L D L^T factorization without pivoting where it is symmetric positive definite (no tip
+slides: :func:`ldl_factor`, :func:`ldl_solve`), else by an LU factorization with partial
+pivoting (:func:`lu_factor`, :func:`lu_solve`). The reference integrator uses
+``numpy.linalg.solve``; the tests compare them (``tests/physics/compiled/test_linalg.py``,
+and the kernel's step against the reference's)."""
 
 from __future__ import annotations
 
@@ -111,3 +114,45 @@ def lu_solve(W, piv, B, rb, X, r):
             s -= W[i, k] * X[r, k]
         X[r, i] = s * W[i, i]
 
+
+@njit
+def ldl_factor(W):
+    """L D L^T factorization without pivoting of the symmetric positive definite W (7, 7),
+    from its lower triangle, in place: unit lower L below the diagonal, 1/D on it; the
+    upper triangle holds L D^T as work (the Rosenbrock matrix where no tip slides:
+    :func:`biped_env.physics.compiled.advance.symmetric_branches`)."""
+    n = 7
+    for j in range(n):
+        # row j of L D into the upper triangle's column j: W[k, j] = L[j, k] D[k]
+        d = W[j, j]
+        for k in range(j):
+            v = W[j, k] * W[k, k]
+            W[k, j] = v
+            d -= W[j, k] * v
+        W[j, j] = d
+        inv_d = 1.0 / d
+        for i in range(j + 1, n):
+            s = W[i, j]
+            for k in range(j):
+                s -= W[i, k] * W[k, j]
+            W[i, j] = s * inv_d
+    for j in range(n):
+        W[j, j] = 1.0 / W[j, j]
+
+
+@njit
+def ldl_solve(W, B, rb, X, r):
+    """X[r] = W^-1 B[rb] with the factors of :func:`ldl_factor`."""
+    n = 7
+    for i in range(n):
+        s = B[rb, i]
+        for k in range(i):
+            s -= W[i, k] * X[r, k]
+        X[r, i] = s
+    for i in range(n):
+        X[r, i] *= W[i, i]
+    for i in range(n - 2, -1, -1):
+        s = X[r, i]
+        for k in range(i + 1, n):
+            s -= W[k, i] * X[r, k]
+        X[r, i] = s
