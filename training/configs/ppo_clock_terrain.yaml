@@ -2,7 +2,8 @@
 # configs/ppo_clock.yaml with a terrain of flat ground, slopes of up to 4 degrees either way, rough
 # ground of up to 2 cm and steps of up to 2 cm up or down, in segments of 2 to 5 m (no stairs),
 # drawn afresh for every episode, observed with the torso's height above the ground, and motors
-# of 65 to 100 % strength; no other randomization, no pushes, no curriculum. The walk of
+# of 65 to 100 % strength; no other randomization, no pushes, no curriculum; the policy
+# equivariant by construction (the clock walk's MlpPolicy symmetrized). The walk of
 # training/policies/terrain, in two stages (terrain/command.sh):
 #   1. --init-from training/policies/clock/ppo_clock.zip --env-kwargs randomize=null --timesteps 6000000 --seed 0
 #   2. --init-from STAGE1/best_model.zip --timesteps 4000000 --seed 0
@@ -23,7 +24,7 @@ forward_speed_target: 0.8       # m/s: the forward reward peaks here (1.3 gave a
 n_envs: 256                     # the fast set-up G of the config table (training/README.md)
 vec_env: native                 # the compiled vector env through training.native (same transitions as dummy)
 normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0, clip_reward: 10.0}
-policy: MlpPolicy
+policy: EquivariantMlpPolicy    # training.symmetry.EquivariantPolicy: a symmetric walk in 5 of 5 seeds (3 with the mirror loss)
 policy_kwargs:
   net_arch: {pi: [64, 64], vf: [64, 64]}
   activation_fn: tanh
@@ -40,7 +41,7 @@ hyperparams:
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
-mirror_coef: 1.0                # the mirror loss (training.symmetry.MirrorPPO): a symmetric gait
+mirror_coef: null               # none: the policy is equivariant by construction
 reward_terms:                   # training.reward.GaitReward; the ablation in training/README.md
   energy: 0.6                   # stage 1: 0.3 (the clock's long steps cost 0.8 at 0.05 to 0.3)
   action_rate: 0.2              # change of the action between steps: no bang-bang chatter

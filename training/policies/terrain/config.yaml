@@ -33,7 +33,7 @@ normalize:
   norm_reward: true
   clip_obs: 10.0
   clip_reward: 10.0
-policy: MlpPolicy
+policy: EquivariantMlpPolicy
 policy_kwargs:
   net_arch:
     pi:
@@ -56,7 +56,7 @@ hyperparams:
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
-mirror_coef: 1.0
+mirror_coef: null
 reward_terms:
   energy: 0.6
   action_rate: 0.2
