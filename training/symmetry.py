@@ -93,22 +93,25 @@ class _FoldedLinear(th.nn.Linear):
         return 0.5 * (y[:n] + mirrored)
 
 
+def _mirror_rows(x: th.Tensor, index: th.Tensor, sign: th.Tensor | None) -> th.Tensor:
+    """The mirrors of a batch of observations: ``x[:, index] * sign`` (sign None: all 1)."""
+    return x[:, index] if sign is None else x[:, index] * sign.to(x.dtype)
+
+
 class MirroredFlatten(BaseFeaturesExtractor):
     """The features of :class:`EquivariantPolicy`: each observation of a batch of n, and
     after them their mirrors (``obs[:, index] * sign``), 2 n rows of the observation's
-    values; no parameters."""
+    values; no parameters (the index and signs are buffers outside the state dict)."""
 
     def __init__(self, observation_space: spaces.Box, index: tuple[int, ...], sign: tuple[float, ...]):
         super().__init__(observation_space, int(observation_space.shape[0]))
-        self.index = list(index)
-        self.sign = None if all(s == 1.0 for s in sign) else tuple(float(s) for s in sign)
+        self.register_buffer("index", th.as_tensor(index), persistent=False)
+        self.register_buffer("sign", None if all(s == 1.0 for s in sign)
+                             else th.as_tensor(sign, dtype=th.float32), persistent=False)
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         obs = obs.flatten(1)
-        mirrored = obs[:, self.index]
-        if self.sign is not None:
-            mirrored = mirrored * th.as_tensor(self.sign, dtype=obs.dtype, device=obs.device)
-        return th.cat([obs, mirrored])
+        return th.cat([obs, _mirror_rows(obs, self.index, self.sign)])
 
 
 class EquivariantPolicy(ActorCriticPolicy):
@@ -150,16 +153,6 @@ class EquivariantPolicy(ActorCriticPolicy):
         return self.action_dist.proba_distribution(mean, log_std)
 
 
-def _mirror_stats(mean: np.ndarray, var: np.ndarray, index: np.ndarray, sign: np.ndarray) -> RunningMeanStd:
-    """Statistics of the observations pooled with their mirrors (the same count of each)."""
-    m2 = mean[index] * sign
-    v2 = var[index]
-    out = RunningMeanStd(shape=mean.shape)
-    out.mean = 0.5 * (mean + m2)
-    out.var = 0.5 * (var + v2) + 0.25 * (mean - m2) ** 2
-    return out
-
-
 class MirrorVecNormalize(VecNormalize):
     """:class:`stable_baselines3.common.vec_env.VecNormalize` whose observations are normalized
     with mirror-symmetric statistics: those of the observations seen pooled with their
@@ -175,9 +168,13 @@ class MirrorVecNormalize(VecNormalize):
         self.mirror_sign = np.asarray(sign)
 
     def mirrored_rms(self, obs_rms: RunningMeanStd) -> RunningMeanStd:
-        """``obs_rms`` pooled with its mirror."""
-        return _mirror_stats(np.asarray(obs_rms.mean), np.asarray(obs_rms.var), self.mirror_index,
-                             self.mirror_sign)
+        """``obs_rms`` pooled with its mirror (the same count of each)."""
+        mean, var = np.asarray(obs_rms.mean), np.asarray(obs_rms.var)
+        m2 = mean[self.mirror_index] * self.mirror_sign
+        out = RunningMeanStd(shape=mean.shape)
+        out.mean = 0.5 * (mean + m2)
+        out.var = 0.5 * (var + var[self.mirror_index]) + 0.25 * (mean - m2) ** 2
+        return out
 
     def _normalize_obs(self, obs: np.ndarray, obs_rms: RunningMeanStd) -> np.ndarray:
         return super()._normalize_obs(obs, self.mirrored_rms(obs_rms))
@@ -219,18 +216,14 @@ class MirrorPPO(PPO):
         """The observations as the policy sees them (normalized where the env is a
         VecNormalize with ``norm_obs``) of the mirrored states."""
         index, _, sign = self._indices()
-
-        def mirror(x: th.Tensor) -> th.Tensor:
-            return x[:, index] if sign is None else x[:, index] * sign.to(x.dtype)
-
         venv = self.get_vec_normalize_env()
         if venv is None or not venv.norm_obs:
-            return mirror(obs)
+            return _mirror_rows(obs, index, sign)
         rms = venv.obs_rms
         mean = th.as_tensor(rms.mean, dtype=obs.dtype, device=obs.device)
         std = th.sqrt(th.as_tensor(rms.var, dtype=obs.dtype, device=obs.device) + venv.epsilon)
         raw = obs * std + mean
-        return th.clamp((mirror(raw) - mean) / std, -venv.clip_obs, venv.clip_obs)
+        return th.clamp((_mirror_rows(raw, index, sign) - mean) / std, -venv.clip_obs, venv.clip_obs)
 
     def mirror_loss(self, obs: th.Tensor) -> th.Tensor:
         """The mirror loss of the module docstring on a batch of (stored) observations."""

@@ -294,6 +294,7 @@ def train(args: Args) -> Path:
     from stable_baselines3.common.callbacks import CheckpointCallback, CallbackList
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.utils import set_random_seed
+
     torch.set_num_threads(torch_threads)
     set_random_seed(args.seed)
 

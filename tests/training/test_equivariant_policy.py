@@ -116,9 +116,10 @@ def test_it_has_the_plain_policys_parameters_and_saves_and_loads(tmp_path):
                                   model.predict(obs, deterministic=True)[0])
 
 
-def test_a_plain_policy_of_an_exactly_equivariant_network_is_unchanged_by_it():
-    """Where the plain network is equivariant already, the averaging changes nothing: the
-    symmetrized policy of a plain model acts as that model on its equivariant part."""
+def test_its_mean_is_the_plain_networks_averaged_with_its_mirror():
+    """With a plain model's weights, the mean action is the average of the plain model's on
+    the state and, legs swapped back, on the mirrored state (a plain model that is not
+    itself equivariant)."""
     plain = _ppo("MlpPolicy", _venv())
     _perturb(plain, seed=3)
     model = _ppo(EquivariantPolicy, _venv())
