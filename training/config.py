@@ -267,23 +267,19 @@ def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
             raise ValueError(f"residual must be null or a mapping with policy: pd (and scale, preset), "
                              f"got {residual!r}")
     from .clock import check_clock
-    from .curriculum import check_curriculum, check_push_curriculum
+    from .curriculum import CURRICULA
     from .reward import check_terms
     check_terms(cfg.get("reward_terms"))
     if check_clock(cfg.get("clock")) is not None and residual is not None:
         raise ValueError("clock: a residual policy with a clock is not supported (set one of them to null)")
-    # each curriculum: its check, the world it sets (an env_kwargs key) and what it sets
-    for key, check, world, needs, sets in (
-            ("curriculum", check_curriculum, "terrain", "a terrain (env_kwargs.terrain, e.g. "
-             "{family: mixed}) whose difficulty it can set", "one difficulty"),
-            ("push_curriculum", check_push_curriculum, "pushes", "pushes (env_kwargs.pushes, "
-             "e.g. {impulse: [0, 15]}) whose size it can set", "one push level")):
-        if check(cfg.get(key)) is None:
+    for curriculum in CURRICULA:
+        if curriculum.check(cfg.get(curriculum.key)) is None:
             continue
-        if not (cfg.get("env_kwargs") or {}).get(world):
-            raise ValueError(f"{key}: the training envs need {needs}")
+        if not (cfg.get("env_kwargs") or {}).get(curriculum.world):
+            raise ValueError(f"{curriculum.key}: the training envs need {curriculum.needs}")
         if cfg.get("vec_env", "dummy") != "native":
-            raise ValueError(f"{key}: needs vec_env: native (its vector env sets {sets} per env)")
+            raise ValueError(f"{curriculum.key}: needs vec_env: native (its vector env sets "
+                             f"{curriculum.sets} per env)")
     for key, valid in (("eval", EVAL_KEYS), ("checkpoint", CHECKPOINT_KEYS), ("normalize", NORMALIZE_KEYS),
                        ("residual", RESIDUAL_KEYS)):
         value = cfg.get(key)

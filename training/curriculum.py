@@ -50,11 +50,6 @@ def check_curriculum(spec: Any, key: str = "curriculum",
     return out
 
 
-def check_push_curriculum(spec: Any) -> dict[str, float] | None:
-    """``push_curriculum`` of a config (None: none) with :data:`PUSH_DEFAULTS` filled in."""
-    return check_curriculum(spec, "push_curriculum", PUSH_DEFAULTS)
-
-
 def next_levels(levels: np.ndarray, ended: np.ndarray, distances: np.ndarray, up: float, down: float,
                 step: float) -> np.ndarray:
     """The levels after the episodes of the envs ``ended`` walked ``distances`` (m)."""
@@ -69,16 +64,26 @@ class LevelCurriculum(BaseCallback):
     episode's final ``x_position`` in VecMonitor's episode info (every episode starts at
     x = 0), through the vector env's method ``setter``; logs ``<log>_mean`` and
     ``<log>_max``. ``spec``: the config key ``key``'s fields (``up``, ``down``, ``step``,
-    ``start``; missing ones from ``defaults``), checked by :func:`check_curriculum`."""
+    ``start``; missing ones from ``defaults``), checked by :func:`check_curriculum`. The
+    training envs need the ``env_kwargs`` key ``world`` (``needs`` says what it must give)
+    and the native vector env, which sets ``sets`` per env (:func:`training.config.check_config`)."""
 
     setter = ""
     log = ""
     key = "curriculum"
     defaults = DEFAULTS
+    world = ""
+    needs = ""
+    sets = ""
+
+    @classmethod
+    def check(cls, spec: Any) -> dict[str, float] | None:
+        """The config key's value (None: no such curriculum) with the defaults filled in."""
+        return check_curriculum(spec, cls.key, cls.defaults)
 
     def __init__(self, n_envs: int, verbose: int = 0, **spec: float):
         super().__init__(verbose)
-        cfg = check_curriculum(spec, self.key, self.defaults)
+        cfg = self.check(spec)
         self.up, self.down, self.step_size = cfg["up"], cfg["down"], cfg["step"]
         self.levels = np.full(int(n_envs), cfg["start"])
 
@@ -109,6 +114,9 @@ class TerrainCurriculum(LevelCurriculum):
 
     setter = "set_difficulty"
     log = "curriculum/difficulty"
+    world = "terrain"
+    needs = "a terrain (env_kwargs.terrain, e.g. {family: mixed}) whose difficulty it can set"
+    sets = "one difficulty"
 
 
 class PushCurriculum(LevelCurriculum):
@@ -119,3 +127,15 @@ class PushCurriculum(LevelCurriculum):
     log = "push_curriculum/level"
     key = "push_curriculum"
     defaults = PUSH_DEFAULTS
+    world = "pushes"
+    needs = "pushes (env_kwargs.pushes, e.g. {impulse: [0, 15]}) whose size it can set"
+    sets = "one push level"
+
+
+#: The curricula a config can ask for, each by its key.
+CURRICULA = (TerrainCurriculum, PushCurriculum)
+
+
+def check_push_curriculum(spec: Any) -> dict[str, float] | None:
+    """``push_curriculum`` of a config (None: none) with :data:`PUSH_DEFAULTS` filled in."""
+    return PushCurriculum.check(spec)

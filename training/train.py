@@ -342,8 +342,8 @@ def train(args: Args) -> Path:
         log_path=str(run_dir), verbose=1 if args.verbose >= 1 else 0,
         callback_on_new_best=SaveVecNormalize(str(run_dir / "best_model_vecnormalize.pkl")),
         curve_path=str(run_dir / "curve.csv"), start_time=t_start)]
-    from .curriculum import PushCurriculum, TerrainCurriculum
-    for curriculum in (TerrainCurriculum, PushCurriculum):   # each checks its config key
+    from .curriculum import CURRICULA
+    for curriculum in CURRICULA:   # each checks its config key
         if cfg.get(curriculum.key) is not None:
             callbacks.append(curriculum(n_envs, **cfg[curriculum.key]))
     if ckpt_freq > 0:
