@@ -1,12 +1,13 @@
 # PPO fine-tuning of the clock walk (training/policies/clock) on mixed terrain: this is
 # configs/ppo_clock.yaml with a terrain of flat ground, slopes of up to 4 degrees either way, rough
 # ground of up to 2 cm and steps of up to 2 cm up or down, in segments of 2 to 5 m (no stairs),
-# drawn afresh for every episode, observed with the torso's height above the ground, and motors
-# of 65 to 100 % strength; no other randomization, no pushes, no curriculum; the policy
-# equivariant by construction (the clock walk's MlpPolicy symmetrized). The walk of
-# training/policies/terrain, in two stages (terrain/command.sh):
+# drawn afresh for every episode, observed with the torso's height above the ground, motors of
+# 65 to 100 % strength and a step of latency in half the episodes; no other randomization, no
+# pushes, no curriculum; the policy equivariant by construction (the clock walk's MlpPolicy
+# symmetrized). The walk of training/policies/terrain, in three stages (terrain/command.sh):
 #   1. --init-from training/policies/clock/ppo_clock.zip --env-kwargs randomize=null --timesteps 6000000 --seed 0
-#   2. --init-from STAGE1/best_model.zip --timesteps 4000000 --seed 0
+#   2. --init-from STAGE1/best_model.zip --env-kwargs 'randomize={motor_strength: [0.65, 1.0]}' --timesteps 4000000 --seed 0
+#   3. --init-from STAGE2/best_model.zip --timesteps 4000000 --seed 0   (this file as it is)
 # Every value is plain YAML; see training/config.py (CONFIG_KEYS) for what each key means and
 # training/README.md for the measurements behind the choices.
 algo: ppo
@@ -18,7 +19,7 @@ env_kwargs:
   healthy_reward: 1.0           # per healthy step
   ctrl_cost_weight: 5.0e-2      # per step, on sum(action**2) with actions in [-1, 1]
   terrain: {family: mixed, degrees: [-4.0, 4.0], amplitude: [0.0, 0.02], height: [-0.02, 0.02], riser: [0.0, 0.0]}
-  randomize: {motor_strength: [0.65, 1.0]}   # stage 2: the walk on weak motors (stage 1 had none)
+  randomize: {motor_strength: [0.65, 1.0], latency: [0, 1]}   # stage 3; stage 2: weak motors only; stage 1: none
 max_episode_steps: 1000         # 10 s training episodes
 forward_speed_target: 0.8       # m/s: the forward reward peaks here (1.3 gave a fast limp)
 n_envs: 256                     # the fast set-up G of the config table (training/README.md)

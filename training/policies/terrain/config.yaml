@@ -24,6 +24,9 @@ env_kwargs:
     motor_strength:
     - 0.65
     - 1.0
+    latency:
+    - 0
+    - 1
 max_episode_steps: 1000
 forward_speed_target: 0.8
 n_envs: 256
