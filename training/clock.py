@@ -21,6 +21,14 @@ desired contact c_L = +1 (on the ground) for phi in [band/2, 1/2 - band/2), -1 (
 air) for phi in [1/2 + band/2, 1 - band/2), 0 in the two bands of width ``band`` around the
 switches (double support or a late foot cost nothing there); c_R(phi) = c_L(phi + 1/2).
 The term lies in [-weight, weight]; ``info["reward_clock"]`` holds it.
+
+``ramp: [start, end]`` (env steps of training, summed over the envs) brings the term in
+gradually: its weight is 0 up to ``start`` env steps, rises linearly to ``weight`` at
+``end`` and stays there (the clock is in the observation throughout). Why: from scratch, the
+full term from the first step kept every run standing (a stand in double support pays half
+the term at no risk); with the term off until a gait exists, the run first learns to walk
+and the term then ties that walk to the clock. Only the training env ramps; the evaluation
+scores with the full weight (``wrap_envs(..., training=False)``).
 """
 
 from __future__ import annotations
@@ -36,7 +44,7 @@ from .infos import set_info_column
 
 #: The keys of the config's ``clock`` mapping and their defaults (period: s per stride,
 #: two steps; 1.0 s is 120 steps a minute, inside the 60 to 150 of a walk of this size).
-CLOCK_DEFAULTS = {"period": 1.0, "weight": 1.0, "band": 0.1}
+CLOCK_DEFAULTS = {"period": 1.0, "weight": 1.0, "band": 0.1, "ramp": None}
 
 
 def check_clock(spec: Any) -> dict[str, float] | None:
@@ -48,13 +56,40 @@ def check_clock(spec: Any) -> dict[str, float] | None:
         return None
     known_fields("clock", spec, CLOCK_DEFAULTS, kind="a mapping or null")
     out = dict(CLOCK_DEFAULTS)
-    out.update({k: finite_number(f"clock.{k}", v) for k, v in spec.items()})
+    out.update({k: finite_number(f"clock.{k}", v) for k, v in spec.items() if k != "ramp"})
+    out["ramp"] = check_ramp(spec.get("ramp"))
     check_period(out["period"])
     if out["weight"] < 0:
         raise ValueError(f"clock.weight must be >= 0, got {out['weight']}")
     if not 0 <= out["band"] < 0.5:
         raise ValueError(f"clock.band must be in [0, 0.5) (a fraction of the stride), got {out['band']}")
     return out
+
+
+def check_ramp(ramp: Any) -> tuple[float, float] | None:
+    """``clock.ramp``: None, or [start, end] env steps with 0 <= start <= end."""
+    from biped_env.util.checks import finite_number
+
+    if ramp is None:
+        return None
+    if isinstance(ramp, (str, bytes)) or not hasattr(ramp, "__len__") or len(ramp) != 2:
+        raise ValueError(f"clock.ramp must be null or [start, end] (env steps), got {ramp!r}")
+    start, end = (finite_number(f"clock.ramp[{i}]", v) for i, v in enumerate(ramp))
+    if not 0 <= start <= end:
+        raise ValueError(f"clock.ramp must have 0 <= start <= end, got [{start}, {end}]")
+    return start, end
+
+
+def ramp_factor(steps: float, ramp: tuple[float, float] | None) -> float:
+    """The share (0 to 1) of the clock's weight after ``steps`` env steps of training."""
+    if ramp is None:
+        return 1.0
+    start, end = ramp
+    if steps >= end:
+        return 1.0
+    if steps <= start:
+        return 0.0
+    return (steps - start) / (end - start)
 
 
 def desired_contact(phase: np.ndarray, band: float) -> np.ndarray:
@@ -71,11 +106,13 @@ def desired_contact(phase: np.ndarray, band: float) -> np.ndarray:
 class GaitClock(VecEnvWrapper):
     """``venv`` (an SB3 VecEnv of the biped: observations of 16 values, or 15 without x0,
     ending with s_L, s_R) with the clock of the module docstring; ``period`` (s), ``weight``,
-    ``band`` as there; ``st`` (s, the env step) read from the env when None."""
+    ``band``, ``ramp`` as there; ``st`` (s, the env step) read from the env when None. The
+    weight paid at a step is :attr:`current_weight`."""
 
     def __init__(self, venv, period: float = CLOCK_DEFAULTS["period"], weight: float = CLOCK_DEFAULTS["weight"],
-                 band: float = CLOCK_DEFAULTS["band"], st: float | None = None):
-        spec = check_clock({"period": period, "weight": weight, "band": band})
+                 band: float = CLOCK_DEFAULTS["band"], st: float | None = None,
+                 ramp: tuple[float, float] | None = None):
+        spec = check_clock({"period": period, "weight": weight, "band": band, "ramp": ramp})
         space = venv.observation_space
         if not isinstance(space, spaces.Box) or space.shape not in ((16,), (15,)):
             raise ValueError(f"GaitClock needs the biped's observations (16 values, or 15 without x0), "
@@ -84,8 +121,15 @@ class GaitClock(VecEnvWrapper):
         high = np.concatenate([space.high, np.ones(CLOCK_SIZE)]).astype(space.dtype)
         super().__init__(venv, observation_space=spaces.Box(low, high, dtype=space.dtype))
         self.period, self.weight, self.band = spec["period"], spec["weight"], spec["band"]
+        self.ramp = spec["ramp"]
+        self.env_steps = 0   # env steps taken, summed over the envs (the ramp's clock)
         self.st = float(venv.get_attr("params", [0])[0].st) if st is None else float(st)
         self.steps = np.zeros(self.num_envs, dtype=np.int64)  # env steps since each env's reset
+
+    @property
+    def current_weight(self) -> float:
+        """The contact term's weight now: ``weight`` times the ramp's share."""
+        return self.weight * ramp_factor(self.env_steps, self.ramp)
 
     def _augment(self, obs: np.ndarray, steps: np.ndarray) -> np.ndarray:
         return with_clock(obs, steps, self.st, self.period).astype(self.observation_space.dtype)
@@ -109,11 +153,12 @@ class GaitClock(VecEnvWrapper):
                 end[i] = np.asarray(last, dtype=np.float64)[-2:]
                 infos[i]["terminal_observation"] = self._augment(last, after[i])
         want = desired_contact(clock_phase(after, self.st, self.period), self.band)
-        paid = self.weight * 0.5 * np.sum(want * (2.0 * (end > 0.5) - 1.0), axis=1)
+        paid = self.current_weight * 0.5 * np.sum(want * (2.0 * (end > 0.5) - 1.0), axis=1)
         set_info_column(infos, "reward_clock", paid)
         self.steps = np.where(done, 0, after)
+        self.env_steps += self.num_envs
         rewards = (np.asarray(rewards, dtype=np.float64) + paid).astype(np.float32)
         return self._augment(obs, self.steps), rewards, dones, infos
 
 
-__all__ = ["GaitClock", "CLOCK_DEFAULTS", "check_clock", "desired_contact"]
+__all__ = ["GaitClock", "CLOCK_DEFAULTS", "check_clock", "check_ramp", "ramp_factor", "desired_contact"]

@@ -207,12 +207,13 @@ def _with_zero_inputs(weight: Any, extra: int) -> Any:
     return torch.cat([weight, weight.new_zeros((weight.shape[0], extra))], dim=1)
 
 
-def wrap_envs(cfg: dict[str, Any], venv: Any) -> Any:
+def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True) -> Any:
     """``venv`` (an SB3 VecEnv of the biped, below any VecNormalize) with the config's
     ``reward_terms`` (:class:`training.reward.GaitReward`), ``residual``
     (:class:`training.residual.ResidualPD`, above it, so that the terms see the moments
     applied) and ``clock`` (:class:`training.clock.GaitClock`, outermost: only the agent
-    sees the clock), as the training and evaluation envs get them."""
+    sees the clock), as the training and evaluation envs get them; ``training=False`` (the
+    evaluation env) pays the clock's full weight from the start (no ``clock.ramp``)."""
     from .reward import WEIGHTS, GaitReward, check_terms
     terms = check_terms(cfg.get("reward_terms"))
     if any(terms[k] for k in WEIGHTS):
@@ -225,7 +226,7 @@ def wrap_envs(cfg: dict[str, Any], venv: Any) -> Any:
     from .clock import GaitClock, check_clock
     clock = check_clock(cfg.get("clock"))
     if clock is not None:
-        venv = GaitClock(venv, **clock)
+        venv = GaitClock(venv, **{**clock, "ramp": clock["ramp"] if training else None})
     return venv
 
 
@@ -312,7 +313,7 @@ def train(args: Args) -> Path:
     eval_kind = "native" if cfg.get("vec_env") == "native" else "dummy"
     eval_venv = make_vec_env(env_kwargs, ev["n_envs"], int(ev["max_episode_steps"]), eval_kind,
                              forward_speed_target=target)
-    venv, eval_venv = wrap_envs(cfg, venv), wrap_envs(cfg, eval_venv)
+    venv, eval_venv = wrap_envs(cfg, venv), wrap_envs(cfg, eval_venv, training=False)
     policy, normalizer = policy_and_normalizer(cfg)
     norm = cfg.get("normalize")
     if norm is not None:

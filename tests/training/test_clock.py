@@ -161,10 +161,52 @@ def test_mirror_loss_with_the_clock_is_zero_for_an_equivariant_policy():
 
 @pytest.mark.parametrize("spec, match", [
     ({"period": 0}, "clock.period"), ({"period": "1"}, "clock.period"), ({"weight": -1}, "clock.weight"),
-    ({"band": 0.5}, "clock.band"), ({"phase": 1}, "phase"), (3, "clock")])
+    ({"band": 0.5}, "clock.band"), ({"phase": 1}, "phase"), (3, "clock"),
+    ({"ramp": [5, 2]}, "start <= end"), ({"ramp": [-1, 2]}, "start <= end"), ({"ramp": 3}, "clock.ramp"),
+    ({"ramp": "0 1"}, "clock.ramp"), ({"ramp": [0, "x"]}, r"clock.ramp\[1\]")])
 def test_bad_clocks_are_refused(spec, match):
     with pytest.raises(ValueError, match=match):
         check_clock(spec)
+
+
+def test_the_ramp_brings_the_contact_term_in_and_the_evaluation_pays_it_whole():
+    """clock.ramp [start, end]: the training wrapper pays 0 x the term up to start env steps
+    (summed over the envs), weight x (steps - start) / (end - start) between, weight after;
+    its observations are those of the clock without a ramp; the evaluation's wrapper (as
+    ``wrap_envs(..., training=False)`` builds it) pays the whole weight from its first step."""
+    from training import train as T
+    from training.clock import ramp_factor
+
+    assert [ramp_factor(s, (6, 12)) for s in (0, 6, 9, 12, 30)] == [0, 0, 0.5, 1, 1]
+    assert ramp_factor(0, None) == 1.0 and ramp_factor(5, (5, 5)) == 1.0
+    ramp = (60, 120)
+    full, ramped = GaitClock(_inner(), period=0.4, weight=2.0), GaitClock(_inner(), period=0.4, weight=2.0, ramp=ramp)
+    for v in (full, ramped):
+        v.seed(3)
+        v.reset()
+    rng = np.random.default_rng(2)
+    paid, between = [], []
+    for k in range(60):   # 3 envs a step: 3, 6, ..., 180 env steps after each
+        a = rng.uniform(-1, 1, (3, 4)).astype(np.float32)
+        o_f, r_f, _, i_f = full.step(a)
+        o_r, r_r, _, i_r = ramped.step(a)
+        np.testing.assert_array_equal(o_r, o_f)
+        share = ramp_factor(3 * k, ramp)
+        assert ramped.current_weight == pytest.approx(2.0 * ramp_factor(3 * (k + 1), ramp))
+        clock_f = np.array([i["reward_clock"] for i in i_f])
+        clock_r = np.array([i["reward_clock"] for i in i_r])
+        np.testing.assert_allclose(clock_r, share * clock_f, atol=1e-12)
+        np.testing.assert_allclose(r_r - r_f, clock_r - clock_f, atol=1e-5)
+        paid.append(np.abs(clock_r).sum())
+        if 0 < share < 1:
+            between.append(np.abs(clock_f).sum() > 0)
+    assert sum(paid[:20]) == 0 < sum(paid[40:])
+    assert any(between)   # the linear part was tested where the full term was not zero
+    cfg = C.load_config("ppo", None)
+    cfg["clock"] = {"ramp": [6, 12]}
+    C.check_config("ppo", cfg)
+    assert T.wrap_envs(cfg, _inner()).ramp == (6.0, 12.0)
+    assert T.wrap_envs(cfg, _inner(), training=False).ramp is None
 
 
 def test_config_refuses_a_clock_with_a_residual():
@@ -175,7 +217,7 @@ def test_config_refuses_a_clock_with_a_residual():
     with pytest.raises(ValueError, match="residual policy with a clock"):
         C.check_config("ppo", cfg)
     assert check_clock(None) is None
-    assert check_clock({}) == {"period": 1.0, "weight": 1.0, "band": 0.1}
+    assert check_clock({}) == {"period": 1.0, "weight": 1.0, "band": 0.1, "ramp": None}
     assert clock_phase(150, ST, 1.0) == pytest.approx(0.5)
 
 
