@@ -22,9 +22,9 @@ air) for phi in [1/2 + band/2, 1 - band/2), 0 in the two bands of width ``band``
 switches (double support or a late foot cost nothing there); c_R(phi) = c_L(phi + 1/2).
 The term lies in [-weight, weight]; ``info["reward_clock"]`` holds it.
 
-``ramp: [start, end]`` (env steps of training, summed over the envs) brings the term in
-gradually: its weight is 0 up to ``start`` env steps, rises linearly to ``weight`` at
-``end`` and stays there (the clock is in the observation throughout). Why: from scratch, the
+``ramp: [start, end]`` (env steps of training, summed over the envs; :mod:`training.ramp`)
+brings the term in gradually: its weight is 0 up to ``start`` env steps, rises linearly to
+``weight`` at ``end`` and stays there (the clock is in the observation throughout). Why: from scratch, the
 full term from the first step kept every run standing (a stand in double support pays half
 the term at no risk); with the term off until a gait exists, the run first learns to walk
 and the term then ties that walk to the clock. Only the training env ramps; the evaluation
@@ -41,6 +41,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from .infos import set_info_column
+from .ramp import check_ramp, ramped
 
 #: The keys of the config's ``clock`` mapping and their defaults (period: s per stride,
 #: two steps; 1.0 s is 120 steps a minute, inside the 60 to 150 of a walk of this size).
@@ -57,39 +58,13 @@ def check_clock(spec: Any) -> dict[str, float] | None:
     known_fields("clock", spec, CLOCK_DEFAULTS, kind="a mapping or null")
     out = dict(CLOCK_DEFAULTS)
     out.update({k: finite_number(f"clock.{k}", v) for k, v in spec.items() if k != "ramp"})
-    out["ramp"] = check_ramp(spec.get("ramp"))
+    out["ramp"] = check_ramp("clock.ramp", spec.get("ramp"))
     check_period(out["period"])
     if out["weight"] < 0:
         raise ValueError(f"clock.weight must be >= 0, got {out['weight']}")
     if not 0 <= out["band"] < 0.5:
         raise ValueError(f"clock.band must be in [0, 0.5) (a fraction of the stride), got {out['band']}")
     return out
-
-
-def check_ramp(ramp: Any) -> tuple[float, float] | None:
-    """``clock.ramp``: None, or [start, end] env steps with 0 <= start <= end."""
-    from biped_env.util.checks import finite_number
-
-    if ramp is None:
-        return None
-    if isinstance(ramp, (str, bytes)) or not hasattr(ramp, "__len__") or len(ramp) != 2:
-        raise ValueError(f"clock.ramp must be null or [start, end] (env steps), got {ramp!r}")
-    start, end = (finite_number(f"clock.ramp[{i}]", v) for i, v in enumerate(ramp))
-    if not 0 <= start <= end:
-        raise ValueError(f"clock.ramp must have 0 <= start <= end, got [{start}, {end}]")
-    return start, end
-
-
-def ramp_factor(steps: float, ramp: tuple[float, float] | None) -> float:
-    """The share (0 to 1) of the clock's weight after ``steps`` env steps of training."""
-    if ramp is None:
-        return 1.0
-    start, end = ramp
-    if steps >= end:
-        return 1.0
-    if steps <= start:
-        return 0.0
-    return (steps - start) / (end - start)
 
 
 def desired_contact(phase: np.ndarray, band: float) -> np.ndarray:
@@ -129,7 +104,7 @@ class GaitClock(VecEnvWrapper):
     @property
     def current_weight(self) -> float:
         """The contact term's weight now: ``weight`` times the ramp's share."""
-        return self.weight * ramp_factor(self.env_steps, self.ramp)
+        return ramped(self.weight, self.env_steps, self.ramp)
 
     def _augment(self, obs: np.ndarray, steps: np.ndarray) -> np.ndarray:
         return with_clock(obs, steps, self.st, self.period).astype(self.observation_space.dtype)
@@ -161,4 +136,4 @@ class GaitClock(VecEnvWrapper):
         return self._augment(obs, self.steps), rewards, dones, infos
 
 
-__all__ = ["GaitClock", "CLOCK_DEFAULTS", "check_clock", "check_ramp", "ramp_factor", "desired_contact"]
+__all__ = ["GaitClock", "CLOCK_DEFAULTS", "check_clock", "desired_contact"]

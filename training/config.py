@@ -48,13 +48,14 @@ CONFIG_KEYS = {
                    "equivariance (training.symmetry.MirrorPPO); 0 or null for plain PPO",
     "residual": "null, or {policy: pd, scale: 0.3, preset: null}: the agent learns a bounded "
                 "correction added to the PD controller's action (training.residual.ResidualPD)",
-    "reward_terms": "null, or {energy, action_rate, air_time, air_time_target, posture}: weights of the "
-                    "gait terms added to the reward (training.reward.GaitReward; 0 switches a term "
-                    "off) and the air time's target swing (s)",
+    "reward_terms": "null, or {energy, action_rate, air_time, air_time_target, posture, energy_ramp}: "
+                    "weights of the gait terms added to the reward (training.reward.GaitReward; 0 "
+                    "switches a term off), the air time's target swing (s) and the energy weight's "
+                    "ramp [start, end(, initial)] (env steps; training.ramp)",
     "clock": "null, or {period: 1.0, weight: 1.0, band: 0.1, ramp: null}: a gait clock, the stride's "
              "phase in the observation and a reward for each foot's contact in its half of the stride "
-             "(training.clock.GaitClock); ramp [start, end] (env steps) brings the reward in from 0 "
-             "at start to weight at end",
+             "(training.clock.GaitClock); ramp [start, end(, initial)] (env steps; training.ramp) "
+             "brings the reward in from initial (0) at start to weight at end",
     "curriculum": "null, or {up, down, step, start}: each env's terrain difficulty rises by step after "
                   "an episode of >= up metres, falls after one of < down (training.curriculum; needs "
                   "env_kwargs.terrain and vec_env: native)",

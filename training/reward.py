@@ -25,6 +25,12 @@ finds a fast shuffle. The terms here, each with a weight (0 switches it off):
   rule ends the episode (``training/README.md``, "What is left"); this term asks for an
   upright torso everywhere. The mirror leaves alpha as it is, so the term is symmetric.
 
+``energy_ramp: [start, end]`` or ``[start, end, initial]`` (env steps of training,
+:mod:`training.ramp`) brings the energy term in gradually: its weight is ``initial`` (0 by
+default) up to ``start``, rises to ``energy`` at ``end``. A run from scratch first finds a
+walk with the term light and then makes it cheap; only the training env ramps (the
+evaluation scores with the final weight).
+
 Each term's value (already weighted; the energy, action-rate and posture terms are never
 positive) is in the step's info as ``reward_energy``, ``reward_action_rate``,
 ``reward_air_time`` and ``reward_posture``.
@@ -41,20 +47,27 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 from .infos import set_info_column
 
 #: The terms and their default weights (0: off).
-TERMS = {"energy": 0.0, "action_rate": 0.0, "air_time": 0.0, "air_time_target": 0.4, "posture": 0.0}
+TERMS = {"energy": 0.0, "action_rate": 0.0, "air_time": 0.0, "air_time_target": 0.4, "posture": 0.0,
+         "energy_ramp": None}
 #: The keys of TERMS that are weights (the rest are the terms' parameters).
 WEIGHTS = ("energy", "action_rate", "air_time", "posture")
 
 
-def check_terms(spec: Any) -> dict[str, float]:
-    """``reward_terms`` of a config (None: all off) as weights; ``ValueError`` naming the key."""
+def check_terms(spec: Any) -> dict[str, Any]:
+    """``reward_terms`` of a config (None: all off) as weights (and the energy's ramp);
+    ``ValueError`` naming the key."""
     from biped_env.util.checks import finite_number, known_fields
+
+    from .ramp import check_ramp
 
     if spec is None:
         return dict(TERMS)
     known_fields("reward_terms", spec, TERMS, kind="a mapping of weights or null")
     out = dict(TERMS)
+    out["energy_ramp"] = check_ramp("reward_terms.energy_ramp", spec.get("energy_ramp"))
     for k, v in spec.items():
+        if k == "energy_ramp":
+            continue
         w = finite_number(f"reward_terms.{k}", v)
         if k not in WEIGHTS:
             if not w > 0:
@@ -70,17 +83,22 @@ class GaitReward(VecEnvWrapper):
 
     ``venv``: SB3 VecEnv of the biped (its observation [q (without x0 where the env excludes
     it), qd, s_L, s_R]); ``energy``, ``action_rate``, ``air_time``: the weights,
-    ``air_time_target`` (s) the air time's T; ``max_torque`` (N m) and ``body_weight`` (N,
-    m g) of the envs' robot and ``st`` (s, the env step) read from the env when None.
+    ``air_time_target`` (s) the air time's T, ``energy_ramp`` the energy weight's ramp
+    (:attr:`current_energy` is the weight paid now); ``max_torque`` (N m) and
+    ``body_weight`` (N, m g) of the envs' robot and ``st`` (s, the env step) read from the
+    env when None.
     """
 
     def __init__(self, venv, energy: float = 0.0, action_rate: float = 0.0, air_time: float = 0.0,
                  air_time_target: float = TERMS["air_time_target"], posture: float = 0.0,
                  max_torque: float | None = None, body_weight: float | None = None,
-                 st: float | None = None):
+                 st: float | None = None, energy_ramp: Any = None):
         super().__init__(venv)
         weights = check_terms({"energy": energy, "action_rate": action_rate, "air_time": air_time,
-                               "air_time_target": air_time_target, "posture": posture})
+                               "air_time_target": air_time_target, "posture": posture,
+                               "energy_ramp": energy_ramp})
+        self.energy_ramp = weights["energy_ramp"]
+        self.env_steps = 0   # env steps taken, summed over the envs (the ramp's clock)
         self.energy, self.action_rate = weights["energy"], weights["action_rate"]
         self.air_time, self.air_time_target = weights["air_time"], weights["air_time_target"]
         self.posture = weights["posture"]
@@ -104,6 +122,12 @@ class GaitReward(VecEnvWrapper):
         self._last = np.zeros((self.num_envs, 4))
         self._fresh = np.ones(self.num_envs, dtype=bool)
         self._actions = np.zeros((self.num_envs, 4))
+
+    @property
+    def current_energy(self) -> float:
+        """The energy term's weight now (``energy`` at the end of its ramp)."""
+        from .ramp import ramped
+        return ramped(self.energy, self.env_steps, self.energy_ramp)
 
     def reset(self):
         self._fresh[:] = True
@@ -130,7 +154,7 @@ class GaitReward(VecEnvWrapper):
                 end[i] = np.asarray(term, dtype=np.float64)
         rates = end[:, self._rates]
         power = np.sum(np.abs(a * self.max_torque * rates), axis=1)
-        energy = -self.energy * power / self.body_weight
+        energy = -self.current_energy * power / self.body_weight
         rate = -self.action_rate * np.where(self._fresh, 0.0, np.sum((a - self._last) ** 2, axis=1))
         # the air time: a foot off the ground at the start of the step was off for all of it
         touch = end[:, -2:] > 0.5
@@ -148,6 +172,7 @@ class GaitReward(VecEnvWrapper):
         set_info_column(infos, "reward_posture", posture)
         self._last = a.copy()
         self._fresh = done.copy()
+        self.env_steps += self.num_envs
         # an env that ended starts its new episode from its reset observation
         for i in np.flatnonzero(done):
             self._touch[i] = np.asarray(obs[i], dtype=np.float64)[-2:] > 0.5

@@ -213,11 +213,12 @@ def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True) -> Any:
     (:class:`training.residual.ResidualPD`, above it, so that the terms see the moments
     applied) and ``clock`` (:class:`training.clock.GaitClock`, outermost: only the agent
     sees the clock), as the training and evaluation envs get them; ``training=False`` (the
-    evaluation env) pays the clock's full weight from the start (no ``clock.ramp``)."""
+    evaluation env) pays the clock's and the energy term's final weights from the start (no
+    ``clock.ramp``, no ``reward_terms.energy_ramp``)."""
     from .reward import WEIGHTS, GaitReward, check_terms
     terms = check_terms(cfg.get("reward_terms"))
     if any(terms[k] for k in WEIGHTS):
-        venv = GaitReward(venv, **terms)
+        venv = GaitReward(venv, **{**terms, "energy_ramp": terms["energy_ramp"] if training else None})
     residual = cfg.get("residual")
     if residual is not None:
         from .residual import DEFAULT_SCALE, ResidualPD

@@ -175,7 +175,7 @@ def test_the_ramp_brings_the_contact_term_in_and_the_evaluation_pays_it_whole():
     its observations are those of the clock without a ramp; the evaluation's wrapper (as
     ``wrap_envs(..., training=False)`` builds it) pays the whole weight from its first step."""
     from training import train as T
-    from training.clock import ramp_factor
+    from training.ramp import ramp_factor
 
     assert [ramp_factor(s, (6, 12)) for s in (0, 6, 9, 12, 30)] == [0, 0, 0.5, 1, 1]
     assert ramp_factor(0, None) == 1.0 and ramp_factor(5, (5, 5)) == 1.0

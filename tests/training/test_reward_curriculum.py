@@ -63,7 +63,7 @@ def test_zero_weights_change_nothing_and_bad_weights_are_refused():
     a = np.random.default_rng(1).uniform(-1, 1, (3, 4))
     np.testing.assert_array_equal(plain.step(a)[1], zero.step(a)[1])
     assert check_terms(None) == {"energy": 0.0, "action_rate": 0.0, "air_time": 0.0,
-                                 "air_time_target": 0.4, "posture": 0.0}
+                                 "air_time_target": 0.4, "posture": 0.0, "energy_ramp": None}
     with pytest.raises(ValueError, match="reward_terms: unknown key"):
         check_terms({"enrgy": 1.0})
     with pytest.raises(ValueError, match="reward_terms.energy must be >= 0"):
@@ -72,6 +72,45 @@ def test_zero_weights_change_nothing_and_bad_weights_are_refused():
         check_terms({"action_rate": "a lot"})
     with pytest.raises(ValueError, match="air_time_target must be > 0"):
         check_terms({"air_time": 1.0, "air_time_target": 0.0})
+    for bad, match in (([3, 1], "start <= end"), ([0, 1, -0.1], "initial weight"), (5, "energy_ramp"),
+                       ([0, 1, 2, 3], "energy_ramp")):
+        with pytest.raises(ValueError, match=match):
+            check_terms({"energy": 1.0, "energy_ramp": bad})
+
+
+def test_the_energy_ramp_pays_its_initial_then_its_final_weight():
+    """energy_ramp [start, end, initial]: the energy term at ``initial`` up to start env steps
+    (summed over the envs), linear between, ``energy`` after; the other terms unchanged; the
+    evaluation env of ``wrap_envs(..., training=False)`` has no ramp."""
+    from training import config as C
+    from training import train as T
+    from training.ramp import ramped
+
+    ramp = (30, 90, 0.1)
+    full = GaitReward(make_vec_env(dict(KW), 3, 40, "native"), energy=0.7, action_rate=0.3)
+    ramping = GaitReward(make_vec_env(dict(KW), 3, 40, "native"), energy=0.7, action_rate=0.3,
+                         energy_ramp=list(ramp))
+    for v in (full, ramping):
+        v.seed(5)
+        v.reset()
+    rng = np.random.default_rng(3)
+    for k in range(40):   # 3 envs a step
+        a = rng.uniform(-1, 1, (3, 4))
+        _, r_f, _, i_f = full.step(a)
+        _, r_r, _, i_r = ramping.step(a)
+        w = ramped(0.7, 3 * k, ramp)
+        assert w == pytest.approx({0: 0.1, 20: 0.1 + 0.6 * 30 / 60, 39: 0.7}.get(k, w))
+        e_f = np.array([i["reward_energy"] for i in i_f])
+        e_r = np.array([i["reward_energy"] for i in i_r])
+        np.testing.assert_allclose(e_r, e_f * w / 0.7, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose([i["reward_action_rate"] for i in i_r], [i["reward_action_rate"] for i in i_f])
+        np.testing.assert_allclose(r_r - r_f, e_r - e_f, atol=1e-4)
+    assert ramping.current_energy == 0.7
+    cfg = C.load_config("ppo", None)
+    cfg["reward_terms"] = {"energy": 0.7, "energy_ramp": [30, 90]}
+    C.check_config("ppo", cfg)
+    assert T.wrap_envs(cfg, make_vec_env(dict(KW), 3, 40, "native")).energy_ramp == (30.0, 90.0)
+    assert T.wrap_envs(cfg, make_vec_env(dict(KW), 3, 40, "native"), training=False).energy_ramp is None
 
 
 class _Scripted:
