@@ -22,9 +22,10 @@ air) for phi in [1/2 + band/2, 1 - band/2), 0 in the two bands of width ``band``
 switches (double support or a late foot cost nothing there); c_R(phi) = c_L(phi + 1/2).
 The term lies in [-weight, weight]; ``info["reward_clock"]`` holds it.
 
-``ramp: [start, end]`` (env steps of training, summed over the envs; :mod:`training.ramp`)
-brings the term in gradually: its weight is 0 up to ``start`` env steps, rises linearly to
-``weight`` at ``end`` and stays there (the clock is in the observation throughout). Why: from scratch, the
+``ramp: [start, end]`` (env steps of training, summed over the envs; ``[start, end,
+initial]`` starts from ``initial``; :mod:`training.ramp`) brings the term in gradually: its
+weight is 0 up to ``start`` env steps, rises linearly to ``weight`` at ``end`` and stays
+there (the clock is in the observation throughout). Why: from scratch, the
 full term from the first step kept every run standing (a stand in double support pays half
 the term at no risk); with the term off until a gait exists, the run first learns to walk
 and the term then ties that walk to the clock. Only the training env ramps; the evaluation
@@ -86,7 +87,7 @@ class GaitClock(VecEnvWrapper):
 
     def __init__(self, venv, period: float = CLOCK_DEFAULTS["period"], weight: float = CLOCK_DEFAULTS["weight"],
                  band: float = CLOCK_DEFAULTS["band"], st: float | None = None,
-                 ramp: tuple[float, float] | None = None):
+                 ramp: tuple[float, ...] | None = None):
         spec = check_clock({"period": period, "weight": weight, "band": band, "ramp": ramp})
         space = venv.observation_space
         if not isinstance(space, spaces.Box) or space.shape not in ((16,), (15,)):
