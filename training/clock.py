@@ -26,10 +26,12 @@ The term lies in [-weight, weight]; ``info["reward_clock"]`` holds it.
 initial]`` starts from ``initial``; :mod:`training.ramp`) brings the term in gradually: its
 weight is 0 up to ``start`` env steps, rises linearly to ``weight`` at ``end`` and stays
 there (the clock is in the observation throughout). Why: from scratch, the
-full term from the first step kept every run standing (a stand in double support pays half
-the term at no risk); with the term off until a gait exists, the run first learns to walk
-and the term then ties that walk to the clock. Only the training env ramps; the evaluation
-scores with the full weight (``wrap_envs(..., training=False)``).
+full term from the first step kept runs standing (a stand in double support is paid
+nothing and risks nothing, a step out of turn costs); with the term off until a gait
+exists, the run first learns to step and the term then ties the steps to the clock (a fixed
+ramp came too early for two seeds of five: training/README.md, "A walk from scratch with
+the clock ramped in"). Only the training env ramps; the evaluation scores with the full
+weight (``wrap_envs(..., training=False)``).
 """
 
 from __future__ import annotations
