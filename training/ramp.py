@@ -4,7 +4,8 @@ has learned something else first (``clock.ramp``, ``reward_terms.energy_ramp``).
 A ramp is ``[start, end]`` or ``[start, end, initial]`` in env steps of training (summed over
 the envs): the weight is ``initial`` (0 by default) up to ``start``, rises linearly to its
 final value at ``end``, and stays there. The training env's wrapper counts its own env
-steps; the evaluation env has no ramp and scores with the final weights from the start.
+steps from the run's start (a run ``--init-from`` another starts its ramps afresh); the
+evaluation env has no ramp and scores with the final weights from the start.
 """
 
 from __future__ import annotations
