@@ -217,7 +217,8 @@ def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True) -> Any:
     ``clock.ramp``, no ``reward_terms.energy_ramp``)."""
     from .reward import WEIGHTS, GaitReward, check_terms
     terms = check_terms(cfg.get("reward_terms"))
-    if any(terms[k] for k in WEIGHTS):
+    ramp = terms["energy_ramp"]
+    if any(terms[k] for k in WEIGHTS) or (ramp is not None and len(ramp) == 3 and ramp[2] > 0):
         venv = GaitReward(venv, **{**terms, "energy_ramp": terms["energy_ramp"] if training else None})
     residual = cfg.get("residual")
     if residual is not None:

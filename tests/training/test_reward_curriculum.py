@@ -111,6 +111,9 @@ def test_the_energy_ramp_pays_its_initial_then_its_final_weight():
     C.check_config("ppo", cfg)
     assert T.wrap_envs(cfg, make_vec_env(dict(KW), 3, 40, "native")).energy_ramp == (30.0, 90.0)
     assert T.wrap_envs(cfg, make_vec_env(dict(KW), 3, 40, "native"), training=False).energy_ramp is None
+    # a ramp down to no energy term still pays its initial weight while it lasts
+    cfg["reward_terms"] = {"energy": 0.0, "energy_ramp": [30, 90, 0.2]}
+    assert T.wrap_envs(cfg, make_vec_env(dict(KW), 3, 40, "native")).current_energy == 0.2
 
 
 class _Scripted:
