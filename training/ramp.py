@@ -44,10 +44,15 @@ def ramp_factor(steps: float, ramp: tuple[float, ...] | None) -> float:
     return (steps - start) / (end - start)
 
 
+def initial_weight(ramp: tuple[float, ...] | None) -> float:
+    """The weight a ramp starts from (0 where it gives none, or where there is no ramp)."""
+    return ramp[2] if ramp is not None and len(ramp) == 3 else 0.0
+
+
 def ramped(final: float, steps: float, ramp: tuple[float, ...] | None) -> float:
     """The weight after ``steps`` env steps of a ramp to ``final``."""
-    initial = ramp[2] if ramp is not None and len(ramp) == 3 else 0.0
+    initial = initial_weight(ramp)
     return initial + (final - initial) * ramp_factor(steps, ramp)
 
 
-__all__ = ["check_ramp", "ramp_factor", "ramped"]
+__all__ = ["check_ramp", "initial_weight", "ramp_factor", "ramped"]

@@ -215,11 +215,12 @@ def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True) -> Any:
     sees the clock), as the training and evaluation envs get them; ``training=False`` (the
     evaluation env) pays the clock's and the energy term's final weights from the start (no
     ``clock.ramp``, no ``reward_terms.energy_ramp``)."""
+    from .ramp import initial_weight
     from .reward import WEIGHTS, GaitReward, check_terms
     terms = check_terms(cfg.get("reward_terms"))
     ramp = terms["energy_ramp"]
-    if any(terms[k] for k in WEIGHTS) or (ramp is not None and len(ramp) == 3 and ramp[2] > 0):
-        venv = GaitReward(venv, **{**terms, "energy_ramp": terms["energy_ramp"] if training else None})
+    if any(terms[k] for k in WEIGHTS) or initial_weight(ramp) > 0:
+        venv = GaitReward(venv, **{**terms, "energy_ramp": ramp if training else None})
     residual = cfg.get("residual")
     if residual is not None:
         from .residual import DEFAULT_SCALE, ResidualPD
