@@ -225,12 +225,33 @@ class MirrorPPO(PPO):
         raw = obs * std + mean
         return th.clamp((_mirror_rows(raw, index, sign) - mean) / std, -venv.clip_obs, venv.clip_obs)
 
-    def mirror_loss(self, obs: th.Tensor) -> th.Tensor:
-        """The mirror loss of the module docstring on a batch of (stored) observations."""
+    def mirror_loss(self, obs: th.Tensor, mean: th.Tensor | None = None) -> th.Tensor:
+        """The mirror loss of the module docstring on a batch of (stored) observations;
+        ``mean``: the policy's mean action at ``obs`` where it is already computed (the
+        update's own pass, :meth:`evaluate_with_mean`), so that the actor runs once more,
+        on the mirrored observations, not twice."""
         act = self._indices()[1]
-        mean = self.policy.get_distribution(obs).mode()
+        if mean is None:
+            mean = self.policy.get_distribution(obs).mode()
         mirrored = self.policy.get_distribution(self.mirrored_observations(obs)).mode()
         return ((mirrored - mean[:, act]) ** 2).sum(dim=1).mean()
+
+    def evaluate_with_mean(self, obs: th.Tensor, actions: th.Tensor):
+        """``policy.evaluate_actions(obs, actions)`` (values, log-probabilities, entropy)
+        and the distribution's mean action, from one pass of the networks (the same
+        operations as SB3's ``evaluate_actions``)."""
+        policy = self.policy
+        features = policy.extract_features(obs)
+        if policy.share_features_extractor:
+            latent_pi, latent_vf = policy.mlp_extractor(features)
+        else:
+            pi_features, vf_features = features
+            latent_pi = policy.mlp_extractor.forward_actor(pi_features)
+            latent_vf = policy.mlp_extractor.forward_critic(vf_features)
+        distribution = policy._get_action_dist_from_latent(latent_pi)
+        log_prob = distribution.log_prob(actions)
+        values = policy.value_net(latent_vf)
+        return values, log_prob, distribution.entropy(), distribution.mode()
 
     def train(self) -> None:
         self.policy.set_training_mode(True)
@@ -244,7 +265,10 @@ class MirrorPPO(PPO):
         stop = False
         for epoch in range(self.n_epochs):
             for batch in self.rollout_buffer.get(self.batch_size):
-                values, log_prob, entropy = self.policy.evaluate_actions(batch.observations, batch.actions)
+                if self.mirror_coef > 0:
+                    values, log_prob, entropy, mean = self.evaluate_with_mean(batch.observations, batch.actions)
+                else:
+                    values, log_prob, entropy = self.policy.evaluate_actions(batch.observations, batch.actions)
                 values = values.flatten()
                 adv = batch.advantages
                 if self.normalize_advantage and len(adv) > 1:
@@ -259,7 +283,7 @@ class MirrorPPO(PPO):
                 entropy_loss = -th.mean(-log_prob) if entropy is None else -th.mean(entropy)
                 loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
                 if self.mirror_coef > 0:
-                    mirror = self.mirror_loss(batch.observations)
+                    mirror = self.mirror_loss(batch.observations, mean)
                     loss = loss + self.mirror_coef * mirror
                     logs["mirror_loss"].append(mirror.item())
                 with th.no_grad():

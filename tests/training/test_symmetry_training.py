@@ -78,6 +78,19 @@ def test_mirror_loss_is_zero_for_an_equivariant_policy_and_positive_otherwise():
     assert equivariance_residual(act, obs.numpy()) < 1e-6 < 1e-4 < before
 
 
+def test_the_update_pass_gives_what_evaluate_actions_and_the_mode_give():
+    # the update's one pass of the networks (values, log-probabilities, entropy and the mean
+    # action for the mirror loss) against SB3's evaluate_actions and a second pass
+    model = _model(_venv())
+    obs = th.as_tensor(_observations(64), dtype=th.float32)
+    actions = th.as_tensor(np.random.default_rng(1).uniform(-1, 1, (64, 4)), dtype=th.float32)
+    values, log_prob, entropy, mean = model.evaluate_with_mean(obs, actions)
+    for got, want in zip((values, log_prob, entropy), model.policy.evaluate_actions(obs, actions)):
+        assert th.equal(got, want)
+    assert th.equal(mean, model.policy.get_distribution(obs).mode())
+    assert th.equal(model.mirror_loss(obs, mean), model.mirror_loss(obs))
+
+
 def test_the_mirror_is_taken_in_the_env_units_under_a_normalizer(rng):
     env = VecNormalize(_venv(), norm_reward=False, clip_obs=1e3)   # a clipped value cannot be undone
     env.obs_rms.mean = rng.normal(size=16)
