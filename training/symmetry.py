@@ -37,7 +37,6 @@ import numpy as np
 import torch as th
 import torch.nn.functional as F
 from gymnasium import spaces
-from stable_baselines3 import PPO
 from stable_baselines3.common.distributions import DiagGaussianDistribution
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.running_mean_std import RunningMeanStd
@@ -47,6 +46,8 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from biped_env.envs.symmetry import MOMENT_MIRROR, mirror_action, mirror_observation, observation_mirror
 from biped_env.tool.clock import clock_mirror
+
+from .rollout import FastRolloutPPO
 
 
 def observation_mirror_signs(obs_size: int) -> tuple[tuple[int, ...], tuple[float, ...]]:
@@ -183,9 +184,10 @@ class MirrorVecNormalize(VecNormalize):
         return super()._unnormalize_obs(obs, self.mirrored_rms(obs_rms))
 
 
-class MirrorPPO(PPO):
+class MirrorPPO(FastRolloutPPO):
     """:class:`stable_baselines3.PPO` with the mirror loss of the module docstring added to
-    its loss (``mirror_coef`` >= 0; 0 gives PPO's update). Every other argument is PPO's.
+    its loss (``mirror_coef`` >= 0; 0 gives PPO's update). Every other argument is PPO's;
+    the rollout is :class:`training.rollout.FastRolloutPPO`'s (SB3's transitions).
     The update is PPO's clipped surrogate, value and entropy losses, written out here so that
     the mirror term joins them before the gradient is clipped; ``train/mirror_loss`` is logged
     beside PPO's figures."""

@@ -234,13 +234,17 @@ def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True) -> Any:
 
 
 def model_class(algo: str, cfg: dict[str, Any], hyperparams: dict[str, Any]) -> type:
-    """The SB3 class that trains ``algo`` with the config ``cfg``: PPO, SAC, TD3, or
+    """The SB3 class that trains ``algo`` with the config ``cfg``: SAC, TD3, PPO with the
+    fast rollout (:class:`training.rollout.FastRolloutPPO`, SB3's transitions), or
     :class:`training.symmetry.MirrorPPO` where ``mirror_coef`` is set (which it then adds to
     ``hyperparams``)."""
     if cfg.get("mirror_coef"):
         from .symmetry import MirrorPPO
         hyperparams["mirror_coef"] = float(cfg["mirror_coef"])
         return MirrorPPO
+    if algo == "ppo":
+        from .rollout import FastRolloutPPO
+        return FastRolloutPPO
     return algo_class(algo)
 
 
