@@ -18,7 +18,9 @@ entry as a Python number (``ndarray.tolist``'s types), a 2-d column's row as an 
 
 from __future__ import annotations
 
-from collections.abc import Iterator, MutableMapping, Sequence
+import operator
+from itertools import compress
+from collections.abc import Iterable, Iterator, MutableMapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -28,7 +30,7 @@ class StepColumns:
     """The columns of one step (key -> array with one row per env) and the views made of
     them, one per env (``views[i]`` is env i's info as :func:`step_infos` gave it)."""
 
-    __slots__ = ("columns", "views")
+    __slots__ = ("columns", "views", "marked")
 
     def __init__(self, columns: dict[str, np.ndarray], n: int):
         for key, col in columns.items():
@@ -37,6 +39,9 @@ class StepColumns:
                                  f"{np.shape(col)}")
         self.columns = columns
         self.views = [EnvInfo(self, i) for i in range(n)]
+        # the envs whose views hold keys of their own or left the columns: the only ones
+        # that set_info_column must visit one by one
+        self.marked: set[int] = set()
 
 
 def _entry(col: np.ndarray, i: int) -> Any:
@@ -78,6 +83,7 @@ class EnvInfo(MutableMapping):
 
     def __setitem__(self, key: str, value: Any) -> None:
         self._own[key] = value
+        self._step.marked.add(self._i)
 
     def __delitem__(self, key: str) -> None:
         if key not in self:
@@ -86,6 +92,7 @@ class EnvInfo(MutableMapping):
             # the column is every env's: this env keeps its other values, in their order, as
             # its own, and leaves the step's columns
             self._own = {k: self[k] for k in self if k != key}
+            self._step.marked.add(self._i)
             self._step = StepColumns({}, 0)
         else:
             del self._own[key]
@@ -104,7 +111,12 @@ class EnvInfo(MutableMapping):
         return len(columns) + sum(1 for key in self._own if key not in columns)
 
     def copy(self) -> dict[str, Any]:
-        return dict(self.items())
+        i, own = self._i, self._own
+        out = {key: own[key] if key in own else _entry(col, i) for key, col in self._step.columns.items()}
+        for key, value in own.items():
+            if key not in out:
+                out[key] = value
+        return out
 
     def __repr__(self) -> str:
         return f"EnvInfo({self.copy()!r})"
@@ -128,7 +140,15 @@ def set_info_column(infos: Sequence[MutableMapping[str, Any]], key: str, values:
     step = next((info._step for info in infos if isinstance(info, EnvInfo)), None)
     views = step.views if step is not None and len(step.views) == len(infos) else None
     col = values.copy()
-    for i, info in enumerate(infos):
+    if views is not None:
+        # mostly the step's own views: only those that are not (a wrapper's copies) and the
+        # marked ones (keys of their own, or out of the columns) are visited one by one
+        others = compress(range(len(infos)), map(operator.is_not, infos, views))
+        visit: Iterable[int] = sorted(step.marked.union(others))
+    else:
+        visit = range(len(infos))
+    for i in visit:
+        info = infos[i]
         if views is not None and info is views[i] and info._step is step:
             info._own.pop(key, None)   # the column is the value now
         else:
