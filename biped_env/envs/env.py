@@ -323,6 +323,7 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
         # the state: x = [q, qd, gcstate] (18,), t; the sensors [s_L, s_R, tip forces (4)]
         self._x = np.zeros(18)
+        self._action = np.zeros(4)   # the compiled step's action buffer
         self._t = 0.0
         self._sens = np.zeros(6)
         self._set_params(self._base_params)
@@ -477,9 +478,14 @@ class FiveLinkBipedEnv(ParamsView, gym.Env):
     def _step_compiled(self, action):
         """The whole step in one compiled call (:func:`biped_env.envs.compiled.env_step`): the
         same operations as :meth:`_step_reference`, on the compiled simulator."""
-        a = self._as_action(action)
-        if not (a.flags.c_contiguous and a.flags.aligned):
-            a = a.copy()    # the bound function takes aligned C-contiguous arrays only
+        # the action in the env's own buffer: float64, aligned and C-contiguous, as the bound
+        # function takes (an array of 4 floats is cast into it directly; anything else goes
+        # through _as_action's checks first)
+        a = self._action
+        if type(action) is np.ndarray and action.shape == (4,) and action.dtype.kind == "f":
+            a[...] = action
+        else:
+            a[...] = self._as_action(action)
         x, res = self._x, self._res
         obs = np.empty(self.config.obs_size)
         (self._env_step or self._bind_step())(x, a, *self._kargs, obs, res, self._work, self._iwork)
