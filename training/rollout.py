@@ -16,7 +16,7 @@ loops over every env's info at every step. :class:`FastRolloutPPO` changes two t
   VecMonitor give it).
 
 Everything else (callbacks with the same locals, the buffer, the last values, the
-advantages) is SB3's; ``tests/training/test_rollout.py`` holds the buffers of both to the bit.
+advantages) is SB3's; ``tests/training/test_fast_rollout.py`` holds the buffers of both to the bit.
 """
 
 from __future__ import annotations
