@@ -101,9 +101,9 @@ class FastRolloutPPO(PPO):
     """SB3's PPO with the rollout of the module docstring; training and saving are PPO's."""
 
     def collect_rollouts(self, env: Any, callback: Any, rollout_buffer: Any, n_rollout_steps: int) -> bool:
-        forward = fused_forward(self.policy) or self.policy
         if self.use_sde or not isinstance(self.action_space, spaces.Box) or self.policy.squash_output:
             return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+        forward = fused_forward(self.policy) or self.policy
         assert self._last_obs is not None, "No previous observation was provided"
         self.policy.set_training_mode(False)
         low, high = self.action_space.low, self.action_space.high

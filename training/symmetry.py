@@ -267,10 +267,7 @@ class MirrorPPO(FastRolloutPPO):
         stop = False
         for epoch in range(self.n_epochs):
             for batch in self.rollout_buffer.get(self.batch_size):
-                if self.mirror_coef > 0:
-                    values, log_prob, entropy, mean = self.evaluate_with_mean(batch.observations, batch.actions)
-                else:
-                    values, log_prob, entropy = self.policy.evaluate_actions(batch.observations, batch.actions)
+                values, log_prob, entropy, mean = self.evaluate_with_mean(batch.observations, batch.actions)
                 values = values.flatten()
                 adv = batch.advantages
                 if self.normalize_advantage and len(adv) > 1:
