@@ -46,6 +46,8 @@ CONFIG_KEYS = {
     "checkpoint": "freq (env steps) of checkpoints, 0 for none",
     "mirror_coef": "PPO only: weight of the mirror loss pulling the policy towards left-right "
                    "equivariance (training.symmetry.MirrorPPO); 0 or null for plain PPO",
+    "bound_coef": "PPO only: weight of the bound loss, the squared distance of the policy's mean "
+                  "action outside [-1, 1] (training.symmetry.MirrorPPO.bound_loss); 0 or null for none",
     "residual": "null, or {policy: pd, scale: 0.3, preset: null}: the agent learns a bounded "
                 "correction added to the PD controller's action (training.residual.ResidualPD)",
     "reward_terms": "null, or {energy, action_rate, air_time, air_time_target, posture, energy_ramp}: "
@@ -248,14 +250,17 @@ def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
     unknown = sorted(set(cfg.get("hyperparams") or {}) - takes)
     if unknown:
         raise ValueError(f"hyperparams: unknown key(s) {unknown} for {algo.upper()}; valid: {settable}")
-    mirror = cfg.get("mirror_coef")
-    if mirror is not None:
-        if isinstance(mirror, bool) or not isinstance(mirror, (int, float)) or not mirror >= 0 \
-                or mirror == float("inf"):
-            raise ValueError(f"mirror_coef must be a finite number >= 0 or null, got {mirror!r}")
-        if mirror > 0 and algo != "ppo":
-            raise ValueError(f"mirror_coef: the mirror loss is built into PPO's update; {algo.upper()} "
+    for key, what in (("mirror_coef", "the mirror loss"), ("bound_coef", "the bound loss")):
+        coef = cfg.get(key)
+        if coef is None:
+            continue
+        if isinstance(coef, bool) or not isinstance(coef, (int, float)) or not coef >= 0 \
+                or coef == float("inf"):
+            raise ValueError(f"{key} must be a finite number >= 0 or null, got {coef!r}")
+        if coef > 0 and algo != "ppo":
+            raise ValueError(f"{key}: {what} is built into PPO's update; {algo.upper()} "
                              f"takes none (set it to 0 or null)")
+    mirror = cfg.get("mirror_coef")
     if cfg.get("policy") == EQUIVARIANT_POLICY:
         if algo != "ppo":
             raise ValueError(f"policy: {EQUIVARIANT_POLICY} is an actor-critic policy for PPO, not "

@@ -192,17 +192,20 @@ class MirrorPPO(FastRolloutPPO):
     the mirror term joins them before the gradient is clipped; ``train/mirror_loss`` is logged
     beside PPO's figures."""
 
-    def __init__(self, policy: Any, env: Any, *args: Any, mirror_coef: float = 1.0, **kwargs: Any):
-        if isinstance(mirror_coef, bool) or not isinstance(mirror_coef, (int, float)) \
-                or not math.isfinite(mirror_coef) or mirror_coef < 0:
-            raise ValueError(f"mirror_coef must be a finite number >= 0, got {mirror_coef!r}")
+    def __init__(self, policy: Any, env: Any, *args: Any, mirror_coef: float = 1.0,
+                 bound_coef: float = 0.0, **kwargs: Any):
+        for name, value in (("mirror_coef", mirror_coef), ("bound_coef", bound_coef)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         self.mirror_coef = float(mirror_coef)
+        self.bound_coef = float(bound_coef)
         super().__init__(policy, env, *args, **kwargs)
         if getattr(self, "observation_space", None) is not None:   # unset while PPO.load builds it
             _check_spaces(self.observation_space, self.action_space)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_mirror_index"]
+        return [*super()._excluded_save_params(), "_mirror_index", "_action_bounds"]
 
     def _indices(self) -> tuple[th.Tensor, th.Tensor, th.Tensor | None]:
         cached = getattr(self, "_mirror_index", None)
@@ -238,6 +241,20 @@ class MirrorPPO(FastRolloutPPO):
         mirrored = self.policy.get_distribution(self.mirrored_observations(obs)).mode()
         return ((mirrored - mean[:, act]) ** 2).sum(dim=1).mean()
 
+    def bound_loss(self, mean: th.Tensor) -> th.Tensor:
+        """The bound loss on a batch of mean actions (n, 4): the mean over the batch of
+        ``sum_j max(mu_j - high_j, 0)^2 + max(low_j - mu_j, 0)^2``, the squared distance of
+        the mean from the action box. Zero inside the box; outside it the action is clipped
+        before the env sees it, so the reward says nothing about how far out the mean is,
+        and nothing else brings it back."""
+        bounds = getattr(self, "_action_bounds", None)
+        if bounds is None or bounds[0].device != mean.device:
+            low = th.as_tensor(self.action_space.low, dtype=mean.dtype, device=mean.device)
+            high = th.as_tensor(self.action_space.high, dtype=mean.dtype, device=mean.device)
+            bounds = self._action_bounds = (low, high)
+        low, high = bounds
+        return (F.relu(mean - high) ** 2 + F.relu(low - mean) ** 2).sum(dim=1).mean()
+
     def evaluate_with_mean(self, obs: th.Tensor, actions: th.Tensor):
         """``policy.evaluate_actions(obs, actions)`` (values, log-probabilities, entropy)
         and the distribution's mean action, from one pass of the networks (the same
@@ -261,7 +278,7 @@ class MirrorPPO(FastRolloutPPO):
         clip_range = self.clip_range(self._current_progress_remaining)
         clip_vf = None if self.clip_range_vf is None else self.clip_range_vf(self._current_progress_remaining)
         logs: dict[str, list[float]] = {k: [] for k in (
-            "policy_gradient_loss", "value_loss", "entropy_loss", "mirror_loss", "clip_fraction",
+            "policy_gradient_loss", "value_loss", "entropy_loss", "mirror_loss", "bound_loss", "clip_fraction",
             "approx_kl")}
         loss = th.zeros(())
         stop = False
@@ -285,6 +302,10 @@ class MirrorPPO(FastRolloutPPO):
                     mirror = self.mirror_loss(batch.observations, mean)
                     loss = loss + self.mirror_coef * mirror
                     logs["mirror_loss"].append(mirror.item())
+                if self.bound_coef > 0:
+                    bound = self.bound_loss(mean)
+                    loss = loss + self.bound_coef * bound
+                    logs["bound_loss"].append(bound.item())
                 with th.no_grad():
                     kl = th.mean(ratio - 1 - log_ratio).item()
                 logs["policy_gradient_loss"].append(policy_loss.item())

@@ -238,9 +238,10 @@ def model_class(algo: str, cfg: dict[str, Any], hyperparams: dict[str, Any]) -> 
     fast rollout (:class:`training.rollout.FastRolloutPPO`, SB3's transitions), or
     :class:`training.symmetry.MirrorPPO` where ``mirror_coef`` is set (which it then adds to
     ``hyperparams``)."""
-    if cfg.get("mirror_coef"):
+    if cfg.get("mirror_coef") or cfg.get("bound_coef"):
         from .symmetry import MirrorPPO
-        hyperparams["mirror_coef"] = float(cfg["mirror_coef"])
+        hyperparams["mirror_coef"] = float(cfg.get("mirror_coef") or 0.0)
+        hyperparams["bound_coef"] = float(cfg.get("bound_coef") or 0.0)
         return MirrorPPO
     if algo == "ppo":
         from .rollout import FastRolloutPPO
