@@ -50,7 +50,8 @@ CONFIG_KEYS = {
                   "action outside [-1, 1] (training.symmetry.MirrorPPO.bound_loss); 0 or null for none",
     "residual": "null, or {policy: pd, scale: 0.3, preset: null}: the agent learns a bounded "
                 "correction added to the PD controller's action (training.residual.ResidualPD)",
-    "reward_terms": "null, or {energy, action_rate, air_time, air_time_target, posture, energy_ramp}: "
+    "reward_terms": "null, or {energy, action_rate, air_time, air_time_target, posture, posture_target, "
+                    "energy_ramp}: "
                     "weights of the gait terms added to the reward (training.reward.GaitReward; 0 "
                     "switches a term off), the air time's target swing (s) and the energy weight's "
                     "ramp [start, end(, initial)] (env steps; training.ramp)",

@@ -20,10 +20,14 @@ finds a fast shuffle. The terms here, each with a weight (0 switches it off):
   earns, up to T (so that holding a foot up does not pay without bound). legged_gym's
   feet-air-time term, bounded; it sets the cadence, which the energy term leaves to drift
   high (short quick steps).
-- ``posture``: ``alpha^2``, the torso's angle from the vertical (rad) at the end of the
-  step, squared. On a slope down the walks lean back further and further until the health
-  rule ends the episode (``training/README.md``, "What is left"); this term asks for an
-  upright torso everywhere. The mirror leaves alpha as it is, so the term is symmetric.
+- ``posture``: ``(alpha - posture_target)^2``, the torso's angle from the vertical (rad,
+  positive leaning forward) at the end of the step, less the weight ``posture_target``
+  (rad, 0 by default: upright), squared. On a slope down the walks lean back further and
+  further until the health rule ends the episode (``training/README.md``, "What is left");
+  this term asks for the torso's lean everywhere. The mirror leaves alpha as it is, so the
+  term is symmetric. Of the walks from scratch, those that hold the torso upright or
+  leaning back pay three to four times the hip power of those that lean forward as PD's
+  gait does (about 0.19 rad; ``training/README.md``, "The torso's lean").
 
 ``energy_ramp: [start, end]`` or ``[start, end, initial]`` (env steps of training,
 :mod:`training.ramp`) brings the energy term in gradually: its weight is ``initial`` (0 by
@@ -48,7 +52,7 @@ from .infos import set_info_column
 
 #: The terms and their default weights (0: off).
 TERMS = {"energy": 0.0, "action_rate": 0.0, "air_time": 0.0, "air_time_target": 0.4, "posture": 0.0,
-         "energy_ramp": None}
+         "posture_target": 0.0, "energy_ramp": None}
 #: The keys of TERMS that are weights (the rest are the terms' parameters).
 WEIGHTS = ("energy", "action_rate", "air_time", "posture")
 
@@ -69,7 +73,11 @@ def check_terms(spec: Any) -> dict[str, Any]:
         if k == "energy_ramp":
             continue
         w = finite_number(f"reward_terms.{k}", v)
-        if k not in WEIGHTS:
+        if k == "posture_target":
+            if not abs(w) < 1.0:
+                raise ValueError(f"reward_terms.posture_target must be a lean (rad) in (-1, 1), "
+                                 f"inside the health rule's bound on the torso, got {w}")
+        elif k not in WEIGHTS:
             if not w > 0:
                 raise ValueError(f"reward_terms.{k} must be > 0 (s), got {w}")
         elif w < 0:
@@ -83,7 +91,8 @@ class GaitReward(VecEnvWrapper):
 
     ``venv``: SB3 VecEnv of the biped (its observation [q (without x0 where the env excludes
     it), qd, s_L, s_R]); ``energy``, ``action_rate``, ``air_time``: the weights,
-    ``air_time_target`` (s) the air time's T, ``energy_ramp`` the energy weight's ramp
+    ``air_time_target`` (s) the air time's T, ``posture`` the posture term's weight and
+    ``posture_target`` (rad) the torso's lean it asks for, ``energy_ramp`` the energy weight's ramp
     (:attr:`current_energy` is the weight paid now); ``max_torque`` (N m) and
     ``body_weight`` (N, m g) of the envs' robot and ``st`` (s, the env step) read from the
     env when None.
@@ -91,17 +100,17 @@ class GaitReward(VecEnvWrapper):
 
     def __init__(self, venv, energy: float = 0.0, action_rate: float = 0.0, air_time: float = 0.0,
                  air_time_target: float = TERMS["air_time_target"], posture: float = 0.0,
-                 max_torque: float | None = None, body_weight: float | None = None,
-                 st: float | None = None, energy_ramp: Any = None):
+                 posture_target: float = TERMS["posture_target"], max_torque: float | None = None,
+                 body_weight: float | None = None, st: float | None = None, energy_ramp: Any = None):
         super().__init__(venv)
         weights = check_terms({"energy": energy, "action_rate": action_rate, "air_time": air_time,
                                "air_time_target": air_time_target, "posture": posture,
-                               "energy_ramp": energy_ramp})
+                               "posture_target": posture_target, "energy_ramp": energy_ramp})
         self.energy_ramp = weights["energy_ramp"]
         self.env_steps = 0   # env steps taken, summed over the envs (the ramp's clock)
         self.energy, self.action_rate = weights["energy"], weights["action_rate"]
         self.air_time, self.air_time_target = weights["air_time"], weights["air_time_target"]
-        self.posture = weights["posture"]
+        self.posture, self.posture_target = weights["posture"], weights["posture_target"]
         n = self.observation_space.shape[0]
         if n not in (15, 16):
             raise ValueError(f"GaitReward: expected the biped's 15 or 16 observations, got {n}")
@@ -164,7 +173,7 @@ class GaitReward(VecEnvWrapper):
         air = self.air_time * np.sum(np.where(down, np.minimum(self._air, 2 * target) - target, 0.0), axis=1)
         self._air[touch] = 0.0
         self._touch = touch
-        posture = -self.posture * end[:, self._alpha] ** 2
+        posture = -self.posture * (end[:, self._alpha] - self.posture_target) ** 2
         rewards += energy + rate + air + posture
         set_info_column(infos, "reward_energy", energy)
         set_info_column(infos, "reward_action_rate", rate)

@@ -16,17 +16,18 @@ from training.reward import GaitReward, check_terms  # noqa: E402
 KW = {"exclude_current_positions_from_observation": True}
 
 
-def _pair(kind, n=3):
+def _pair(kind, n=3, posture_target=0.0):
     plain = make_vec_env(dict(KW), n, 40, kind)
-    shaped = GaitReward(make_vec_env(dict(KW), n, 40, kind), energy=0.7, action_rate=0.3, posture=0.4)
+    shaped = GaitReward(make_vec_env(dict(KW), n, 40, kind), energy=0.7, action_rate=0.3, posture=0.4,
+                        posture_target=posture_target)
     plain.seed(5)
     shaped.seed(5)
     return plain, shaped
 
 
-@pytest.mark.parametrize("kind", ["dummy", "native"])
-def test_terms_are_the_hand_computed_power_and_action_change(kind):
-    plain, shaped = _pair(kind)
+@pytest.mark.parametrize("kind,target", [("dummy", 0.0), ("native", 0.0), ("native", 0.2)])
+def test_terms_are_the_hand_computed_power_and_action_change(kind, target):
+    plain, shaped = _pair(kind, posture_target=target)
     o1, o2 = plain.reset(), shaped.reset()
     np.testing.assert_array_equal(o1, o2)
     rng = np.random.default_rng(0)
@@ -43,10 +44,10 @@ def test_terms_are_the_hand_computed_power_and_action_change(kind):
         power = np.abs(ac * 50.0 * ends[:, 9:13]).sum(axis=1)     # qd[3:7] after the 6 q's
         rate = np.zeros(3) if last is None else np.where(fresh, 0.0, ((ac - last) ** 2).sum(axis=1))
         alpha = ends[:, 1]                                          # q[2], x0 left out
-        want = r1 - 0.7 * power / body_weight - 0.3 * rate - 0.4 * alpha ** 2
+        want = r1 - 0.7 * power / body_weight - 0.3 * rate - 0.4 * (alpha - target) ** 2
         np.testing.assert_allclose(r2, want.astype(np.float32), rtol=1e-6, atol=1e-5)
         assert all(i2[k]["reward_energy"] <= 0 and i2[k]["reward_action_rate"] <= 0 for k in range(3))
-        np.testing.assert_allclose([i2[k]["reward_posture"] for k in range(3)], -0.4 * alpha ** 2,
+        np.testing.assert_allclose([i2[k]["reward_posture"] for k in range(3)], -0.4 * (alpha - target) ** 2,
                                    rtol=1e-12)
         last, fresh = ac, d1.copy()
         seen_done |= bool(d1.any())
@@ -63,13 +64,18 @@ def test_zero_weights_change_nothing_and_bad_weights_are_refused():
     a = np.random.default_rng(1).uniform(-1, 1, (3, 4))
     np.testing.assert_array_equal(plain.step(a)[1], zero.step(a)[1])
     assert check_terms(None) == {"energy": 0.0, "action_rate": 0.0, "air_time": 0.0,
-                                 "air_time_target": 0.4, "posture": 0.0, "energy_ramp": None}
+                                 "air_time_target": 0.4, "posture": 0.0, "posture_target": 0.0,
+                                 "energy_ramp": None}
     with pytest.raises(ValueError, match="reward_terms: unknown key"):
         check_terms({"enrgy": 1.0})
     with pytest.raises(ValueError, match="reward_terms.energy must be >= 0"):
         check_terms({"energy": -1.0})
     with pytest.raises(ValueError, match="reward_terms.action_rate"):
         check_terms({"action_rate": "a lot"})
+    assert check_terms({"posture": 1.0, "posture_target": -0.3})["posture_target"] == -0.3
+    for bad in (1.0, -1.5, float("nan")):
+        with pytest.raises(ValueError, match="posture_target"):
+            check_terms({"posture": 1.0, "posture_target": bad})
     with pytest.raises(ValueError, match="air_time_target must be > 0"):
         check_terms({"air_time": 1.0, "air_time_target": 0.0})
     for bad, match in (([3, 1], "start <= end"), ([0, 1, -0.1], "initial weight"), (5, "energy_ramp"),
