@@ -27,7 +27,7 @@ finds a fast shuffle. The terms here, each with a weight (0 switches it off):
   this term asks for the torso's lean everywhere. The mirror leaves alpha as it is, so the
   term is symmetric. Of the walks from scratch, those that hold the torso upright or
   leaning back pay three to four times the hip power of those that lean forward as PD's
-  gait does (about 0.19 rad; ``training/README.md``, "The torso's lean").
+  gait does (about 0.19 rad; ``training/README.md``, "The torso's lean and the cost of transport").
 
 ``energy_ramp: [start, end]`` or ``[start, end, initial]`` (env steps of training,
 :mod:`training.ramp`) brings the energy term in gradually: its weight is ``initial`` (0 by
