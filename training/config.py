@@ -251,14 +251,11 @@ def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
     unknown = sorted(set(cfg.get("hyperparams") or {}) - takes)
     if unknown:
         raise ValueError(f"hyperparams: unknown key(s) {unknown} for {algo.upper()}; valid: {settable}")
+    from .symmetry import loss_coefficient
     for key, what in (("mirror_coef", "the mirror loss"), ("bound_coef", "the bound loss")):
-        coef = cfg.get(key)
-        if coef is None:
+        if cfg.get(key) is None:
             continue
-        if isinstance(coef, bool) or not isinstance(coef, (int, float)) or not coef >= 0 \
-                or coef == float("inf"):
-            raise ValueError(f"{key} must be a finite number >= 0 or null, got {coef!r}")
-        if coef > 0 and algo != "ppo":
+        if loss_coefficient(key, cfg[key]) > 0 and algo != "ppo":
             raise ValueError(f"{key}: {what} is built into PPO's update; {algo.upper()} "
                              f"takes none (set it to 0 or null)")
     mirror = cfg.get("mirror_coef")

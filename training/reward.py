@@ -21,8 +21,8 @@ finds a fast shuffle. The terms here, each with a weight (0 switches it off):
   feet-air-time term, bounded; it sets the cadence, which the energy term leaves to drift
   high (short quick steps).
 - ``posture``: ``(alpha - posture_target)^2``, the torso's angle from the vertical (rad,
-  positive leaning forward) at the end of the step, less the weight ``posture_target``
-  (rad, 0 by default: upright), squared. On a slope down the walks lean back further and
+  positive leaning forward) at the end of the step, less ``posture_target`` (rad, 0 by
+  default: upright), squared. On a slope down the walks lean back further and
   further until the health rule ends the episode (``training/README.md``, "What is left");
   this term asks for the torso's lean everywhere. The mirror leaves alpha as it is, so the
   term is symmetric. Of the walks from scratch, those that hold the torso upright or

@@ -29,7 +29,6 @@ and shape, so a model of either loads into the other.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 from collections.abc import Callable
 
@@ -46,6 +45,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from biped_env.envs.symmetry import MOMENT_MIRROR, mirror_action, mirror_observation, observation_mirror
 from biped_env.tool.clock import clock_mirror
+from biped_env.util.checks import finite_number
 
 from .rollout import FastRolloutPPO
 
@@ -184,28 +184,35 @@ class MirrorVecNormalize(VecNormalize):
         return super()._unnormalize_obs(obs, self.mirrored_rms(obs_rms))
 
 
+def loss_coefficient(name: str, value: Any) -> float:
+    """A weight of one of :class:`MirrorPPO`'s extra losses (``mirror_coef``,
+    ``bound_coef``) as a float; ``ValueError`` naming ``name`` unless it is a finite
+    number >= 0."""
+    v = finite_number(name, value)
+    if v < 0:
+        raise ValueError(f"{name} must be >= 0, got {v}")
+    return v
+
+
 class MirrorPPO(FastRolloutPPO):
-    """:class:`stable_baselines3.PPO` with the mirror loss of the module docstring added to
-    its loss (``mirror_coef`` >= 0; 0 gives PPO's update). Every other argument is PPO's;
-    the rollout is :class:`training.rollout.FastRolloutPPO`'s (SB3's transitions).
-    The update is PPO's clipped surrogate, value and entropy losses, written out here so that
-    the mirror term joins them before the gradient is clipped; ``train/mirror_loss`` is logged
-    beside PPO's figures."""
+    """:class:`stable_baselines3.PPO` with the mirror loss of the module docstring
+    (``mirror_coef`` >= 0) and the bound loss of :meth:`bound_loss` (``bound_coef`` >= 0)
+    added to its loss; both 0 give PPO's update. Every other argument is PPO's; the rollout
+    is :class:`training.rollout.FastRolloutPPO`'s (SB3's transitions). The update is PPO's
+    clipped surrogate, value and entropy losses, written out here so that the extra terms
+    join them before the gradient is clipped; ``train/mirror_loss`` and
+    ``train/bound_loss`` are logged beside PPO's figures where their weights are on."""
 
     def __init__(self, policy: Any, env: Any, *args: Any, mirror_coef: float = 1.0,
                  bound_coef: float = 0.0, **kwargs: Any):
-        for name, value in (("mirror_coef", mirror_coef), ("bound_coef", bound_coef)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                    or not math.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        self.mirror_coef = float(mirror_coef)
-        self.bound_coef = float(bound_coef)
+        self.mirror_coef = loss_coefficient("mirror_coef", mirror_coef)
+        self.bound_coef = loss_coefficient("bound_coef", bound_coef)
         super().__init__(policy, env, *args, **kwargs)
         if getattr(self, "observation_space", None) is not None:   # unset while PPO.load builds it
             _check_spaces(self.observation_space, self.action_space)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_mirror_index", "_action_bounds"]
+        return [*super()._excluded_save_params(), "_mirror_index"]
 
     def _indices(self) -> tuple[th.Tensor, th.Tensor, th.Tensor | None]:
         cached = getattr(self, "_mirror_index", None)
@@ -247,12 +254,8 @@ class MirrorPPO(FastRolloutPPO):
         the mean from the action box. Zero inside the box; outside it the action is clipped
         before the env sees it, so the reward says nothing about how far out the mean is,
         and nothing else brings it back."""
-        bounds = getattr(self, "_action_bounds", None)
-        if bounds is None or bounds[0].device != mean.device:
-            low = th.as_tensor(self.action_space.low, dtype=mean.dtype, device=mean.device)
-            high = th.as_tensor(self.action_space.high, dtype=mean.dtype, device=mean.device)
-            bounds = self._action_bounds = (low, high)
-        low, high = bounds
+        low = th.as_tensor(self.action_space.low, dtype=mean.dtype, device=mean.device)
+        high = th.as_tensor(self.action_space.high, dtype=mean.dtype, device=mean.device)
         return (F.relu(mean - high) ** 2 + F.relu(low - mean) ** 2).sum(dim=1).mean()
 
     def evaluate_with_mean(self, obs: th.Tensor, actions: th.Tensor):

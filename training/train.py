@@ -236,8 +236,8 @@ def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True) -> Any:
 def model_class(algo: str, cfg: dict[str, Any], hyperparams: dict[str, Any]) -> type:
     """The SB3 class that trains ``algo`` with the config ``cfg``: SAC, TD3, PPO with the
     fast rollout (:class:`training.rollout.FastRolloutPPO`, SB3's transitions), or
-    :class:`training.symmetry.MirrorPPO` where ``mirror_coef`` is set (which it then adds to
-    ``hyperparams``)."""
+    :class:`training.symmetry.MirrorPPO` where ``mirror_coef`` or ``bound_coef`` is set
+    (which it then adds to ``hyperparams``, 0 for the one unset)."""
     if cfg.get("mirror_coef") or cfg.get("bound_coef"):
         from .symmetry import MirrorPPO
         hyperparams["mirror_coef"] = float(cfg.get("mirror_coef") or 0.0)
