@@ -31,12 +31,18 @@ def _callbacks():
 
     class GaitEvalCallback(EvalCallback):
         """EvalCallback that also records how far each evaluation episode walked (x0, m) and
-        writes the evaluation curve (``curve.csv``, ``curve.png``) after every evaluation."""
+        writes the evaluation curve (``curve.csv``, ``curve.png``) after every evaluation.
+        Evaluations before ``best_from`` env steps are recorded but do not compete for the
+        best model (a reward whose terms are still ramping in scores policies that were
+        trained for another one); the last evaluation of a run (:meth:`evaluate_now`)
+        always competes, so every run has a best model."""
 
-        def __init__(self, *a, curve_path: str, start_time: float, **kw):
+        def __init__(self, *a, curve_path: str, start_time: float, best_from: int = 0, **kw):
             super().__init__(*a, **kw)
             self.curve_path = curve_path
             self.start_time = start_time
+            self.best_from = int(best_from)
+            self._compete_now = False
             self._distances: list[float] = []
             self.best_timesteps: int | None = None  # env steps of the best evaluation so far
             self.last_row: dict[str, Any] | None = None  # the last evaluation's curve row
@@ -51,9 +57,15 @@ def _callbacks():
             if due:
                 self._distances = []
                 best_before = self.best_mean_reward
+                # an evaluation that must not compete meets a best it cannot beat
+                shut_out = self.num_timesteps < self.best_from and not self._compete_now
+                if shut_out:
+                    self.best_mean_reward = np.inf
             keep_going = super()._on_step()
             if due:
-                if self.best_mean_reward > best_before:
+                if shut_out:
+                    self.best_mean_reward = best_before
+                elif self.best_mean_reward > best_before:
                     self.best_timesteps = self.num_timesteps
                 lengths = self.evaluations_length[-1]
                 self.last_row = row = {"timesteps": self.num_timesteps,
@@ -74,10 +86,26 @@ def _callbacks():
             done = self.evaluations_timesteps[-1] if self.evaluations_timesteps else None
             if done != self.num_timesteps:
                 freq, self.eval_freq = self.eval_freq, 1  # due now
+                self._compete_now = True
                 try:
                     self._on_step()
                 finally:
-                    self.eval_freq = freq
+                    self.eval_freq, self._compete_now = freq, False
+            elif self.best_timesteps is None:
+                # the last scheduled evaluation was this step's but was shut out: it competes
+                self._compete_with_last()
             return self.last_row
+
+        def _compete_with_last(self) -> None:
+            """Let the last evaluation (at the current step) compete for the best model, as
+            EvalCallback would have had it."""
+            mean_reward = float(np.mean(self.evaluations_results[-1]))
+            if mean_reward > self.best_mean_reward:
+                if self.best_model_save_path is not None:
+                    self.model.save(f"{self.best_model_save_path}/best_model")
+                self.best_mean_reward = mean_reward
+                self.best_timesteps = self.num_timesteps
+                if self.callback_on_new_best is not None:
+                    self.callback_on_new_best.on_step()
 
     return SaveVecNormalize, GaitEvalCallback

@@ -42,7 +42,8 @@ CONFIG_KEYS = {
     "hyperparams": "the algorithm's constructor arguments; a schedule is {schedule: linear, initial, final}",
     "action_noise": "TD3/SAC exploration noise: {type: normal|ornstein_uhlenbeck, sigma}, or null",
     "eval": "freq (env steps), episodes, max_episode_steps, deterministic, n_envs (envs run side "
-            "by side, in the training's kind of vector env; null: one per episode)",
+            "by side, in the training's kind of vector env; null: one per episode), best_from (env "
+            "steps: evaluations before it do not compete for the best model; a run's last one always does)",
     "checkpoint": "freq (env steps) of checkpoints, 0 for none",
     "mirror_coef": "PPO only: weight of the mirror loss pulling the policy towards left-right "
                    "equivariance (training.symmetry.MirrorPPO); 0 or null for plain PPO",
@@ -70,10 +71,10 @@ CONFIG_KEYS = {
 #: The keys of ``residual`` (checked).
 RESIDUAL_KEYS = ("policy", "scale", "preset")
 #: The keys of the mappings under ``eval`` and ``checkpoint`` (checked likewise).
-EVAL_KEYS = ("freq", "episodes", "max_episode_steps", "deterministic", "n_envs")
+EVAL_KEYS = ("freq", "episodes", "max_episode_steps", "deterministic", "n_envs", "best_from")
 #: What a run's ``eval`` takes where its config is silent (``n_envs`` None: one env per episode).
 EVAL_DEFAULTS = {"freq": 10_000, "episodes": 5, "max_episode_steps": 2000, "deterministic": True,
-                 "n_envs": None}
+                 "n_envs": None, "best_from": 0}
 CHECKPOINT_KEYS = ("freq",)
 NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon", "norm_obs_keys")
 
@@ -301,12 +302,16 @@ def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
 def eval_settings(ev: Mapping[str, Any] | None) -> dict[str, Any]:
     """The evaluation's settings: :data:`EVAL_DEFAULTS` updated by the config's ``eval``, with
     ``n_envs`` resolved (None: one env per episode). Raises ValueError for a count that is
-    not a whole number >= 1, or for more envs than episodes (an env with no episode to run)."""
+    not a whole number >= 1, for more envs than episodes (an env with no episode to run), or
+    for a ``best_from`` that is not a whole number >= 0."""
     out = {**EVAL_DEFAULTS, **dict(ev or {})}
     for key in ("freq", "episodes", "max_episode_steps"):
         v = out[key]
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise ValueError(f"eval.{key} must be a whole number >= 1, got {v!r}")
+    v = out["best_from"]
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+        raise ValueError(f"eval.best_from must be a whole number of env steps >= 0, got {v!r}")
     n = out["n_envs"]
     if n is None:
         n = out["episodes"]

@@ -210,6 +210,10 @@ def test_eval_settings_fill_defaults_and_refuse_bad_counts():
             eval_settings({"episodes": 10, "n_envs": bad})
     with pytest.raises(ValueError, match="eval.episodes must be a whole number >= 1"):
         eval_settings({"episodes": 0})
+    assert eval_settings(None)["best_from"] == 0 and eval_settings({"best_from": 7})["best_from"] == 7
+    for bad in (-1, 2.5, True, "7"):
+        with pytest.raises(ValueError, match="eval.best_from must be a whole number of env steps >= 0"):
+            eval_settings({"best_from": bad})
     cfg = T.load_config("ppo")
     cfg["eval"] = {**cfg["eval"], "n_envs": 20}
     with pytest.raises(ValueError, match="eval.n_envs"):
@@ -790,10 +794,57 @@ def test_suite_totals():
     assert set(S.MODERATE) <= set(S.STANDARD) and len(S.MODERATE) == 15
 
 
+def test_best_from_keeps_early_evaluations_out_of_the_best_model(tmp_path, monkeypatch, saved_tiny_ppo):
+    """eval.best_from: evaluations before it are recorded but do not compete; the best model
+    (and its statistics) is the best evaluation from it on, however good an earlier one was.
+    The evaluation returns are scripted: 9, 5, 3, 4 at 128 to 512 env steps."""
+    import stable_baselines3.common.callbacks as sb3_callbacks
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+
+    from training import bench as B
+    from training.callbacks import _callbacks
+
+    script = iter([9.0, 5.0, 3.0, 4.0])
+
+    def scripted(model, env, n_eval_episodes, **kw):
+        r = next(script)
+        return ([r] * n_eval_episodes, [7] * n_eval_episodes) if kw.get("return_episode_rewards") else (r, 0.0)
+    monkeypatch.setattr(sb3_callbacks, "evaluate_policy", scripted)
+    model, venv, _ = B.build("ppo", saved_tiny_ppo[2], seed=0)
+    SaveVecNormalize, GaitEvalCallback = _callbacks()
+    import time
+    ev = GaitEvalCallback(venv, n_eval_episodes=1, eval_freq=64, best_model_save_path=str(tmp_path),
+                          log_path=str(tmp_path), verbose=0,
+                          callback_on_new_best=SaveVecNormalize(str(tmp_path / "best_model_vecnormalize.pkl")),
+                          curve_path=str(tmp_path / "curve.csv"), start_time=time.time(), best_from=300)
+    ckpt = CheckpointCallback(64, str(tmp_path / "checkpoints"), name_prefix="model")
+    model.learn(total_timesteps=512, callback=CallbackList([ev, ckpt]), progress_bar=False)
+    assert list(ev.evaluations_timesteps) == [128, 256, 384, 512]
+    assert ev.best_timesteps == 512 and ev.best_mean_reward == 4.0      # not the 9 at 128 steps
+    from stable_baselines3 import PPO
+    best = PPO.load(tmp_path / "best_model.zip").policy.state_dict()
+    ckpt_512 = PPO.load(tmp_path / "checkpoints" / "model_512_steps.zip").policy.state_dict()
+    for k in best:
+        assert np.array_equal(best[k].numpy(), ckpt_512[k].numpy()), k
+    assert (tmp_path / "best_model_vecnormalize.pkl").is_file()
+    venv.close()
+
+
+@pytest.mark.slow
+def test_a_run_that_ends_before_best_from_keeps_its_last_evaluation():
+    """A run shorter than eval.best_from still has its best model: its last evaluation."""
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        short = Path(tmp) / "short"
+        run_train("ppo", short, timesteps=256, extra=["eval.best_from=100000"])
+        assert json.loads((short / "run.json").read_text())["best_model_timesteps"] == 256
+        assert (short / "best_model.zip").is_file() and (short / "best_model_vecnormalize.pkl").is_file()
+
+
 @pytest.mark.parametrize("folder, model, config", [
     ("symmetric", "ppo_symmetric.zip", "ppo.yaml"), ("residual", "ppo_residual.zip", "ppo_residual.yaml"),
     ("finetuned", "ppo_finetuned.zip", "ppo_robust.yaml"), ("clock", "ppo_clock.zip", "ppo_clock.yaml"),
-    ("terrain", "ppo_terrain.zip", "ppo_clock_terrain.yaml")])
+    ("terrain", "ppo_terrain.zip", "ppo_clock_terrain.yaml"), ("gait", "ppo_gait.zip", "ppo_gait.yaml")])
 def test_shipped_policies_come_from_the_shipped_configs_and_walk(folder, model, config):
     """Each shipped learned policy's run config is the shipped config file (the backend
     resolved), and the policy loads through the common loader and walks 3 s from a noisy
@@ -812,7 +863,7 @@ def test_shipped_policies_come_from_the_shipped_configs_and_walk(folder, model, 
     assert ran == want
     policy = T.load_policy(path)
     from biped_env.tool.clock import ClockPolicy
-    kinds = {"residual": ResidualPolicy, "clock": ClockPolicy, "terrain": ClockPolicy}
+    kinds = {"residual": ResidualPolicy, "clock": ClockPolicy, "terrain": ClockPolicy, "gait": ClockPolicy}
     assert type(policy) is kinds.get(folder, SB3Policy)
     from baselines import evaluate
     env = evaluate.make_env(3.0)
