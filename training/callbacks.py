@@ -34,15 +34,17 @@ def _callbacks():
         writes the evaluation curve (``curve.csv``, ``curve.png``) after every evaluation.
         Evaluations before ``best_from`` env steps are recorded but do not compete for the
         best model (a reward whose terms are still ramping in scores policies that were
-        trained for another one); the last evaluation of a run (:meth:`evaluate_now`)
-        always competes, so every run has a best model."""
+        trained for another one); those from the run's end on (``run_steps``, the run's
+        length in env steps, and the final evaluation, :meth:`evaluate_now`) always
+        compete, so every run has a best model."""
 
-        def __init__(self, *a, curve_path: str, start_time: float, best_from: int = 0, **kw):
+        def __init__(self, *a, curve_path: str, start_time: float, best_from: int = 0,
+                     run_steps: int | None = None, **kw):
             super().__init__(*a, **kw)
             self.curve_path = curve_path
             self.start_time = start_time
             self.best_from = int(best_from)
-            self._compete_now = False
+            self.run_steps = np.inf if run_steps is None else int(run_steps)
             self._distances: list[float] = []
             self.best_timesteps: int | None = None  # env steps of the best evaluation so far
             self.last_row: dict[str, Any] | None = None  # the last evaluation's curve row
@@ -58,7 +60,7 @@ def _callbacks():
                 self._distances = []
                 best_before = self.best_mean_reward
                 # an evaluation that must not compete meets a best it cannot beat
-                shut_out = self.num_timesteps < self.best_from and not self._compete_now
+                shut_out = self.num_timesteps < min(self.best_from, self.run_steps)
                 if shut_out:
                     self.best_mean_reward = np.inf
             keep_going = super()._on_step()
@@ -80,32 +82,20 @@ def _callbacks():
             return keep_going
 
         def evaluate_now(self) -> dict[str, Any]:
-            """Evaluate at the current step, as a scheduled evaluation does (curve row, best
-            model, evaluations.npz), unless the last evaluation was at this step; returns the
-            curve row of the evaluation at the current step."""
+            """The run ends here: evaluate at the current step, as a scheduled evaluation
+            does (curve row, best model, evaluations.npz), competing whatever ``best_from``
+            says, unless the last evaluation was at this step and competed (one shut out,
+            possible where ``run_steps`` was not given or the run stopped early, is done
+            again, a second row at the step); returns the curve row of the evaluation at the
+            current step."""
+            self.run_steps = min(self.run_steps, self.num_timesteps)
             done = self.evaluations_timesteps[-1] if self.evaluations_timesteps else None
-            if done != self.num_timesteps:
+            if done != self.num_timesteps or self.best_timesteps is None:
                 freq, self.eval_freq = self.eval_freq, 1  # due now
-                self._compete_now = True
                 try:
                     self._on_step()
                 finally:
-                    self.eval_freq, self._compete_now = freq, False
-            elif self.best_timesteps is None:
-                # the last scheduled evaluation was this step's but was shut out: it competes
-                self._compete_with_last()
+                    self.eval_freq = freq
             return self.last_row
-
-        def _compete_with_last(self) -> None:
-            """Let the last evaluation (at the current step) compete for the best model, as
-            EvalCallback would have had it."""
-            mean_reward = float(np.mean(self.evaluations_results[-1]))
-            if mean_reward > self.best_mean_reward:
-                if self.best_model_save_path is not None:
-                    self.model.save(f"{self.best_model_save_path}/best_model")
-                self.best_mean_reward = mean_reward
-                self.best_timesteps = self.num_timesteps
-                if self.callback_on_new_best is not None:
-                    self.callback_on_new_best.on_step()
 
     return SaveVecNormalize, GaitEvalCallback

@@ -350,7 +350,8 @@ def train(args: Args) -> Path:
         deterministic=bool(ev["deterministic"]), best_model_save_path=str(run_dir),
         log_path=str(run_dir), verbose=1 if args.verbose >= 1 else 0,
         callback_on_new_best=SaveVecNormalize(str(run_dir / "best_model_vecnormalize.pkl")),
-        curve_path=str(run_dir / "curve.csv"), start_time=t_start, best_from=int(ev["best_from"]))]
+        curve_path=str(run_dir / "curve.csv"), start_time=t_start, best_from=int(ev["best_from"]),
+        run_steps=args.timesteps)]
     from .curriculum import CURRICULA
     for curriculum in CURRICULA:   # each checks its config key
         if cfg.get(curriculum.key) is not None:

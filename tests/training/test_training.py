@@ -794,10 +794,13 @@ def test_suite_totals():
     assert set(S.MODERATE) <= set(S.STANDARD) and len(S.MODERATE) == 15
 
 
-def test_best_from_keeps_early_evaluations_out_of_the_best_model(tmp_path, monkeypatch, saved_tiny_ppo):
+@pytest.mark.parametrize("best_from, run_steps", [(300, None), (10**6, 512)])
+def test_best_from_keeps_early_evaluations_out_of_the_best_model(tmp_path, monkeypatch, saved_tiny_ppo,
+                                                                 best_from, run_steps):
     """eval.best_from: evaluations before it are recorded but do not compete; the best model
-    (and its statistics) is the best evaluation from it on, however good an earlier one was.
-    The evaluation returns are scripted: 9, 5, 3, 4 at 128 to 512 env steps."""
+    (and its statistics) is the best evaluation from it on, however good an earlier one was;
+    one at the run's end (``run_steps``) competes even before it. The evaluation returns are
+    scripted: 9, 5, 3, 4 at 128 to 512 env steps."""
     import stable_baselines3.common.callbacks as sb3_callbacks
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 
@@ -816,7 +819,8 @@ def test_best_from_keeps_early_evaluations_out_of_the_best_model(tmp_path, monke
     ev = GaitEvalCallback(venv, n_eval_episodes=1, eval_freq=64, best_model_save_path=str(tmp_path),
                           log_path=str(tmp_path), verbose=0,
                           callback_on_new_best=SaveVecNormalize(str(tmp_path / "best_model_vecnormalize.pkl")),
-                          curve_path=str(tmp_path / "curve.csv"), start_time=time.time(), best_from=300)
+                          curve_path=str(tmp_path / "curve.csv"), start_time=time.time(),
+                          best_from=best_from, run_steps=run_steps)
     ckpt = CheckpointCallback(64, str(tmp_path / "checkpoints"), name_prefix="model")
     model.learn(total_timesteps=512, callback=CallbackList([ev, ckpt]), progress_bar=False)
     assert list(ev.evaluations_timesteps) == [128, 256, 384, 512]
