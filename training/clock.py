@@ -85,11 +85,12 @@ class GaitClock(VecEnvWrapper):
     """``venv`` (an SB3 VecEnv of the biped: observations of 16 values, or 15 without x0,
     ending with s_L, s_R) with the clock of the module docstring; ``period`` (s), ``weight``,
     ``band``, ``ramp`` as there; ``st`` (s, the env step) read from the env when None. The
-    weight paid at a step is :attr:`current_weight`."""
+    weight paid at a step is :attr:`current_weight`; ``push_grace`` (s): the term is not
+    paid in a push's grace window (:mod:`training.grace`)."""
 
     def __init__(self, venv, period: float = CLOCK_DEFAULTS["period"], weight: float = CLOCK_DEFAULTS["weight"],
                  band: float = CLOCK_DEFAULTS["band"], st: float | None = None,
-                 ramp: tuple[float, ...] | None = None):
+                 ramp: tuple[float, ...] | None = None, push_grace: float = 0.0):
         spec = check_clock({"period": period, "weight": weight, "band": band, "ramp": ramp})
         space = venv.observation_space
         if not isinstance(space, spaces.Box) or space.shape not in ((16,), (15,)):
@@ -103,6 +104,8 @@ class GaitClock(VecEnvWrapper):
         self.env_steps = 0   # env steps taken, summed over the envs (the ramp's clock)
         self.st = float(venv.get_attr("params", [0])[0].st) if st is None else float(st)
         self.steps = np.zeros(self.num_envs, dtype=np.int64)  # env steps since each env's reset
+        from .grace import PushWindow
+        self._window = PushWindow(self.num_envs, push_grace, self.st)
 
     @property
     def current_weight(self) -> float:
@@ -114,6 +117,7 @@ class GaitClock(VecEnvWrapper):
 
     def reset(self):
         self.steps[:] = 0
+        self._window.reset()
         return self._augment(self.venv.reset(), self.steps)
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -132,6 +136,7 @@ class GaitClock(VecEnvWrapper):
                 infos[i]["terminal_observation"] = self._augment(last, after[i])
         want = desired_contact(clock_phase(after, self.st, self.period), self.band)
         paid = self.current_weight * 0.5 * np.sum(want * (2.0 * (end > 0.5) - 1.0), axis=1)
+        paid = np.where(self._window.step(infos, done), 0.0, paid)
         set_info_column(infos, "reward_clock", paid)
         self.steps = np.where(done, 0, after)
         self.env_steps += self.num_envs

@@ -63,6 +63,9 @@ CONFIG_KEYS = {
     "curriculum": "null, or {up, down, step, start}: each env's terrain difficulty rises by step after "
                   "an episode of >= up metres, falls after one of < down (training.curriculum; needs "
                   "env_kwargs.terrain and vec_env: native)",
+    "push_grace": "null, or seconds: from a push's first step to this long after its last, the gait "
+                  "terms (reward_terms) and the clock's contact term are not paid (training.grace; "
+                  "needs env_kwargs.pushes)",
     "push_curriculum": "null, or {up, down, step, start} (defaults 6, 6, 0.05, 0): each env's push level, a "
                        "factor in [0, 1] on env_kwargs.pushes' impulses, rises by step after an "
                        "episode of >= up metres, falls after one of < down (training.curriculum; "
@@ -278,6 +281,10 @@ def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
     check_terms(cfg.get("reward_terms"))
     if check_clock(cfg.get("clock")) is not None and residual is not None:
         raise ValueError("clock: a residual policy with a clock is not supported (set one of them to null)")
+    from .grace import check_grace
+    if check_grace(cfg.get("push_grace")) > 0 and not (cfg.get("env_kwargs") or {}).get("pushes"):
+        raise ValueError("push_grace: the training envs have no pushes (set env_kwargs.pushes, or "
+                         "push_grace to null)")
     for curriculum in CURRICULA:
         if curriculum.check(cfg.get(curriculum.key)) is None:
             continue

@@ -157,4 +157,19 @@ def set_info_column(infos: Sequence[MutableMapping[str, Any]], key: str, values:
         step.columns[key] = col
 
 
-__all__ = ["EnvInfo", "StepColumns", "step_infos", "set_info_column"]
+def info_column(infos: Sequence[MutableMapping[str, Any]], key: str, default: Any) -> np.ndarray:
+    """``np.array([info.get(key, default) for info in infos])``, taken from the step's column
+    where ``infos`` are the views of one step (only the views that hold a value of their own
+    or left the columns, and infos that are not views, are read one by one)."""
+    step = next((info._step for info in infos if isinstance(info, EnvInfo)), None)
+    views = step.views if step is not None and len(step.views) == len(infos) else None
+    if views is None or key not in step.columns:
+        return np.array([np.asarray(info.get(key, default)) for info in infos])
+    col = np.array(step.columns[key])
+    others = compress(range(len(infos)), map(operator.is_not, infos, views))
+    for i in sorted(step.marked.union(others)):
+        col[i] = infos[i].get(key, default)
+    return col
+
+
+__all__ = ["EnvInfo", "StepColumns", "step_infos", "set_info_column", "info_column"]

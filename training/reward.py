@@ -95,13 +95,15 @@ class GaitReward(VecEnvWrapper):
     ``posture_target`` (rad) the torso's lean it asks for, ``energy_ramp`` the energy weight's ramp
     (:attr:`current_energy` is the weight paid now); ``max_torque`` (N m) and
     ``body_weight`` (N, m g) of the envs' robot and ``st`` (s, the env step) read from the
-    env when None.
+    env when None; ``push_grace`` (s): none of the terms is paid in a push's grace window
+    (:mod:`training.grace`).
     """
 
     def __init__(self, venv, energy: float = 0.0, action_rate: float = 0.0, air_time: float = 0.0,
                  air_time_target: float = TERMS["air_time_target"], posture: float = 0.0,
                  posture_target: float = TERMS["posture_target"], max_torque: float | None = None,
-                 body_weight: float | None = None, st: float | None = None, energy_ramp: Any = None):
+                 body_weight: float | None = None, st: float | None = None, energy_ramp: Any = None,
+                 push_grace: float = 0.0):
         super().__init__(venv)
         weights = check_terms({"energy": energy, "action_rate": action_rate, "air_time": air_time,
                                "air_time_target": air_time_target, "posture": posture,
@@ -125,6 +127,8 @@ class GaitReward(VecEnvWrapper):
             body_weight = float(params.robot.total_mass * params.g) if body_weight is None else body_weight
             st = float(params.st) if st is None else st
         self.max_torque, self.body_weight, self.st = float(max_torque), float(body_weight), float(st)
+        from .grace import PushWindow
+        self._window = PushWindow(self.num_envs, push_grace, self.st)
         # per env and foot (L, R): on the ground at the last observation, and the time off it
         self._touch = np.ones((self.num_envs, 2), dtype=bool)
         self._air = np.zeros((self.num_envs, 2))
@@ -140,6 +144,7 @@ class GaitReward(VecEnvWrapper):
 
     def reset(self):
         self._fresh[:] = True
+        self._window.reset()
         obs = self.venv.reset()
         self._touch = np.asarray(obs, dtype=np.float64)[:, -2:] > 0.5
         self._air[:] = 0.0
@@ -174,6 +179,9 @@ class GaitReward(VecEnvWrapper):
         self._air[touch] = 0.0
         self._touch = touch
         posture = -self.posture * (end[:, self._alpha] - self.posture_target) ** 2
+        grace = self._window.step(infos, done)
+        if grace.any():
+            energy, rate, air, posture = (np.where(grace, 0.0, t) for t in (energy, rate, air, posture))
         rewards += energy + rate + air + posture
         set_info_column(infos, "reward_energy", energy)
         set_info_column(infos, "reward_action_rate", rate)

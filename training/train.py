@@ -212,15 +212,18 @@ def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True) -> Any:
     ``reward_terms`` (:class:`training.reward.GaitReward`), ``residual``
     (:class:`training.residual.ResidualPD`, above it, so that the terms see the moments
     applied) and ``clock`` (:class:`training.clock.GaitClock`, outermost: only the agent
-    sees the clock), as the training and evaluation envs get them; ``training=False`` (the
+    sees the clock), both with the config's ``push_grace`` (:mod:`training.grace`), as the
+    training and evaluation envs get them; ``training=False`` (the
     evaluation env) pays the clock's and the energy term's final weights from the start (no
     ``clock.ramp``, no ``reward_terms.energy_ramp``)."""
+    from .grace import check_grace
     from .ramp import initial_weight
     from .reward import WEIGHTS, GaitReward, check_terms
     terms = check_terms(cfg.get("reward_terms"))
+    grace = check_grace(cfg.get("push_grace"))
     ramp = terms["energy_ramp"]
     if any(terms[k] for k in WEIGHTS) or initial_weight(ramp) > 0:
-        venv = GaitReward(venv, **{**terms, "energy_ramp": ramp if training else None})
+        venv = GaitReward(venv, **{**terms, "energy_ramp": ramp if training else None}, push_grace=grace)
     residual = cfg.get("residual")
     if residual is not None:
         from .residual import DEFAULT_SCALE, ResidualPD
@@ -229,7 +232,7 @@ def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True) -> Any:
     from .clock import GaitClock, check_clock
     clock = check_clock(cfg.get("clock"))
     if clock is not None:
-        venv = GaitClock(venv, **{**clock, "ramp": clock["ramp"] if training else None})
+        venv = GaitClock(venv, **{**clock, "ramp": clock["ramp"] if training else None}, push_grace=grace)
     return venv
 
 

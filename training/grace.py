@@ -1,0 +1,74 @@
+"""A grace window after each push (config key ``push_grace``, seconds; null or 0: none): from
+the step a push's force acts on to ``push_grace`` seconds after its last step, the gait's
+own terms are not paid, the clock's contact term (:class:`training.clock.GaitClock`) and the
+gait terms (:class:`training.reward.GaitReward`: energy, action rate, air time, posture);
+the env's own reward (forward speed, survival, control cost) is paid throughout.
+
+Why: a push of 15 N s on the torso (the standard suite's moderate pushes) takes a walk at
+0.8 m/s to over 2 m/s or to a standstill within 0.1 s; what saves it is a quick, long or
+early step and hip moments near their bound, which every gait term charges for (a step out
+of the clock's turn, a short swing, power, a jump of the moments, the torso's swing), while
+the fall they prevent is paid only through the survival and speed terms lost later. The
+walks trained with pushes in their worlds kept their moments under 60 % of the bound in
+the half second before the fall (``training/README.md``, "The push ladder"). In the window
+the terms step aside and the reward is the env's: keep going.
+
+The window is read from ``info["push"]`` (the force [Fx, Fy], N, of the step; present in
+the infos of an env with ``pushes``), as :class:`PushWindow` tracks it per env.
+"""
+
+from __future__ import annotations
+
+from collections.abc import MutableMapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from .infos import info_column
+
+
+def check_grace(value: Any) -> float:
+    """The config's ``push_grace`` in seconds (None: 0, no window); ``ValueError`` naming what
+    is wrong."""
+    from biped_env.util.checks import finite_number
+
+    if value is None:
+        return 0.0
+    grace = finite_number("push_grace", value)
+    if grace < 0.0:
+        raise ValueError(f"push_grace must be a duration >= 0 (s) or null, got {value!r}")
+    return grace
+
+
+class PushWindow:
+    """Per env of a VecEnv, whether each step lies in a push's grace window: it does where the
+    step's push force is not zero, and for the ``grace`` seconds (steps of ``st``) after the
+    last such step of the episode; a new episode starts outside one."""
+
+    def __init__(self, num_envs: int, grace: float, st: float):
+        self.grace = check_grace(grace)
+        self.st = float(st)
+        # steps since the last pushed step of each env's episode (a large number: none yet)
+        self._since = np.full(num_envs, np.iinfo(np.int64).max // 2, dtype=np.int64)
+        # the window's last step after the pushed ones, in steps (a tolerance for st's rounding)
+        self._steps = int(np.floor(self.grace / self.st + 1e-9))
+
+    def reset(self) -> None:
+        """Every env starts an episode."""
+        self._since[:] = np.iinfo(np.int64).max // 2
+
+    def step(self, infos: Sequence[MutableMapping[str, Any]], dones: np.ndarray) -> np.ndarray:
+        """The envs (bool array) whose step just taken lies in a window, from the step's
+        ``infos`` (its ``push``) and ``dones`` (an env that ended starts outside one)."""
+        if self._steps == 0 and self.grace == 0.0:
+            in_window = np.zeros(len(self._since), dtype=bool)
+        else:
+            force = info_column(infos, "push", np.zeros(2))
+            pushed = np.any(np.asarray(force, dtype=np.float64).reshape(len(infos), -1) != 0.0, axis=1)
+            self._since = np.where(pushed, 0, self._since + 1)
+            in_window = self._since <= self._steps
+        self._since[np.asarray(dones, dtype=bool)] = np.iinfo(np.int64).max // 2
+        return in_window
+
+
+__all__ = ["PushWindow", "check_grace"]
