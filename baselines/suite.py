@@ -14,7 +14,7 @@ the moments as the motors apply them; NaN where none succeeded).
 ``--suite pushes`` runs the push ladder (:data:`PUSHES`) the same way: the standard
 suite's pushes from 1 to 15 N s each way, to find the largest push a policy walks through.
 
-Changing a scenario changes :data:`VERSION`.
+Changing a scenario changes :data:`VERSION` (adding one to the push ladder changes none).
 """
 
 from __future__ import annotations
@@ -68,8 +68,9 @@ STANDARD: dict[str, dict[str, Any]] = {
     "latency_2": {"randomize": {"latency": 2}},
     "obs_noise": {"randomize": {"obs_noise": _OBS_NOISE}},
 }
-#: The impulses (N s) of the push ladder, :data:`PUSHES`.
-PUSH_LADDER = (1.0, 2.0, 3.0, 5.0, 8.0, 15.0)
+#: The impulses (N s) of the push ladder, :data:`PUSHES` (10 and 12 N s were added later: the
+#: other rungs are as they were, so their earlier results still compare).
+PUSH_LADDER = (1.0, 2.0, 3.0, 5.0, 8.0, 10.0, 12.0, 15.0)
 #: The push ladder (``--suite pushes``): the standard suite's pushes (every 3 to 5 s for
 #: 0.1 s on the torso's centre of mass) from 1 to 15 N s forward and backward, to find the
 #: largest push a policy walks through; its 15 N s scenarios are the standard ones.

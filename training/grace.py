@@ -9,9 +9,9 @@ Why: a push of 15 N s on the torso (the standard suite's moderate pushes) takes 
 early step and hip moments near their bound, which every gait term charges for (a step out
 of the clock's turn, a short swing, power, a jump of the moments, the torso's swing), while
 the fall they prevent is paid only through the survival and speed terms lost later. The
-walks trained with pushes in their worlds kept their moments under 60 % of the bound in
-the half second before the fall (``training/README.md``, "The push ladder"). In the window
-the terms step aside and the reward is the env's: keep going.
+walks trained with pushes in their worlds kept their moments under 35 N m of the 50 in
+the half second before the fall (``training/README.md``, "A grace window after each
+push"). In the window the terms step aside and the reward is the env's: keep going.
 
 The window is read from ``info["push"]`` (the force [Fx, Fy], N, of the step; present in
 the infos of an env with ``pushes``), as :class:`PushWindow` tracks it per env.
