@@ -1,0 +1,2 @@
+# the run also had --run-dir <a scratch folder> and --no-progress-bar, which change nothing learned
+python -m training.train --algo ppo --config training/configs/ppo_gait.yaml --init-from <grace_lr3e-4/'s best model> --timesteps 20000000 --seed 10 --set clock.ramp=null reward_terms.energy_ramp=null hyperparams.learning_rate=3e-4 clock.weight=0.3 'push_curriculum={step: 0.05, start: 0.5}' push_grace=1.0 eval.best_from=0 --env-kwargs 'pushes={interval: [1.5, 3.0], impulse: [0.0, 18.0], duration: 0.1, direction: backward}'
