@@ -1,0 +1,2 @@
+# the run also had --run-dir <a scratch folder> and --no-progress-bar, which change nothing learned
+python -m training.train --algo ppo --config training/configs/ppo_gait.yaml --init-from <grace_lr3e-4_seed11/'s best model> --timesteps 16000000 --seed 13 --set clock.ramp=null reward_terms.energy_ramp=null hyperparams.learning_rate=1e-4 clock.weight=0.3 'push_curriculum={step: 0.05, start: 0.9}' push_grace=1.0 eval.best_from=0 --env-kwargs 'pushes={interval: [1.5, 3.0], impulse: [0.0, 15.0], duration: 0.1, direction: both}'
