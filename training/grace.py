@@ -26,6 +26,9 @@ import numpy as np
 
 from .infos import info_column
 
+#: Steps since the last pushed step of an episode that has had none.
+_NONE_YET = np.iinfo(np.int64).max // 2
+
 
 def check_grace(value: Any) -> float:
     """The config's ``push_grace`` in seconds (None: 0, no window); ``ValueError`` naming what
@@ -48,26 +51,26 @@ class PushWindow:
     def __init__(self, num_envs: int, grace: float, st: float):
         self.grace = check_grace(grace)
         self.st = float(st)
-        # steps since the last pushed step of each env's episode (a large number: none yet)
-        self._since = np.full(num_envs, np.iinfo(np.int64).max // 2, dtype=np.int64)
+        # steps since the last pushed step of each env's episode
+        self._since = np.full(num_envs, _NONE_YET, dtype=np.int64)
         # the window's last step after the pushed ones, in steps (a tolerance for st's rounding)
         self._steps = int(np.floor(self.grace / self.st + 1e-9))
 
     def reset(self) -> None:
         """Every env starts an episode."""
-        self._since[:] = np.iinfo(np.int64).max // 2
+        self._since[:] = _NONE_YET
 
     def step(self, infos: Sequence[MutableMapping[str, Any]], dones: np.ndarray) -> np.ndarray:
         """The envs (bool array) whose step just taken lies in a window, from the step's
         ``infos`` (its ``push``) and ``dones`` (an env that ended starts outside one)."""
-        if self._steps == 0 and self.grace == 0.0:
+        if self.grace == 0.0:
             in_window = np.zeros(len(self._since), dtype=bool)
         else:
             force = info_column(infos, "push", np.zeros(2))
             pushed = np.any(np.asarray(force, dtype=np.float64).reshape(len(infos), -1) != 0.0, axis=1)
             self._since = np.where(pushed, 0, self._since + 1)
             in_window = self._since <= self._steps
-        self._since[np.asarray(dones, dtype=bool)] = np.iinfo(np.int64).max // 2
+        self._since[np.asarray(dones, dtype=bool)] = _NONE_YET
         return in_window
 
 

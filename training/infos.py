@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import operator
 from itertools import compress
-from collections.abc import Iterable, Iterator, MutableMapping, Sequence
+from collections.abc import Iterator, MutableMapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -129,6 +129,20 @@ def step_infos(columns: dict[str, np.ndarray], n: int) -> list[EnvInfo]:
     return list(StepColumns(columns, n).views)
 
 
+def _one_step(infos: Sequence[MutableMapping[str, Any]]) -> StepColumns | None:
+    """The step whose views ``infos`` mostly are (one per env), or None (plain dicts)."""
+    step = next((info._step for info in infos if isinstance(info, EnvInfo)), None)
+    return step if step is not None and len(step.views) == len(infos) else None
+
+
+def _apart(step: StepColumns, infos: Sequence[MutableMapping[str, Any]]) -> list[int]:
+    """The envs whose info must be visited one by one, in order: those that are not the
+    step's views (a wrapper's copies) and the marked ones (keys of their own, or out of the
+    columns)."""
+    others = compress(range(len(infos)), map(operator.is_not, infos, step.views))
+    return sorted(step.marked.union(others))
+
+
 def set_info_column(infos: Sequence[MutableMapping[str, Any]], key: str, values: np.ndarray) -> None:
     """``infos[i][key] = values[i]`` for every env (a 1-d array's entries as Python numbers,
     as :func:`step_infos` reads them): one new column where ``infos`` are the views of one
@@ -137,16 +151,10 @@ def set_info_column(infos: Sequence[MutableMapping[str, Any]], key: str, values:
     if values.ndim < 1 or len(values) != len(infos):
         raise ValueError(f"info column {key!r}: expected one entry per env ({len(infos)}), got "
                          f"shape {values.shape}")
-    step = next((info._step for info in infos if isinstance(info, EnvInfo)), None)
-    views = step.views if step is not None and len(step.views) == len(infos) else None
+    step = _one_step(infos)
     col = values.copy()
-    if views is not None:
-        # mostly the step's own views: only those that are not (a wrapper's copies) and the
-        # marked ones (keys of their own, or out of the columns) are visited one by one
-        others = compress(range(len(infos)), map(operator.is_not, infos, views))
-        visit: Iterable[int] = sorted(step.marked.union(others))
-    else:
-        visit = range(len(infos))
+    visit = range(len(infos)) if step is None else _apart(step, infos)
+    views = None if step is None else step.views
     for i in visit:
         info = infos[i]
         if views is not None and info is views[i] and info._step is step:
@@ -161,13 +169,11 @@ def info_column(infos: Sequence[MutableMapping[str, Any]], key: str, default: An
     """``np.array([info.get(key, default) for info in infos])``, taken from the step's column
     where ``infos`` are the views of one step (only the views that hold a value of their own
     or left the columns, and infos that are not views, are read one by one)."""
-    step = next((info._step for info in infos if isinstance(info, EnvInfo)), None)
-    views = step.views if step is not None and len(step.views) == len(infos) else None
-    if views is None or key not in step.columns:
+    step = _one_step(infos)
+    if step is None or key not in step.columns:
         return np.array([np.asarray(info.get(key, default)) for info in infos])
     col = np.array(step.columns[key])
-    others = compress(range(len(infos)), map(operator.is_not, infos, views))
-    for i in sorted(step.marked.union(others)):
+    for i in _apart(step, infos):
         col[i] = infos[i].get(key, default)
     return col
 
