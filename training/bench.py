@@ -1,6 +1,6 @@
 """End-to-end training speed: env steps per second of PPO and SAC, collection plus learning.
 
-    python -m training.bench [--json out.json] [--ppo-updates 3] [--sac-steps 4000]
+    python -m training.bench [--json out.json] [--ppo-updates 8] [--sac-steps 4000] [--rounds 3]
 
 For each algorithm, in the same run and in turns (``--rounds``), two set-ups train from
 scratch with SB3 exactly as ``python -m training.train`` builds them (the config's env
@@ -15,7 +15,11 @@ evaluation or checkpoints):
 
 Each is timed over a second ``learn`` call (the first loads the kernel and builds the
 model), split into the time in ``collect_rollouts`` (envs + policy inference) and in
-``train`` (the learner). The JSON is
+``train`` (the learner), and the set-ups' objects are out of the garbage collector's full
+collections as in training (:mod:`training.heap`). The defaults time 8 PPO updates per
+set-up in each of 3 rounds and report medians: a single round of 3 updates (half a second
+of the native set-up on a quick host) moved the ratio between set-ups by a tenth from one
+run to the next. The JSON is
 ``{"ppo": {"dummy8": S, "native": S, "learner_fraction": f, ...}, "sac": {...}}`` with S in
 env steps/s and f the native set-up's share of wall time in the learner; the per-set-up
 details (both fractions, steps, seconds) are beside them. Threads follow the training
@@ -113,21 +117,23 @@ def time_learn(model, timesteps: int) -> dict[str, float]:
                 spent[key] += time.perf_counter() - t
         return wrapper
 
+    from .heap import frozen_setup
     collect, train_ = model.collect_rollouts, model.train
     model.collect_rollouts, model.train = timed(collect, "collect"), timed(train_, "learn")
     try:
-        before = model.num_timesteps
-        t = time.perf_counter()
-        model.learn(total_timesteps=timesteps, reset_num_timesteps=False, progress_bar=False)
-        wall = time.perf_counter() - t
-        steps = model.num_timesteps - before
+        with frozen_setup():   # as training.train learns
+            before = model.num_timesteps
+            t = time.perf_counter()
+            model.learn(total_timesteps=timesteps, reset_num_timesteps=False, progress_bar=False)
+            wall = time.perf_counter() - t
+            steps = model.num_timesteps - before
     finally:  # the class's methods again (no instance attributes left behind)
         del model.collect_rollouts, model.train
     return {"steps": steps, "wall_s": wall, "steps_per_s": steps / wall,
             "collect_fraction": spent["collect"] / wall, "learner_fraction": spent["learn"] / wall}
 
 
-def run(ppo_updates: int = 3, sac_steps: int = 4000, rounds: int = 1, log=print,
+def run(ppo_updates: int = 8, sac_steps: int = 4000, rounds: int = 3, log=print,
         torch_threads: int | None = None, env_threads: int | None = None,
         algos: tuple[str, ...] = ("ppo", "sac")) -> dict[str, Any]:
     """The figures of the module docstring (medians over ``rounds``, taken in turns)."""
@@ -226,9 +232,9 @@ def markdown_table(res: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m training.bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--json", default=None, help="write the figures here")
-    p.add_argument("--ppo-updates", type=int, default=3, help="PPO updates timed per set-up")
+    p.add_argument("--ppo-updates", type=int, default=8, help="PPO updates timed per set-up")
     p.add_argument("--sac-steps", type=int, default=4000, help="SAC env steps timed per set-up")
-    p.add_argument("--rounds", type=int, default=1, help="rounds, each set-up once per round (medians)")
+    p.add_argument("--rounds", type=int, default=3, help="rounds, each set-up once per round (medians)")
     p.add_argument("--torch-threads", type=int, default=None, help="as training.train's (the thread rule)")
     p.add_argument("--env-threads", type=int, default=None, help="as training.train's (the thread rule)")
     p.add_argument("--algos", nargs="+", default=["ppo", "sac"], choices=["ppo", "sac"], help="which to time")

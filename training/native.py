@@ -86,7 +86,8 @@ class NativeVecEnv(VecEnv):
             obs, info = self.venv.reset(seed=seeds, options=dict(options[0]))
         else:
             obs, info = self.venv.reset(seed=seeds)
-        self.reset_infos = _per_env(info, self.num_envs, None)
+        reset_info = _per_env(info, self.num_envs, None)
+        self.reset_infos = [reset_info[i] for i in range(self.num_envs)]
         self._reset_seeds()
         self._reset_options()
         return obs
@@ -196,11 +197,11 @@ def _target_speed(rewards: np.ndarray, vx: np.ndarray, fwd: np.ndarray, target: 
     return rewards - fwd + shaped, shaped
 
 
-def _per_env(info: dict[str, Any], n: int, rows: np.ndarray | None) -> list[dict[str, Any]]:
-    """One dict per env of the vector-layout ``info`` holding the keys whose ``_key`` mask is
-    set for it (``rows``: only those envs matter; None: all)."""
-    out: list[dict[str, Any]] = [{} for _ in range(n)]
+def _per_env(info: dict[str, Any], n: int, rows: np.ndarray | None) -> dict[int, dict[str, Any]]:
+    """env -> dict of the vector-layout ``info`` holding the keys whose ``_key`` mask is set
+    for it, for the envs ``rows`` (None: all ``n``); no dict is made for the others."""
     wanted = range(n) if rows is None else rows.tolist()
+    out: dict[int, dict[str, Any]] = {i: {} for i in wanted}
     keys = set(_info_keys(info))
     for key, col in info.items():
         if key not in keys or f"_{key}" not in info:

@@ -366,7 +366,10 @@ def train(args: Args) -> Path:
     # 6. Learn; a final evaluation (unless the last one was at the last step), so that every
     #    run, however short, has its evaluation, its best model and its curve; then the final
     #    model and the record.
-    model.learn(total_timesteps=args.timesteps, callback=CallbackList(callbacks), progress_bar=args.progress_bar)
+    from .heap import frozen_setup
+    with frozen_setup():   # the set-up's objects out of the full collections (training.heap)
+        model.learn(total_timesteps=args.timesteps, callback=CallbackList(callbacks),
+                    progress_bar=args.progress_bar)
     final_eval = callbacks[0].evaluate_now()
     with atomic_path(run_dir / "final_model.zip") as tmp:  # SB3 adds .zip to a bare name
         model.save(tmp)
