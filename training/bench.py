@@ -19,7 +19,10 @@ model), split into the time in ``collect_rollouts`` (envs + policy inference) an
 collections as in training (:mod:`training.heap`). The defaults time 8 PPO updates per
 set-up in each of 3 rounds and report medians: a single round of 3 updates (half a second
 of the native set-up on a quick host) moved the ratio between set-ups by a tenth from one
-run to the next. The JSON is
+run to the next. Each round also times the bare native vector env (the native PPO
+set-up's envs under uniform random actions, the training's env threads: ``vector_env`` in
+the JSON), so that figures from hours in which a shared host runs at different speeds can
+be told apart. The JSON is
 ``{"ppo": {"dummy8": S, "native": S, "learner_fraction": f, ...}, "sac": {...}}`` with S in
 env steps/s and f the native set-up's share of wall time in the learner; the per-set-up
 details (both fractions, steps, seconds) are beside them. Threads follow the training
@@ -133,6 +136,33 @@ def time_learn(model, timesteps: int) -> dict[str, float]:
             "collect_fraction": spent["collect"] / wall, "learner_fraction": spent["learn"] / wall}
 
 
+def vector_env_rate(env_kwargs: dict[str, Any], n_envs: int, env_threads: int = 1,
+                    seconds: float = 1.0, seed: int = 0) -> float:
+    """Env steps/s of the bare native vector env (``n_envs`` envs with ``env_kwargs``, the
+    training's env threads) under uniform random actions for about ``seconds``: the host's
+    speed in the same run, the ceiling of collection without SB3 and the learner."""
+    import gymnasium as gym
+    import numpy as np
+
+    import biped_env
+
+    env = gym.make_vec(biped_env.ENV_ID, num_envs=n_envs, vectorization_mode="vector_entry_point",
+                       num_threads=env_threads, **env_kwargs)
+    try:
+        env.reset(seed=seed)
+        actions = np.random.default_rng(seed).uniform(-1.0, 1.0, (64, n_envs, 4))
+        env.step(actions[0])
+        steps, t = 0, time.perf_counter()
+        while True:
+            env.step(actions[steps % 64])
+            steps += 1
+            elapsed = time.perf_counter() - t
+            if elapsed >= seconds:
+                return steps * n_envs / elapsed
+    finally:
+        env.close()
+
+
 def run(ppo_updates: int = 8, sac_steps: int = 4000, rounds: int = 3, log=print,
         torch_threads: int | None = None, env_threads: int | None = None,
         algos: tuple[str, ...] = ("ppo", "sac")) -> dict[str, Any]:
@@ -156,7 +186,15 @@ def run(ppo_updates: int = 8, sac_steps: int = 4000, rounds: int = 3, log=print,
                         progress_bar=False)
             built[algo, way] = (model, venv, cfg)
     samples: dict[tuple[str, str], list[dict[str, float]]] = {k: [] for k in built}
+    # the host's speed, in the same turns: the native PPO set-up's envs (or, with SAC alone,
+    # SAC's) stepped bare
+    host_cfg = built.get(("ppo", "native"), built[next(iter(built))])[2]
+    host_kwargs, host_n = host_cfg["env_kwargs"], int(host_cfg["n_envs"])
+    host: list[float] = []
     for _ in range(rounds):
+        host.append(vector_env_rate(host_kwargs, host_n, env_threads))
+        if log:
+            log(f"bare vector env n_envs={host_n}: {host[-1]:,.0f} env steps/s (uniform random actions)")
         for (algo, way), (model, _, cfg) in built.items():
             r = time_learn(model, plan[algo][way]["timesteps"])
             samples[algo, way].append(r)
@@ -165,7 +203,9 @@ def run(ppo_updates: int = 8, sac_steps: int = 4000, rounds: int = 3, log=print,
                     f"{r['steps_per_s']:,.0f} env steps/s (collection {r['collect_fraction']:.0%}, "
                     f"learner {r['learner_fraction']:.0%})")
     out: dict[str, Any] = {"torch_threads": torch_threads, "env_threads": env_threads, "rounds": rounds,
-                           "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY")}
+                           "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
+                           "vector_env": {"n_envs": host_n, "steps_per_s": statistics.median(host),
+                                          "rounds": host}}
     for algo in plan:
         res: dict[str, Any] = {}
         for way in plan[algo]:
@@ -259,6 +299,9 @@ def main(argv: list[str] | None = None) -> int:
     res = run(a.ppo_updates, a.sac_steps, a.rounds, torch_threads=a.torch_threads, env_threads=a.env_threads,
               algos=tuple(a.algos))
     print(markdown_table(res))
+    host = res["vector_env"]
+    print(f"bare native vector env, {host['n_envs']} envs (the host's speed in this run): "
+          f"{host['steps_per_s']:,.0f} env steps/s")
     if a.json:
         atomic_write_text(a.json, json.dumps(res, indent=2) + "\n")
     return 0

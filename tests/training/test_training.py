@@ -907,3 +907,27 @@ def test_init_from_loads_the_networks_and_statistics_of_a_saved_model(tmp_path, 
         T._start_from(c, venv_c, tmp_path / "a.zip", None, "cpu")
     for v in (venv_b, venv_c):
         v.close()
+
+
+
+def test_bench_times_the_bare_vector_env_as_the_hosts_speed(monkeypatch):
+    """The host's speed in a bench run: the bare vector env's env steps over its wall time
+    (the clock counted by hand), of the envs asked for."""
+    import gymnasium as gym
+
+    from training import bench as B
+
+    made = []
+    real = gym.make_vec
+
+    def make_vec(*args, **kwargs):
+        made.append(kwargs)
+        return real(*args, **kwargs)
+    monkeypatch.setattr(gym, "make_vec", make_vec)
+    ticks = iter(range(100))
+    monkeypatch.setattr(B.time, "perf_counter", lambda: 0.1 * next(ticks))
+    rate = B.vector_env_rate({"forward_reward_weight": 2.0}, 3, env_threads=1, seconds=0.45)
+    # perf_counter read at 0.0 (start), then after each step 0.1, 0.2, ...: five steps reach 0.5
+    assert rate == pytest.approx(5 * 3 / 0.5)
+    assert made[0]["num_envs"] == 3 and made[0]["num_threads"] == 1
+    assert made[0]["forward_reward_weight"] == 2.0
