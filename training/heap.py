@@ -5,10 +5,12 @@ collections, which visit every tracked object, visit only what learning itself m
 
 A rollout makes thousands of small containers per vector step (SB3's per-env infos, the
 buffers' batches), so the collector runs its young generations often and a full collection
-now and then: in the training benchmark one full collection over the set-up's objects took
-0.17 to 0.18 s, about 7 % of the wall time of 16 PPO updates, and with the set-up frozen
-0.002 s (``training/README.md``, the training benchmark). Nothing learning makes is kept
-longer than without it: the young generations and later full collections run as before.
+now and then. Measured on the shipped PPO set-up (64 updates, 12 s, ``model.learn`` timed
+with ``gc.callbacks``, alternating processes on an idle 2-core host): one full collection
+over the set-up's objects took 0.19 to 0.20 s, the collector 0.38 s in all without the
+freeze and 0.16 to 0.18 s with it (no full collection over the set-up), 42.5k / 41.9k
+against 44.1k / 43.5k env steps/s. Nothing learning makes is kept longer than without it:
+the young generations and later full collections run as before.
 """
 
 from __future__ import annotations
@@ -23,7 +25,8 @@ def frozen_setup() -> Iterator[None]:
     """Collect the garbage there is, then freeze every object that survives for the body of
     the ``with``; unfreeze them after it, so that a process that trains again (a test, a
     sweep in one process) gets them back into collection. Where something else froze
-    objects already (``gc.get_freeze_count() > 0``), the heap is left as it is."""
+    objects already (``gc.get_freeze_count() > 0``) or the collector is off, the heap is
+    left as it is."""
     if gc.get_freeze_count() > 0 or not gc.isenabled():
         yield
         return

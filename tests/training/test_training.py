@@ -909,7 +909,6 @@ def test_init_from_loads_the_networks_and_statistics_of_a_saved_model(tmp_path, 
         v.close()
 
 
-
 def test_bench_times_the_bare_vector_env_as_the_hosts_speed(monkeypatch):
     """The host's speed in a bench run: the bare vector env's env steps over its wall time
     (the clock counted by hand), of the envs asked for."""
