@@ -104,6 +104,7 @@ def build(algo: str, sets: list[str], seed: int = 0, env_threads: int = 1):
     model = T.model_class(algo, cfg, hyper)(policy, venv, seed=seed, device="cpu",
                                policy_kwargs=T.build_policy_kwargs(cfg.get("policy_kwargs")), verbose=0,
                                **hyper)
+    T.apply_fast_tanh(model, cfg)
     return model, venv, cfg
 
 

@@ -35,6 +35,8 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import FlattenExtractor, MlpExtractor
 from stable_baselines3.common.utils import obs_as_tensor
 
+from .activations import FastTanh, fast_tanh
+
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 
 
@@ -49,6 +51,8 @@ def _layers(net: th.nn.Module) -> list[Callable[[th.Tensor], th.Tensor]] | None:
             calls.append(lambda x, m=m: F.linear(x, m.weight, m.bias))
         elif type(m) is th.nn.Tanh:
             calls.append(th.tanh)
+        elif type(m) is FastTanh:
+            calls.append(fast_tanh)
         elif type(m) is th.nn.ReLU:
             calls.append(F.relu)
         else:

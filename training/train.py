@@ -58,6 +58,7 @@ from .callbacks import _callbacks
 from .config import (ACTIVATIONS, ALGOS, CHECKPOINT_KEYS, CONFIG_DIR, CONFIG_KEYS, EVAL_KEYS, NORMALIZE_KEYS,
                      OPTIMIZERS, RESIDUAL_KEYS, algo_class, apply_overrides, build_action_noise,
                      build_hyperparams, build_policy_kwargs, check_config, check_env_kwargs, eval_settings,
+                     fast_tanh_setting,
                      load_config, make_schedule, policy_and_normalizer, parse_assignment, resolve_backend, yaml)
 from .envs import ENV_ID, VEC_ENVS, TargetSpeedReward, _make_env_fn, make_vec_env, target_speed_reward
 from .loading import LearnedPolicy, load_policy
@@ -135,6 +136,16 @@ def _check_init_from(path: str | None, normalized: bool) -> Path | None:
         raise ValueError(f"--init-from: the config normalizes observations, but no VecNormalize "
                          f"statistics are beside {path!r} (<stem>_vecnormalize.pkl)")
     return stats if normalized else None
+
+
+def apply_fast_tanh(model: Any, cfg: dict[str, Any]) -> int:
+    """The config's ``fast_tanh`` (true unless set false): every ``nn.Tanh`` of the model's
+    policy becomes :class:`training.activations.FastTanh` (what SB3 saves is unchanged);
+    returns how many."""
+    if not fast_tanh_setting(cfg):
+        return 0
+    from .activations import use_fast_tanh
+    return use_fast_tanh(model.policy)
 
 
 def _start_from(model: Any, venv: Any, path: Path, stats: Path | None, device: str) -> None:
@@ -343,6 +354,7 @@ def train(args: Args) -> Path:
                      verbose=1 if args.verbose >= 2 else 0, **hyperparams)
     if args.init_from is not None:
         _start_from(model, venv, Path(args.init_from), init_stats, args.device)
+    apply_fast_tanh(model, cfg)
     formats = ["csv", "tensorboard"] + (["stdout"] if args.verbose >= 2 else [])
     model.set_logger(configure(str(run_dir), formats))
 
@@ -415,7 +427,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 
-__all__ = ["Args", "parse_args", "train", "main", "wrap_envs", "model_class",
+__all__ = ["Args", "parse_args", "train", "main", "wrap_envs", "model_class", "apply_fast_tanh",
            # config
            "ACTIVATIONS", "ALGOS", "CHECKPOINT_KEYS", "CONFIG_DIR", "CONFIG_KEYS", "EVAL_KEYS", "NORMALIZE_KEYS",
            "OPTIMIZERS", "RESIDUAL_KEYS", "algo_class", "apply_overrides", "build_action_noise",

@@ -49,7 +49,8 @@ def _run(cls, sets, monkeypatch_cls):
     return out, cb.seen
 
 
-@pytest.mark.parametrize("sets,cls", [(SETS + ["mirror_coef=null"], FastRolloutPPO), (SETS, MirrorPPO)])
+@pytest.mark.parametrize("sets,cls", [(SETS + ["mirror_coef=null"], FastRolloutPPO), (SETS, MirrorPPO),
+                                      (SETS + ["mirror_coef=null", "fast_tanh=false"], FastRolloutPPO)])
 def test_the_fast_rollout_gives_sb3s_transitions_to_the_bit(sets, cls):
     slow_base = PPO if cls is FastRolloutPPO else type("SlowMirrorPPO", (MirrorPPO,), {
         "collect_rollouts": PPO.collect_rollouts})
