@@ -19,7 +19,8 @@ entry as a Python number (``ndarray.tolist``'s types), a 2-d column's row as an 
 from __future__ import annotations
 
 import operator
-from itertools import compress
+from itertools import compress, repeat
+from types import MappingProxyType
 from collections.abc import Iterator, MutableMapping, Sequence
 from typing import Any
 
@@ -38,7 +39,7 @@ class StepColumns:
                 raise ValueError(f"info column {key!r}: expected one entry per env ({n}), got shape "
                                  f"{np.shape(col)}")
         self.columns = columns
-        self.views = [EnvInfo(self, i) for i in range(n)]
+        self.views = list(map(EnvInfo, repeat(self, n), range(n)))
         # the envs whose views hold keys of their own or left the columns: the only ones
         # that set_info_column must visit one by one
         self.marked: set[int] = set()
@@ -47,6 +48,10 @@ class StepColumns:
 def _entry(col: np.ndarray, i: int) -> Any:
     # a 1-d column's entry as the Python number that tolist() gives; a row of a 2-d one as a view
     return col[i] if col.ndim > 1 else col[i].item()
+
+
+#: the keys of its own of a view that has none (shared; a view makes its own dict when set)
+_NO_KEYS: MappingProxyType = MappingProxyType({})
 
 
 class EnvInfo(MutableMapping):
@@ -60,7 +65,7 @@ class EnvInfo(MutableMapping):
     def __init__(self, step: StepColumns, i: int):
         self._step = step
         self._i = i
-        self._own: dict[str, Any] = {}
+        self._own: MutableMapping[str, Any] = _NO_KEYS   # type: ignore[assignment]
 
     def __getitem__(self, key: str) -> Any:
         own = self._own
@@ -82,6 +87,8 @@ class EnvInfo(MutableMapping):
         return key in self._own or key in self._step.columns
 
     def __setitem__(self, key: str, value: Any) -> None:
+        if self._own is _NO_KEYS:
+            self._own = {}
         self._own[key] = value
         self._step.marked.add(self._i)
 
@@ -158,7 +165,8 @@ def set_info_column(infos: Sequence[MutableMapping[str, Any]], key: str, values:
     for i in visit:
         info = infos[i]
         if views is not None and info is views[i] and info._step is step:
-            info._own.pop(key, None)   # the column is the value now
+            if info._own is not _NO_KEYS:
+                info._own.pop(key, None)   # the column is the value now
         else:
             info[key] = _entry(col, i)
     if views is not None:
