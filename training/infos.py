@@ -44,6 +44,13 @@ class StepColumns:
         # that set_info_column must visit one by one
         self.marked: set[int] = set()
 
+    def release(self) -> None:
+        """Forget the views (they stay readable and writable, one by one): the step and its
+        views no longer hold each other, so they go when their last user drops them instead
+        of waiting for the cycle collector. :func:`set_info_column` writes each view of a
+        released step in turn, as it writes dicts."""
+        self.views = []
+
 
 def _entry(col: np.ndarray, i: int) -> Any:
     # a 1-d column's entry as the Python number that tolist() gives; a row of a 2-d one as a view
@@ -132,7 +139,8 @@ class EnvInfo(MutableMapping):
 def step_infos(columns: dict[str, np.ndarray], n: int) -> list[EnvInfo]:
     """One info per env (a list, as SB3's ``VecEnv.step_wait`` returns) over ``columns``
     (key -> array of ``n`` rows); the arrays are kept, not copied, so the caller gives
-    arrays that nothing changes afterwards."""
+    arrays that nothing changes afterwards. (A vector env that makes one such step after
+    another keeps the :class:`StepColumns` instead and releases each at the next.)"""
     return list(StepColumns(columns, n).views)
 
 

@@ -24,7 +24,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
-from .infos import step_infos
+from .infos import StepColumns
 
 ENV_ID = "biped_env/FiveLinkBiped-v0"
 
@@ -74,6 +74,9 @@ class NativeVecEnv(VecEnv):
         super().__init__(int(num_envs), self.venv.single_observation_space, self.venv.single_action_space)
         self.metadata = {**self.metadata, "render_fps": self.venv.metadata.get("render_fps")}
         self._actions: np.ndarray | None = None
+        # the last step's infos (training.infos), released at the next step: SB3's wrappers
+        # write their columns in the step they get it, so they are over by then
+        self._infos_step: StepColumns | None = None
 
     # -- stepping --------------------------------------------------------------------
     def reset(self):
@@ -111,7 +114,7 @@ class NativeVecEnv(VecEnv):
             # for the envs that ended)
             going_on = ~dones
             available = list(dict.fromkeys(_info_keys(final) + [
-                k for k in available if f"_{k}" in info and np.any(info[f"_{k}"] & going_on)]))
+                k for k in available if f"_{k}" in info and _set_for_any(info[f"_{k}"], going_on, ended.size)]))
         keys = tuple(available) if self.info_keys is None else self.info_keys
         if self.info_keys is not None:
             unknown = sorted(set(keys) - set(available))
@@ -136,7 +139,10 @@ class NativeVecEnv(VecEnv):
         # may write its info arrays again at the next step
         columns = {key: np.array(step_info[key], copy=True) for key in keys if key in step_info}
         columns["TimeLimit.truncated"] = truncated & ~terminated
-        infos = step_infos(columns, n)
+        if self._infos_step is not None:
+            self._infos_step.release()
+        self._infos_step = StepColumns(columns, n)
+        infos = list(self._infos_step.views)
         if ended.size:
             final_obs = info["final_obs"]
             for i in ended.tolist():
@@ -188,6 +194,12 @@ def _info_keys(info: dict[str, Any]) -> list[str]:
     return [k for k in info if not k.startswith("_") and k not in ("final_obs", "final_info")]
 
 
+def _set_for_any(mask: np.ndarray, going_on: np.ndarray, n_ended: int) -> bool:
+    """Whether ``mask`` is set for an env that goes on (``np.any(mask & going_on)``), counted
+    first: set for more envs than ended is set for one that goes on."""
+    return np.count_nonzero(mask) > n_ended or bool(np.any(mask & going_on))
+
+
 def _target_speed(rewards: np.ndarray, vx: np.ndarray, fwd: np.ndarray, target: float):
     """:func:`training.train.target_speed_reward` for arrays, the same arithmetic in the same
     order (so the same float64 results)."""
@@ -199,16 +211,24 @@ def _target_speed(rewards: np.ndarray, vx: np.ndarray, fwd: np.ndarray, target: 
 
 def _per_env(info: dict[str, Any], n: int, rows: np.ndarray | None) -> dict[int, dict[str, Any]]:
     """env -> dict of the vector-layout ``info`` holding the keys whose ``_key`` mask is set
-    for it, for the envs ``rows`` (None: all ``n``); no dict is made for the others."""
-    wanted = range(n) if rows is None else rows.tolist()
-    out: dict[int, dict[str, Any]] = {i: {} for i in wanted}
+    for it, for the envs ``rows`` (None: all ``n``); no dict is made for the others. A 1-d
+    numeric column's entries become Python numbers (``.item()``'s), read for all the rows
+    at once (``tolist``); a row of a 2-d one a copy; a nested info env i's dict of it."""
+    wanted = np.arange(n) if rows is None else np.asarray(rows)
+    order = wanted.tolist()
+    out: dict[int, dict[str, Any]] = {i: {} for i in order}
     keys = set(_info_keys(info))
     for key, col in info.items():
         if key not in keys or f"_{key}" not in info:
             continue
-        mask = info[f"_{key}"]
-        for i in wanted:
-            if mask[i]:
+        mask = np.asarray(info[f"_{key}"])[wanted].tolist()
+        if isinstance(col, np.ndarray) and col.ndim == 1 and col.dtype != object:
+            for i, m, v in zip(order, mask, col[wanted].tolist()):
+                if m:
+                    out[i][key] = v
+            continue
+        for i, m in zip(order, mask):
+            if m:
                 if isinstance(col, dict):
                     # a nested vector info (the worlds' records): env i's dict of it
                     out[i][key] = _per_env(col, n, np.array([i]))[i]

@@ -3,11 +3,13 @@ dicts they stand for, alone and through the training script's wrappers."""
 
 from __future__ import annotations
 
+import gc
+
 import numpy as np
 import pytest
 
 from training import train as T
-from training.infos import EnvInfo, set_info_column, step_infos
+from training.infos import EnvInfo, StepColumns, info_column, set_info_column, step_infos
 
 
 def _columns(n: int) -> dict[str, np.ndarray]:
@@ -123,3 +125,23 @@ def test_wrapped_native_infos_are_the_dummy_vec_envs(config):
     assert ended > 0
     native.close()
     dummy.close()
+
+
+def test_a_released_step_goes_without_the_collector_and_its_views_still_take_writes():
+    gc.collect()
+    gc.disable()
+    try:
+        step = StepColumns({"a": np.arange(3.0)}, 3)
+        infos = list(step.views)
+        step.release()
+        set_info_column(infos, "b", np.array([1.0, 2.0, 3.0]))   # one view at a time now
+        assert [info["b"] for info in infos] == [1.0, 2.0, 3.0]
+        assert infos[1]["a"] == 1.0 and dict(infos[2]) == {"a": 2.0, "b": 3.0}
+        np.testing.assert_array_equal(info_column(infos, "b", 0.0), [1.0, 2.0, 3.0])
+        del step, infos
+        assert gc.collect() == 0        # nothing left in a cycle
+        step = StepColumns({"a": np.arange(3.0)}, 3)
+        del step
+        assert gc.collect() > 0         # not released: the step and its views hold each other
+    finally:
+        gc.enable()
