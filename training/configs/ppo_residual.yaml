@@ -22,7 +22,7 @@ policy_kwargs:
   ortho_init: true
 hyperparams:
   n_steps: 32                   # x 256 envs = 8192 steps per update
-  batch_size: 4096              # 2 minibatches x 2 epochs: the learner is a tenth of the time
+  batch_size: 4096              # 2 minibatches x 2 epochs: the learner about a quarter of the time
   n_epochs: 2
   gamma: 0.99
   gae_lambda: 0.95
