@@ -5,8 +5,9 @@ this project's 2-core AMD EPYC host it took 0.9 to 1.1 ms for a 4096 x 64 batch,
 times NumPy's ``np.tanh`` (1.4 ulp) and longer than the matrix product before it. In the
 shipped PPO set-up (two 64-unit tanh layers in the actor and in the critic, minibatches of
 4096 and rollout batches of 256) the forward tanh was about a quarter of the learner's time
-(``torch.profiler``: 27 % of ``train()``'s self time, above ``mm``) and a fifth of the policy's
-forward pass in the rollout.
+(``torch.profiler``: 27 % of ``train()``'s self time, above ``mm``) and about half of the
+policy's forward pass in the rollout (256 rows, timed alone: 485 to 519 us with torch's tanh,
+176 to 291 us with NumPy's).
 
 :class:`FastTanh` is ``nn.Tanh`` with its forward pass computed by ``np.tanh`` for CPU
 float32 and float64 tensors (and by ``torch.tanh`` for anything else), and its backward pass
@@ -14,9 +15,10 @@ torch's own ``tanh_backward`` on the output, ``grad * (1 - y^2)``, as ``nn.Tanh`
 :func:`use_fast_tanh` swaps it in for every ``nn.Tanh`` of a module in place; the module's
 parameters, its ``state_dict`` and what SB3 saves of it stay as they were, so a model trained
 this way saves as plain SB3 and loads (with ``nn.Tanh``) anywhere. The function is the same
-to 1.4 ulp (``tests/training/test_activations.py`` holds both to 2e-7 over the whole float
-range and their gradients likewise); the training script swaps it in unless the config's
-``fast_tanh`` is false (training/README.md gives the measured difference).
+to 1.4 ulp (``tests/training/test_activations.py`` holds it to 4 ulp of the exact tanh and
+2e-7 of torch's for magnitudes from 1e-40 to 100, and its gradients to torch's); the
+training script swaps it in unless the config's ``fast_tanh`` is false (training/README.md
+gives the measured difference).
 """
 
 from __future__ import annotations
