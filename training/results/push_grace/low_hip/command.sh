@@ -1,0 +1,2 @@
+# the run also had --run-dir <a scratch folder> and --no-progress-bar, which change nothing learned
+python -m training.train --algo ppo --config training/configs/ppo_gait.yaml --init-from training/results/push_grace/seed11_grace1.5/best_model.zip --timesteps 8000000 --seed 14 --set clock.ramp=null reward_terms.energy_ramp=null hyperparams.learning_rate=3e-4 clock.weight=0.3 'push_curriculum={step: 0.05, start: 0.9}' push_grace=1.5 eval.best_from=0 --env-kwargs 'pushes={interval: [1.5, 3.0], impulse: [0.0, 15.0], duration: 0.1, direction: both}' 'healthy_z_range=[0.6, 2.0]'
