@@ -105,6 +105,7 @@ def build(algo: str, sets: list[str], seed: int = 0, env_threads: int = 1):
                                policy_kwargs=T.build_policy_kwargs(cfg.get("policy_kwargs")), verbose=0,
                                **hyper)
     T.apply_fast_tanh(model, cfg)
+    T.apply_exploration(model, cfg, int(cfg["n_envs"]))
     return model, venv, cfg
 
 

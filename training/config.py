@@ -69,6 +69,9 @@ CONFIG_KEYS = {
     "fast_tanh": "true (the default) or false: the networks' tanh layers computed by NumPy "
                  "(training.activations.FastTanh; the same function to 1.4 ulp, 12 times faster on "
                  "the CPU); false keeps torch's own",
+    "exploration": "PPO only: null, or {std, correlation}: the policy's standard deviation set at the "
+                   "start (after --init-from; null keeps it) and the lag-1 correlation in [0, 1) of "
+                   "the rollout's Gaussian draws per env (0: white noise; training.exploration)",
     "push_curriculum": "null, or {up, down, step, start} (defaults 6, 6, 0.05, 0): each env's push level, a "
                        "factor in [0, 1] on env_kwargs.pushes' impulses, rises by step after an "
                        "episode of >= up metres, falls after one of < down (training.curriculum; "
@@ -308,6 +311,10 @@ def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
             raise ValueError(f"{key}: unknown key(s) {unknown}; valid: {list(valid)}")
     eval_settings(cfg.get("eval"))
     fast_tanh_setting(cfg)
+    from .exploration import check_exploration
+    if check_exploration(cfg.get("exploration")) is not None and algo != "ppo":
+        raise ValueError(f"exploration: PPO's Gaussian exploration; {algo.upper()} has its own "
+                         f"(action_noise, or set exploration to null)")
 
 
 def fast_tanh_setting(cfg: Mapping[str, Any]) -> bool:

@@ -36,6 +36,7 @@ from stable_baselines3.common.torch_layers import FlattenExtractor, MlpExtractor
 from stable_baselines3.common.utils import obs_as_tensor
 
 from .activations import FastTanh, fast_tanh
+from .exploration import ColoredNoise, colored_forward
 
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 
@@ -102,11 +103,21 @@ def fused_forward(policy: Any) -> Callable[[th.Tensor], tuple[th.Tensor, th.Tens
 
 
 class FastRolloutPPO(PPO):
-    """SB3's PPO with the rollout of the module docstring; training and saving are PPO's."""
+    """SB3's PPO with the rollout of the module docstring; training and saving are PPO's.
+
+    ``exploration_noise``: None (PPO's white noise), or a :class:`training.exploration.ColoredNoise`
+    whose draws the rollout's Gaussian takes instead (config key ``exploration``); it is not
+    saved with the model."""
+
+    exploration_noise: ColoredNoise | None = None
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "exploration_noise"]
 
     def collect_rollouts(self, env: Any, callback: Any, rollout_buffer: Any, n_rollout_steps: int) -> bool:
         if self.use_sde or not isinstance(self.action_space, spaces.Box) or self.policy.squash_output:
             return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+        noise = self.exploration_noise
         forward = fused_forward(self.policy) or self.policy
         assert self._last_obs is not None, "No previous observation was provided"
         self.policy.set_training_mode(False)
@@ -118,7 +129,11 @@ class FastRolloutPPO(PPO):
         while n_steps < n_rollout_steps:
             with th.no_grad():
                 obs_tensor = obs_as_tensor(self._last_obs, self.device)
-                actions, values, log_probs = forward(obs_tensor)
+                if noise is None:
+                    actions, values, log_probs = forward(obs_tensor)
+                else:
+                    actions, values, log_probs = colored_forward(self.policy, noise, obs_tensor,
+                                                                 self._last_episode_starts)
             actions = actions.cpu().numpy()
             clipped_actions = np.clip(actions, low, high)
             new_obs, rewards, dones, infos = env.step(clipped_actions)

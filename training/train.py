@@ -247,6 +247,19 @@ def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True) -> Any:
     return venv
 
 
+def apply_exploration(model: Any, cfg: dict[str, Any], n_envs: int) -> None:
+    """The config's ``exploration`` (:mod:`training.exploration`): the policy's standard
+    deviation set, and the rollout's draws made an AR(1) process per env."""
+    from .exploration import ColoredNoise, check_exploration, set_policy_std
+    spec = check_exploration(cfg.get("exploration"))
+    if spec is None:
+        return
+    if spec["std"] is not None:
+        set_policy_std(model.policy, spec["std"])
+    if spec["correlation"] > 0.0:
+        model.exploration_noise = ColoredNoise(n_envs, model.action_space.shape[0], spec["correlation"])
+
+
 def model_class(algo: str, cfg: dict[str, Any], hyperparams: dict[str, Any]) -> type:
     """The SB3 class that trains ``algo`` with the config ``cfg``: SAC, TD3, PPO with the
     fast rollout (:class:`training.rollout.FastRolloutPPO`, SB3's transitions), or
@@ -355,6 +368,7 @@ def train(args: Args) -> Path:
     if args.init_from is not None:
         _start_from(model, venv, Path(args.init_from), init_stats, args.device)
     apply_fast_tanh(model, cfg)
+    apply_exploration(model, cfg, n_envs)
     formats = ["csv", "tensorboard"] + (["stdout"] if args.verbose >= 2 else [])
     model.set_logger(configure(str(run_dir), formats))
 
@@ -428,6 +442,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 __all__ = ["Args", "parse_args", "train", "main", "wrap_envs", "model_class", "apply_fast_tanh",
+           "apply_exploration",
            # config
            "ACTIVATIONS", "ALGOS", "CHECKPOINT_KEYS", "CONFIG_DIR", "CONFIG_KEYS", "EVAL_KEYS", "NORMALIZE_KEYS",
            "OPTIMIZERS", "RESIDUAL_KEYS", "algo_class", "apply_overrides", "build_action_noise",
