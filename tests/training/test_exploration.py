@@ -13,7 +13,7 @@ from training import bench as B
 from training.config import check_config
 from training.exploration import ColoredNoise, check_exploration, colored_forward, set_policy_std
 from training.rollout import FastRolloutPPO
-from training.symmetry import EquivariantPolicy, MirrorPPO
+from training.symmetry import MirrorPPO
 
 SETS = ["vec_env=native", "n_envs=6", "max_episode_steps=25", "hyperparams.n_steps=60",
         "hyperparams.batch_size=60", "hyperparams.n_epochs=1", "policy_kwargs.net_arch=[16, 16]"]
