@@ -1,0 +1,70 @@
+"""training.recovery: copies of one pushed episode, corrections from the push's first step,
+and the search over them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from biped_env.tool.policies import load_policy
+from training.recovery import PushRollouts, main, search
+
+
+@pytest.fixture(scope="module")
+def rollouts():
+    r = PushRollouts(load_policy("pd"), "push_back_1", num_envs=4, blocks=2, block_steps=5, after=20)
+    yield r
+    r.close()
+
+
+def test_without_corrections_every_copy_is_the_same_episode(rollouts):
+    life, begin = rollouts.run(0, np.zeros((4, 2, 4)))
+    assert rollouts.horizon == 30
+    assert life.tolist() == [30] * 4                  # PD walks through 1 N s
+    assert 300 <= begin <= 500                        # the suite's first push, 3 to 5 s in
+    again, begin2 = rollouts.run(0, np.zeros((4, 2, 4)))
+    assert begin2 == begin and again.tolist() == life.tolist()
+    _, other = rollouts.run(1, np.zeros((4, 2, 4)))
+    assert other != begin                             # another seed, another push time
+
+
+def test_a_correction_changes_only_its_own_copy(rollouts):
+    d = np.zeros((4, 2, 4))
+    d[2] = 1.0      # every moment at its bound for 0.1 s
+    d[3, :, :2] = -1.0
+    life, _ = rollouts.run(0, d)
+    assert life[0] == life[1] == 30
+    assert life[2] < 30 or life[3] < 30               # a bound-to-bound kick fells PD
+
+
+def test_the_search_records_what_it_found(rollouts):
+    rec = search(rollouts, 0, rounds=1, sigma=0.3, rng=np.random.default_rng(0))
+    assert rec["alone_steps"] == 30
+    assert rec["first_round_survived"] == 1           # its first draw is the mean, zero
+    assert np.asarray(rec["mean_correction"]).shape == (2, 4)
+
+
+def test_bad_arguments_are_named():
+    pd = load_policy("pd")
+    with pytest.raises(ValueError, match="unknown scenario 'push_sideways'"):
+        PushRollouts(pd, "push_sideways", 2, 1, 1, 0)
+    with pytest.raises(ValueError, match="has no pushes"):
+        PushRollouts(pd, "flat", 2, 1, 1, 0)
+    with pytest.raises(ValueError, match="blocks must be >= 1"):
+        PushRollouts(pd, "push_back_1", 2, 0, 1, 0)
+    r = PushRollouts(pd, "push_back_1", 2, 1, 1, 0)
+    with pytest.raises(ValueError, match=r"correction must have shape \(2, 1, 4\)"):
+        r.run(0, np.zeros((2, 4)))
+    r.close()
+    assert main(["--policy", "pd", "--scenario", "flat"]) == 2
+
+
+def test_the_command_prints_its_table(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert main(["--policy", "pd", "--scenario", "push_back_1", "--seeds", "0", "--envs", "4", "--rounds", "1",
+                 "--blocks", "1", "--after", "5", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "| seed | push at step |" in text and "| 0 | " in text
+    import json
+    rec = json.loads(out.read_text())
+    assert rec["scenario"] == "push_back_1" and rec["records"][0]["horizon"] == 10

@@ -1,0 +1,185 @@
+"""Is a push survivable, and what does surviving it take? A search over action corrections
+on top of a policy, from the first step of a suite scenario's first push.
+
+``python -m training.recovery --policy MODEL.zip --scenario push_back_15 --seeds 0 1 2``
+
+For each reset seed, ``--envs`` copies of one episode (the same world, the same push: every
+env is reset with that seed, so all are bit-identical until the corrections begin) run the
+policy deterministically up to the push; from its first step, for ``--blocks`` blocks of
+``--block-steps`` env steps, each env adds its own correction (one 4-vector per block,
+clipped with the action to the bound) to the policy's action, and after them the policy
+walks on alone for ``--after`` steps, which end before the next push (the suite's pushes
+come 3 to 5 s apart). The cross-entropy method searches the corrections: each round draws
+them from a Gaussian, keeps the tenth that lived longest after the push, and moves the
+Gaussian to them. A correction that lets the policy live to the end says the push is
+survivable from that state with that policy taking over, and the corrections say how far
+from the policy's own actions the recovery lies.
+
+Printed per seed: the push's step, how long the policy alone lives after it, the first round
+in which a correction lived to the end, the share that did at the last round, and the mean
+correction (the search's Gaussian) over the first block and over all blocks, per joint;
+``--json`` writes them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+class PushRollouts:
+    """``num_envs`` copies of the episode of reset seed ``seed`` in ``scenario`` (a name of
+    :data:`baselines.suite.STANDARD` or :data:`baselines.suite.PUSHES`) under ``policy``, run
+    with a correction of shape (num_envs, blocks, 4) added from the first push on
+    (:meth:`run`)."""
+
+    def __init__(self, policy: Any, scenario: str, num_envs: int, blocks: int, block_steps: int,
+                 after: int):
+        import gymnasium as gym
+
+        import biped_env
+        from baselines.suite import PUSHES, STANDARD
+        from biped_env.tool.policies import policy_env_kwargs
+
+        scenarios = {**STANDARD, **PUSHES}
+        if scenario not in scenarios:
+            raise ValueError(f"unknown scenario {scenario!r}; pushes: "
+                             f"{sorted(k for k in scenarios if 'pushes' in scenarios[k])}")
+        if "pushes" not in scenarios[scenario]:
+            raise ValueError(f"scenario {scenario!r} has no pushes")
+        for name, v in (("num_envs", num_envs), ("blocks", blocks), ("block_steps", block_steps)):
+            if int(v) < 1:
+                raise ValueError(f"{name} must be >= 1, got {v}")
+        if int(after) < 0:
+            raise ValueError(f"after must be >= 0, got {after}")
+        self.policy = policy
+        self.n, self.blocks, self.block_steps, self.after = int(num_envs), int(blocks), int(block_steps), int(after)
+        self.horizon = self.blocks * self.block_steps + self.after
+        kwargs = {**policy_env_kwargs(policy), **scenarios[scenario]}
+        self.env = gym.make_vec(biped_env.ENV_ID, num_envs=self.n, vectorization_mode="vector_entry_point",
+                                max_episode_steps=100_000, **kwargs)
+
+    def close(self) -> None:
+        self.env.close()
+
+    def run(self, seed: int, correction: np.ndarray) -> tuple[np.ndarray, int]:
+        """Steps each env lived after the push began (at most :attr:`horizon`), and the
+        push's first step."""
+        from baselines.suite import SEED
+
+        correction = np.asarray(correction, dtype=np.float64)
+        if correction.shape != (self.n, self.blocks, 4):
+            raise ValueError(f"correction must have shape {(self.n, self.blocks, 4)}, got {correction.shape}")
+        env, u = self.env, self.env.unwrapped
+        obs, _ = env.reset(seed=[SEED + int(seed)] * self.n)
+        begin = int(u._push_begin[0])
+        state, start = None, np.ones(self.n, dtype=bool)
+        alive = np.ones(self.n, dtype=bool)
+        life = np.zeros(self.n, dtype=np.int64)
+        low, high = env.single_action_space.low, env.single_action_space.high
+        for t in range(begin + self.horizon):
+            a, state = self.policy.predict(obs, state=state, episode_start=start, deterministic=True)
+            start[:] = False
+            k = t - begin
+            if 0 <= k < self.blocks * self.block_steps:
+                a = np.clip(a + correction[:, k // self.block_steps], low, high).astype(np.float32)
+            obs, _, term, trunc, _ = env.step(a)
+            if k >= 0:
+                alive &= ~(term | trunc)
+                life += alive
+        return life, begin
+
+
+def search(rollouts: PushRollouts, seed: int, rounds: int, sigma: float, rng: np.random.Generator,
+           log=None) -> dict[str, Any]:
+    """The cross-entropy search of the module docstring for one seed; its record."""
+    n, shape = rollouts.n, (rollouts.blocks, 4)
+    alone, begin = rollouts.run(seed, np.zeros((n, *shape)))
+    mu, sd = np.zeros(shape), np.full(shape, float(sigma))
+    first, share, best = None, 0.0, 0
+    elite_n = max(n // 10, 2)
+    for r in range(1, int(rounds) + 1):
+        d = mu + sd * rng.standard_normal((n, *shape))
+        d[0] = mu
+        life, _ = rollouts.run(seed, d)
+        whole = life == rollouts.horizon
+        share = float(whole.mean())
+        best = max(best, int(life.max()))
+        if first is None and whole.any():
+            first = r
+        elite = np.argsort(-life, kind="stable")[:elite_n]
+        mu = d[elite].mean(axis=0)
+        sd = 0.8 * d[elite].std(axis=0) + 0.2 * sd
+        if log is not None:
+            log(f"  seed {seed} round {r}: longest {int(life.max())} of {rollouts.horizon} steps, "
+                f"{int(whole.sum())}/{n} to the end")
+        if share > 0.5:
+            break
+    return {"seed": int(seed), "push_step": begin, "alone_steps": int(alone[0]), "horizon": rollouts.horizon,
+            "first_round_survived": first, "rounds": r, "share_survived_last_round": share,
+            "longest_steps": best, "mean_correction_first_block": mu[0].tolist(),
+            "mean_abs_correction": np.abs(mu).mean(axis=0).tolist(), "mean_correction": mu.tolist()}
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="python -m training.recovery", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--policy", required=True,
+                    help="a trained model (.zip, in its run folder) or a controller (pd, cr)")
+    ap.add_argument("--scenario", default="push_back_15", help="a suite scenario with pushes")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="reset seeds (suite seeds)")
+    ap.add_argument("--envs", type=int, default=256, help="corrections tried side by side")
+    ap.add_argument("--rounds", type=int, default=10, help="rounds of the search (at most)")
+    ap.add_argument("--blocks", type=int, default=14, help="blocks of corrections")
+    ap.add_argument("--block-steps", type=int, default=5, help="env steps per block (10 ms each)")
+    ap.add_argument("--after", type=int, default=250, help="steps the policy walks alone after them")
+    ap.add_argument("--sigma", type=float, default=0.6, help="the first round's spread (action units)")
+    ap.add_argument("--json", type=Path, help="write the records here")
+    return ap.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parse_args(argv)
+    from biped_env.util.extras import require
+    for module in ("torch", "stable_baselines3"):
+        require(module, "training")
+    from biped_env.tool.policies import load_policy
+    try:
+        policy = load_policy(args.policy)
+        rollouts = PushRollouts(policy, args.scenario, args.envs, args.blocks, args.block_steps, args.after)
+    except ValueError as exc:
+        print(f"python -m training.recovery: error: {exc}", file=sys.stderr)
+        return 2
+    rng = np.random.default_rng(0)
+    records = []
+    t0 = time.time()
+    try:
+        for seed in args.seeds:
+            records.append(search(rollouts, seed, args.rounds, args.sigma, rng, log=print))
+    finally:
+        rollouts.close()
+    print(f"\n{args.scenario}, {args.policy} ({time.time() - t0:.0f} s)")
+    print("| seed | push at step | policy alone lives (steps) | first round to the end | share to the end, last round "
+          "| mean correction, first block | mean abs. correction |")
+    print("|---:|---:|---:|---:|---:|---|---|")
+    for r in records:
+        fmt = " ".join(f"{v:+.2f}" for v in r["mean_correction_first_block"])
+        mac = " ".join(f"{v:.2f}" for v in r["mean_abs_correction"])
+        print(f"| {r['seed']} | {r['push_step']} | {r['alone_steps']} of {r['horizon']} | "
+              f"{r['first_round_survived'] or '-'} | {100 * r['share_survived_last_round']:.0f} % | {fmt} | {mac} |")
+    if args.json is not None:
+        args.json.write_text(json.dumps({"policy": str(args.policy), "scenario": args.scenario,
+                                         "args": {k: v for k, v in vars(args).items() if k != "json"},
+                                         "records": records}, indent=2, default=str) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
