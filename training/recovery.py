@@ -73,13 +73,14 @@ class PushRollouts:
         """Steps each env lived after the push began (at most :attr:`horizon`), and the
         push's first step."""
         from baselines.suite import SEED
+        from biped_env.envs.worlds import PushSchedule
 
         correction = np.asarray(correction, dtype=np.float64)
         if correction.shape != (self.n, self.blocks, 4):
             raise ValueError(f"correction must have shape {(self.n, self.blocks, 4)}, got {correction.shape}")
         env, u = self.env, self.env.unwrapped
         obs, _ = env.reset(seed=[SEED + int(seed)] * self.n)
-        begin = int(u._push_begin[0])
+        begin = PushSchedule(u.world(0)["pushes"], u.params.st).begin   # the first push's step
         state, start = None, np.ones(self.n, dtype=bool)
         alive = np.ones(self.n, dtype=bool)
         life = np.zeros(self.n, dtype=np.int64)

@@ -68,3 +68,27 @@ def test_the_command_prints_its_table(tmp_path, capsys):
     import json
     rec = json.loads(out.read_text())
     assert rec["scenario"] == "push_back_1" and rec["records"][0]["horizon"] == 10
+
+
+def test_the_push_step_is_where_the_env_first_pushes(rollouts):
+    import gymnasium as gym
+
+    import biped_env
+    from baselines.suite import PUSHES, SEED
+
+    _, begin = rollouts.run(0, np.zeros((4, 2, 4)))
+    pd = load_policy("pd")
+    env = gym.make_vec(biped_env.ENV_ID, num_envs=1, vectorization_mode="vector_entry_point",
+                       **PUSHES["push_back_1"])
+    obs, _ = env.reset(seed=SEED)
+    state, start = None, np.ones(1, dtype=bool)
+    for k in range(600):
+        a, state = pd.predict(obs, state=state, episode_start=start, deterministic=True)
+        start[:] = False
+        obs, _, term, _, info = env.step(a)
+        assert not term[0]
+        push = info.get("push")
+        if push is not None and push[0][0] != 0.0:
+            break
+    env.close()
+    assert k == begin and push[0][0] < 0.0          # backward
