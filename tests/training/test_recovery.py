@@ -82,6 +82,7 @@ def test_the_push_step_is_where_the_env_first_pushes(rollouts):
                        **PUSHES["push_back_1"])
     obs, _ = env.reset(seed=SEED)
     state, start = None, np.ones(1, dtype=bool)
+    first = None
     for k in range(600):
         a, state = pd.predict(obs, state=state, episode_start=start, deterministic=True)
         start[:] = False
@@ -89,6 +90,7 @@ def test_the_push_step_is_where_the_env_first_pushes(rollouts):
         assert not term[0]
         push = info.get("push")
         if push is not None and push[0][0] != 0.0:
+            first = (k, push[0][0])
             break
     env.close()
-    assert k == begin and push[0][0] < 0.0          # backward
+    assert first is not None and first[0] == begin and first[1] < 0.0          # backward
