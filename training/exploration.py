@@ -90,12 +90,11 @@ class ColoredNoise:
         return self._eps.clone()
 
 
-def colored_forward(policy: Any, noise: ColoredNoise, obs: th.Tensor,
-                    starts: np.ndarray | None) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-    """``policy.forward`` (actions, values, log-probabilities) with the Gaussian's draws taken
-    from ``noise`` instead of fresh white noise: the policy's own features, heads and
-    distribution (any Gaussian actor-critic policy, :class:`training.symmetry.EquivariantPolicy`
-    included), its own ``log_prob``."""
+def distribution_and_values(policy: Any, obs: th.Tensor) -> tuple[Any, th.Tensor]:
+    """An SB3 actor-critic policy's action distribution and values at ``obs`` from one pass
+    of its networks (the operations of SB3's ``forward`` and ``evaluate_actions``): its own
+    features, heads and ``_get_action_dist_from_latent`` (which
+    :class:`training.symmetry.EquivariantPolicy` overrides)."""
     features = policy.extract_features(obs)
     if policy.share_features_extractor:
         latent_pi, latent_vf = policy.mlp_extractor(features)
@@ -103,11 +102,20 @@ def colored_forward(policy: Any, noise: ColoredNoise, obs: th.Tensor,
         pi_features, vf_features = features
         latent_pi = policy.mlp_extractor.forward_actor(pi_features)
         latent_vf = policy.mlp_extractor.forward_critic(vf_features)
-    values = policy.value_net(latent_vf)
-    dist = policy._get_action_dist_from_latent(latent_pi)
+    return policy._get_action_dist_from_latent(latent_pi), policy.value_net(latent_vf)
+
+
+def colored_forward(policy: Any, noise: ColoredNoise, obs: th.Tensor,
+                    starts: np.ndarray | None) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    """``policy.forward`` (actions, values, log-probabilities) with the Gaussian's draws taken
+    from ``noise`` instead of fresh white noise: the policy's own distribution
+    (:func:`distribution_and_values`; any Gaussian actor-critic policy,
+    :class:`training.symmetry.EquivariantPolicy` included), its own ``log_prob``."""
+    dist, values = distribution_and_values(policy, obs)
     normal = dist.distribution
     actions = normal.mean + normal.stddev * noise.draw(starts).to(normal.mean.dtype)
     return actions, values, dist.log_prob(actions)
 
 
-__all__ = ["EXPLORATION_KEYS", "check_exploration", "set_policy_std", "ColoredNoise", "colored_forward"]
+__all__ = ["EXPLORATION_KEYS", "check_exploration", "set_policy_std", "ColoredNoise", "colored_forward",
+           "distribution_and_values"]

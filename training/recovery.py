@@ -101,15 +101,18 @@ class PushRollouts:
 def search(rollouts: PushRollouts, seed: int, rounds: int, sigma: float, rng: np.random.Generator,
            log=None) -> dict[str, Any]:
     """The cross-entropy search of the module docstring for one seed; its record."""
+    if int(rounds) < 1:
+        raise ValueError(f"rounds must be >= 1, got {rounds}")
     n, shape = rollouts.n, (rollouts.blocks, 4)
-    alone, begin = rollouts.run(seed, np.zeros((n, *shape)))
     mu, sd = np.zeros(shape), np.full(shape, float(sigma))
-    first, share, best = None, 0.0, 0
+    first, share, best, alone = None, 0.0, 0, None
     elite_n = max(n // 10, 2)
     for r in range(1, int(rounds) + 1):
         d = mu + sd * rng.standard_normal((n, *shape))
         d[0] = mu
-        life, _ = rollouts.run(seed, d)
+        life, begin = rollouts.run(seed, d)
+        if alone is None:
+            alone = int(life[0])   # round 1's first draw is no correction: the policy alone
         whole = life == rollouts.horizon
         share = float(whole.mean())
         best = max(best, int(life.max()))
@@ -123,7 +126,7 @@ def search(rollouts: PushRollouts, seed: int, rounds: int, sigma: float, rng: np
                 f"{int(whole.sum())}/{n} to the end")
         if share > 0.5:
             break
-    return {"seed": int(seed), "push_step": begin, "alone_steps": int(alone[0]), "horizon": rollouts.horizon,
+    return {"seed": int(seed), "push_step": begin, "alone_steps": alone, "horizon": rollouts.horizon,
             "first_round_survived": first, "rounds": r, "share_survived_last_round": share,
             "longest_steps": best, "mean_correction_first_block": mu[0].tolist(),
             "mean_abs_correction": np.abs(mu).mean(axis=0).tolist(), "mean_correction": mu.tolist()}
@@ -153,6 +156,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         require(module, "training")
     from biped_env.tool.policies import load_policy
     try:
+        if args.rounds < 1:
+            raise ValueError(f"--rounds must be >= 1, got {args.rounds}")
         policy = load_policy(args.policy)
         rollouts = PushRollouts(policy, args.scenario, args.envs, args.blocks, args.block_steps, args.after)
     except ValueError as exc:

@@ -47,6 +47,7 @@ from biped_env.envs.symmetry import MOMENT_MIRROR, mirror_action, mirror_observa
 from biped_env.tool.clock import clock_mirror
 from biped_env.util.checks import finite_number
 
+from .exploration import distribution_and_values
 from .rollout import FastRolloutPPO
 
 
@@ -262,18 +263,8 @@ class MirrorPPO(FastRolloutPPO):
         """``policy.evaluate_actions(obs, actions)`` (values, log-probabilities, entropy)
         and the distribution's mean action, from one pass of the networks (the same
         operations as SB3's ``evaluate_actions``)."""
-        policy = self.policy
-        features = policy.extract_features(obs)
-        if policy.share_features_extractor:
-            latent_pi, latent_vf = policy.mlp_extractor(features)
-        else:
-            pi_features, vf_features = features
-            latent_pi = policy.mlp_extractor.forward_actor(pi_features)
-            latent_vf = policy.mlp_extractor.forward_critic(vf_features)
-        distribution = policy._get_action_dist_from_latent(latent_pi)
-        log_prob = distribution.log_prob(actions)
-        values = policy.value_net(latent_vf)
-        return values, log_prob, distribution.entropy(), distribution.mode()
+        distribution, values = distribution_and_values(self.policy, obs)
+        return values, distribution.log_prob(actions), distribution.entropy(), distribution.mode()
 
     def train(self) -> None:
         self.policy.set_training_mode(True)

@@ -53,10 +53,13 @@ def test_bad_arguments_are_named():
     with pytest.raises(ValueError, match="blocks must be >= 1"):
         PushRollouts(pd, "push_back_1", 2, 0, 1, 0)
     r = PushRollouts(pd, "push_back_1", 2, 1, 1, 0)
+    with pytest.raises(ValueError, match="rounds must be >= 1"):
+        search(r, 0, rounds=0, sigma=0.3, rng=np.random.default_rng(0))
     with pytest.raises(ValueError, match=r"correction must have shape \(2, 1, 4\)"):
         r.run(0, np.zeros((2, 4)))
     r.close()
     assert main(["--policy", "pd", "--scenario", "flat"]) == 2
+    assert main(["--policy", "pd", "--rounds", "0"]) == 2
 
 
 def test_the_command_prints_its_table(tmp_path, capsys):
