@@ -66,6 +66,9 @@ CONFIG_KEYS = {
     "push_grace": "null, or seconds: from a push's first step to this long after its last, the gait "
                   "terms (reward_terms) and the clock's contact term are not paid (training.grace; "
                   "needs env_kwargs.pushes)",
+    "push_grace_floor": "null, or a reward per step: in a push's grace window (push_grace) a step pays "
+                        "at least this (training.grace.GraceFloor; 0: living through the window never "
+                        "costs more than a fall)",
     "fast_tanh": "true (the default) or false: the networks' tanh layers computed by NumPy "
                  "(training.activations.FastTanh; the same function to 1.4 ulp, 12 times faster on "
                  "the CPU); false keeps torch's own",
@@ -291,6 +294,10 @@ def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
     if check_grace(cfg.get("push_grace")) > 0 and not (cfg.get("env_kwargs") or {}).get("pushes"):
         raise ValueError("push_grace: the training envs have no pushes (set env_kwargs.pushes, or "
                          "push_grace to null)")
+    from .grace import check_floor
+    if check_floor(cfg.get("push_grace_floor")) is not None and check_grace(cfg.get("push_grace")) <= 0:
+        raise ValueError("push_grace_floor: needs a grace window (set push_grace to seconds > 0, or "
+                         "push_grace_floor to null)")
     for curriculum in CURRICULA:
         if curriculum.check(cfg.get(curriculum.key)) is None:
             continue

@@ -15,6 +15,17 @@ push"). In the window the terms step aside and the reward is the env's: keep goi
 
 The window is read from ``info["push"]`` (the force [Fx, Fy], N, of the step; present in
 the infos of an env with ``pushes``), as :class:`PushWindow` tracks it per env.
+
+A floor on the window's reward (config key ``push_grace_floor``, a reward per step; null:
+none; :class:`GraceFloor`): in a window, a step pays at least the floor. Why: the env's
+own reward, paid in the window, turns negative after a large push. A push of 15 N s on the
+11 kg robot changes its speed by 1.4 m/s, from a walk at 0.8 m/s to about -0.6 m/s
+backward or 2.2 m/s forward, where the forward term, which peaks at the target speed
+(``forward_speed_target``), pays about 3 (0.8 - |v - 0.8|) = -1.7 against the survival
+term's 1: every step the walk lives on after the push costs it, and the end of the episode
+(a fall, which pays nothing more) is worth more than a recovery that takes some steps to
+walk forward again. With a floor of 0 the window's steps cost nothing, so living through
+it is never worse than falling.
 """
 
 from __future__ import annotations
@@ -23,8 +34,9 @@ from collections.abc import MutableMapping, Sequence
 from typing import Any
 
 import numpy as np
+from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from .infos import info_column
+from .infos import info_column, set_info_column
 
 #: Steps since the last pushed step of an episode that has had none.
 _NONE_YET = np.iinfo(np.int64).max // 2
@@ -74,4 +86,43 @@ class PushWindow:
         return in_window
 
 
-__all__ = ["PushWindow", "check_grace"]
+def check_floor(value: Any) -> float | None:
+    """The config's ``push_grace_floor`` (None: no floor), a finite reward per step;
+    ``ValueError`` naming what is wrong."""
+    from biped_env.util.checks import finite_number
+
+    if value is None:
+        return None
+    return finite_number("push_grace_floor", value)
+
+
+class GraceFloor(VecEnvWrapper):
+    """The rewards of the steps in a push's grace window (:class:`PushWindow` of ``grace``
+    seconds) raised to at least ``floor``; ``info["reward_grace_floor"]`` holds what was
+    added (0 outside a window). ``st`` (s, the env step) is read from the env when None."""
+
+    def __init__(self, venv, grace: float, floor: float, st: float | None = None):
+        super().__init__(venv)
+        self.floor = check_floor(floor)
+        if self.floor is None:
+            raise ValueError("GraceFloor: floor must be a number (a reward per step)")
+        if check_grace(grace) <= 0.0:
+            raise ValueError("push_grace_floor: needs a grace window (push_grace > 0)")
+        if st is None:
+            st = float(venv.get_attr("params")[0].st)
+        self._window = PushWindow(self.num_envs, grace, st)
+
+    def reset(self):
+        self._window.reset()
+        return self.venv.reset()
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        window = self._window.step(infos, np.asarray(dones, dtype=bool))
+        rewards = np.asarray(rewards, dtype=np.float64)
+        added = np.where(window, np.maximum(self.floor - rewards, 0.0), 0.0)
+        set_info_column(infos, "reward_grace_floor", added)
+        return obs, (rewards + added).astype(np.float32), dones, infos
+
+
+__all__ = ["GraceFloor", "PushWindow", "check_floor", "check_grace"]

@@ -223,8 +223,9 @@ def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True) -> Any:
     ``reward_terms`` (:class:`training.reward.GaitReward`), ``residual``
     (:class:`training.residual.ResidualPD`, above it, so that the terms see the moments
     applied) and ``clock`` (:class:`training.clock.GaitClock`, outermost: only the agent
-    sees the clock), both with the config's ``push_grace`` (:mod:`training.grace`), as the
-    training and evaluation envs get them; ``training=False`` (the
+    sees the clock), both with the config's ``push_grace`` (:mod:`training.grace`), and the
+    window's ``push_grace_floor`` (:class:`training.grace.GraceFloor`, above the terms), as
+    the training and evaluation envs get them; ``training=False`` (the
     evaluation env) pays the clock's and the energy term's final weights from the start (no
     ``clock.ramp``, no ``reward_terms.energy_ramp``)."""
     from .grace import check_grace
@@ -235,6 +236,10 @@ def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True) -> Any:
     ramp = terms["energy_ramp"]
     if any(terms[k] for k in WEIGHTS) or initial_weight(ramp) > 0:
         venv = GaitReward(venv, **{**terms, "energy_ramp": ramp if training else None}, push_grace=grace)
+    from .grace import GraceFloor, check_floor
+    floor = check_floor(cfg.get("push_grace_floor"))
+    if floor is not None:
+        venv = GraceFloor(venv, grace, floor)
     residual = cfg.get("residual")
     if residual is not None:
         from .residual import DEFAULT_SCALE, ResidualPD

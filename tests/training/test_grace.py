@@ -1,5 +1,6 @@
 """The grace window after a push (training.grace): the column reader it uses, the window
-by hand, and the gait terms and the clock's term left out in it, in both kinds of vector env."""
+by hand, the gait terms and the clock's term left out in it, in both kinds of vector env, and
+the floor on the window's rewards."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ pytest.importorskip("stable_baselines3")
 from training import config as C  # noqa: E402
 from training.clock import GaitClock  # noqa: E402
 from training.envs import make_vec_env  # noqa: E402
-from training.grace import PushWindow, check_grace  # noqa: E402
+from training.grace import GraceFloor, PushWindow, check_floor, check_grace  # noqa: E402
 from training.infos import info_column, step_infos  # noqa: E402
 from training.reward import GaitReward  # noqa: E402
 
@@ -99,3 +100,59 @@ def test_config_checks_push_grace():
     for bad in (-0.1, "long", float("nan")):
         with pytest.raises(ValueError, match="push_grace"):
             check_grace(bad)
+
+
+@pytest.mark.parametrize("kind", ["dummy", "native"])
+def test_the_floor_raises_the_window_rewards_only(kind):
+    """The same envs, seeds and actions with and without a floor of 0.5 on a 0.05 s window:
+    outside the window (found by hand from info["push"]) the rewards agree; in it the floored
+    run is paid max(reward, 0.5), and info["reward_grace_floor"] holds what was added. Bang-bang
+    actions, so that some window rewards lie below the floor and some above it."""
+    n, st, grace, floor = 3, 0.01, 0.05, 0.5
+    runs = []
+    for f in (None, floor):
+        venv = make_vec_env(dict(KW), n, 300, kind)
+        if f is not None:
+            venv = GraceFloor(venv, grace, f)
+        venv.seed(4)
+        venv.reset()
+        runs.append(venv)
+    rng = np.random.default_rng(2)
+    since = np.full(n, 10**6)
+    raised = kept = outside = 0
+    for _ in range(400):
+        a = np.sign(rng.uniform(-1.0, 1.0, (n, 4)))
+        (o0, r0, d0, i0), (o1, r1, d1, i1) = (v.step(a) for v in runs)
+        np.testing.assert_array_equal(o0, o1)
+        pushed = np.array([np.any(np.asarray(i0[k].get("push", np.zeros(2))) != 0) for k in range(n)])
+        since = np.where(pushed, 0, since + 1)
+        window = since <= round(grace / st)
+        want = np.where(window, np.maximum(r0, floor), r0)
+        np.testing.assert_allclose(r1, want, rtol=1e-6, atol=1e-6)
+        added = np.array([i1[k]["reward_grace_floor"] for k in range(n)])
+        np.testing.assert_allclose(added, want - r0, rtol=1e-5, atol=1e-5)
+        raised += int(np.sum(window & (r0 < floor)))
+        kept += int(np.sum(window & (r0 > floor)))
+        outside += int(np.sum(~window))
+        since[d0] = 10**6
+    assert raised > 5 and kept > 5 and outside > 200, (raised, kept, outside)
+    for v in runs:
+        v.close()
+
+
+def test_config_checks_push_grace_floor():
+    cfg = C.load_config("ppo")
+    pushed = {**cfg, "env_kwargs": {**cfg["env_kwargs"], "pushes": {"impulse": [0.0, 15.0]}}}
+    assert check_floor(None) is None and check_floor(0) == 0.0 and check_floor(-1.5) == -1.5
+    C.check_config("ppo", {**pushed, "push_grace": 0.5, "push_grace_floor": 0.0})
+    with pytest.raises(ValueError, match="push_grace_floor: needs a grace window"):
+        C.check_config("ppo", {**pushed, "push_grace_floor": 0.0})
+    for bad in ("low", float("inf"), [0.0]):
+        with pytest.raises(ValueError, match="push_grace_floor"):
+            check_floor(bad)
+    venv = make_vec_env(dict(KW), 1, 10, "dummy")
+    with pytest.raises(ValueError, match="needs a grace window"):
+        GraceFloor(venv, 0.0, 0.0)
+    with pytest.raises(ValueError, match="floor must be a number"):
+        GraceFloor(venv, 0.1, None)
+    venv.close()
