@@ -45,7 +45,7 @@ class PushRollouts:
         import gymnasium as gym
 
         import biped_env
-        from baselines.suite import PUSHES, STANDARD
+        from baselines.suite import NUM_THREADS, PUSHES, STANDARD
         from biped_env.tool.policies import policy_env_kwargs
 
         scenarios = {**STANDARD, **PUSHES}
@@ -63,15 +63,18 @@ class PushRollouts:
         self.n, self.blocks, self.block_steps, self.after = int(num_envs), int(blocks), int(block_steps), int(after)
         self.horizon = self.blocks * self.block_steps + self.after
         kwargs = {**policy_env_kwargs(policy), **scenarios[scenario]}
+        # the kernel on one thread, as the suite runs it (baselines.suite.NUM_THREADS)
         self.env = gym.make_vec(biped_env.ENV_ID, num_envs=self.n, vectorization_mode="vector_entry_point",
-                                max_episode_steps=100_000, **kwargs)
+                                max_episode_steps=100_000, num_threads=NUM_THREADS, **kwargs)
 
     def close(self) -> None:
         self.env.close()
 
-    def run(self, seed: int, correction: np.ndarray) -> tuple[np.ndarray, int]:
+    def run(self, seed: int, correction: np.ndarray, record: int | None = None) -> tuple[np.ndarray, int]:
         """Steps each env lived after the push began (at most :attr:`horizon`), and the
-        push's first step."""
+        push's first step. ``record``: an env whose steps are kept in :attr:`recorded`
+        (:func:`demonstration`'s fields, every step of the episode up to its end or the
+        horizon's)."""
         from baselines.suite import SEED
         from biped_env.envs.worlds import PushSchedule
 
@@ -85,16 +88,24 @@ class PushRollouts:
         alive = np.ones(self.n, dtype=bool)
         life = np.zeros(self.n, dtype=np.int64)
         low, high = env.single_action_space.low, env.single_action_space.high
+        rows: dict[str, list] = {"obs": [], "step": [], "own": [], "action": []}
         for t in range(begin + self.horizon):
-            a, state = self.policy.predict(obs, state=state, episode_start=start, deterministic=True)
+            own, state = self.policy.predict(obs, state=state, episode_start=start, deterministic=True)
             start[:] = False
             k = t - begin
+            a = own
             if 0 <= k < self.blocks * self.block_steps:
-                a = np.clip(a + correction[:, k // self.block_steps], low, high).astype(np.float32)
+                a = np.clip(own + correction[:, k // self.block_steps], low, high).astype(np.float32)
+            if record is not None and (k < 0 or alive[record]):
+                for key, v in (("obs", obs), ("step", t), ("own", own), ("action", a)):
+                    rows[key].append(np.array(v[record] if key != "step" else v))
             obs, _, term, trunc, _ = env.step(a)
             if k >= 0:
                 alive &= ~(term | trunc)
                 life += alive
+        if record is not None:
+            self.recorded = {key: np.array(v) for key, v in rows.items()}
+            self.recorded["push_step"] = np.array(begin)
         return life, begin
 
 
@@ -105,7 +116,7 @@ def search(rollouts: PushRollouts, seed: int, rounds: int, sigma: float, rng: np
         raise ValueError(f"rounds must be >= 1, got {rounds}")
     n, shape = rollouts.n, (rollouts.blocks, 4)
     mu, sd = np.zeros(shape), np.full(shape, float(sigma))
-    first, share, best, alone = None, 0.0, 0, None
+    first, share, best, alone, survivor = None, 0.0, 0, None, None
     elite_n = max(n // 10, 2)
     for r in range(1, int(rounds) + 1):
         d = mu + sd * rng.standard_normal((n, *shape))
@@ -118,6 +129,10 @@ def search(rollouts: PushRollouts, seed: int, rounds: int, sigma: float, rng: np
         best = max(best, int(life.max()))
         if first is None and whole.any():
             first = r
+        if whole.any():
+            # the survivor of the smallest correction (mean square), the demonstration's
+            j = int(np.flatnonzero(whole)[np.argmin(np.mean(d[whole] ** 2, axis=(1, 2)))])
+            survivor = d[j].copy()
         elite = np.argsort(-life, kind="stable")[:elite_n]
         mu = d[elite].mean(axis=0)
         sd = 0.8 * d[elite].std(axis=0) + 0.2 * sd
@@ -129,7 +144,22 @@ def search(rollouts: PushRollouts, seed: int, rounds: int, sigma: float, rng: np
     return {"seed": int(seed), "push_step": begin, "alone_steps": alone, "horizon": rollouts.horizon,
             "first_round_survived": first, "rounds": r, "share_survived_last_round": share,
             "longest_steps": best, "mean_correction_first_block": mu[0].tolist(),
-            "mean_abs_correction": np.abs(mu).mean(axis=0).tolist(), "mean_correction": mu.tolist()}
+            "mean_abs_correction": np.abs(mu).mean(axis=0).tolist(), "mean_correction": mu.tolist(),
+            "survivor": None if survivor is None else survivor.tolist()}
+
+
+def demonstration(rollouts: PushRollouts, seed: int, correction: np.ndarray) -> dict[str, np.ndarray] | None:
+    """The episode of ``seed`` with ``correction`` (blocks, 4) from the push on, as a
+    demonstration for :mod:`training.imitate`: per step from the reset up to the horizon's
+    end, ``obs`` (the env's observation the policy saw), ``step`` (steps since the reset),
+    ``own`` (the policy's action) and ``action`` (what was applied: its own, plus the
+    correction over the corrected blocks), and ``push_step``; None where the episode does
+    not live to the end (every copy runs the same correction, so all are that episode)."""
+    d = np.broadcast_to(np.asarray(correction, dtype=np.float64), (rollouts.n, rollouts.blocks, 4))
+    life, _ = rollouts.run(seed, np.ascontiguousarray(d), record=0)
+    if life[0] != rollouts.horizon:
+        return None
+    return rollouts.recorded
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -146,6 +176,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--after", type=int, default=250, help="steps the policy walks alone after them")
     ap.add_argument("--sigma", type=float, default=0.6, help="the first round's spread (action units)")
     ap.add_argument("--json", type=Path, help="write the records here")
+    ap.add_argument("--demos", type=Path,
+                    help="write the episodes of each seed's smallest surviving correction here (.npz), "
+                         "demonstrations for python -m training.imitate")
     return ap.parse_args(argv)
 
 
@@ -154,6 +187,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from biped_env.util.extras import require
     for module in ("torch", "stable_baselines3"):
         require(module, "training")
+    import torch
+    torch.set_num_threads(1)   # one torch and one kernel thread, as training runs (training.threads)
     from biped_env.tool.policies import load_policy
     try:
         if args.rounds < 1:
@@ -166,11 +201,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     rng = np.random.default_rng(0)
     records = []
     t0 = time.time()
+    demos: list[dict[str, np.ndarray]] = []
     try:
         for seed in args.seeds:
             records.append(search(rollouts, seed, args.rounds, args.sigma, rng, log=print))
+            if args.demos is not None and records[-1]["survivor"] is not None:
+                demo = demonstration(rollouts, seed, np.array(records[-1]["survivor"]))
+                if demo is not None:
+                    demos.append({**demo, "seed": np.array(seed)})
     finally:
         rollouts.close()
+    if args.demos is not None:
+        from .imitate import save_demos
+        save_demos(args.demos, demos, policy=str(args.policy), scenario=args.scenario)
+        print(f"{len(demos)} demonstrations of {len(args.seeds)} seeds in {args.demos}")
     print(f"\n{args.scenario}, {args.policy} ({time.time() - t0:.0f} s)")
     print("| seed | push at step | policy alone lives (steps) | first round to the end | share to the end, last round "
           "| mean correction, first block | mean abs. correction |")

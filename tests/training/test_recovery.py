@@ -97,3 +97,41 @@ def test_the_push_step_is_where_the_env_first_pushes(rollouts):
             break
     env.close()
     assert first is not None and first[0] == begin and first[1] < 0.0          # backward
+
+
+def test_a_demonstration_records_the_corrected_episode(rollouts):
+    """Every step from the reset to the horizon's end; the applied action is the policy's
+    own outside the corrected blocks and own + correction (clipped) inside them; the
+    survivor of a search is a correction that lives to the end."""
+    from training.recovery import demonstration
+
+    d = np.array([[0.05, -0.1, 0.0, 0.2], [0.0, 0.0, -0.05, 0.0]])
+    demo = demonstration(rollouts, 0, d)
+    begin = int(demo["push_step"])
+    assert len(demo["step"]) == begin + rollouts.horizon
+    assert demo["step"].tolist() == list(range(begin + rollouts.horizon))
+    assert demo["obs"].shape == (begin + rollouts.horizon, 16)
+    k = np.arange(len(demo["step"])) - begin
+    inside = (k >= 0) & (k < 10)
+    np.testing.assert_array_equal(demo["action"][~inside], demo["own"][~inside])
+    want = np.clip(demo["own"][inside] + np.repeat(d, 5, axis=0), -1.0, 1.0).astype(np.float32)
+    np.testing.assert_array_equal(demo["action"][inside], want)
+    fell = np.zeros((2, 4))
+    fell[:, :] = 1.0                                  # a bound-to-bound kick fells PD (above)
+    assert demonstration(rollouts, 0, -fell) is None or demonstration(rollouts, 0, fell) is None
+    rec = search(rollouts, 0, rounds=1, sigma=0.3, rng=np.random.default_rng(0))
+    assert np.asarray(rec["survivor"]).shape == (2, 4)
+    assert demonstration(rollouts, 0, np.array(rec["survivor"])) is not None
+
+
+def test_the_command_writes_demonstrations(tmp_path, capsys):
+    from training.imitate import load_demos
+
+    out = tmp_path / "d.npz"
+    assert main(["--policy", "pd", "--scenario", "push_back_1", "--seeds", "0", "1", "--envs", "4",
+                 "--rounds", "1", "--blocks", "1", "--after", "5", "--demos", str(out)]) == 0
+    assert "2 demonstrations of 2 seeds" in capsys.readouterr().out
+    demos = load_demos([out])
+    assert sorted(set(demos["episode"].tolist())) == [0, 1]
+    # round 1's first draw is no correction: PD alone walks through 1 N s, the smallest survivor
+    assert not demos["corrected"].any()
