@@ -41,7 +41,7 @@ FIELDS = ("obs", "step", "own", "action")
 
 
 def save_demos(path: str | Path, demos: Sequence[dict[str, np.ndarray]], policy: str, scenario: str) -> None:
-    """Write demonstrations to one ``.npz``: their fields concatenated, ``episode`` (the
+    """Write demonstrations to one compressed ``.npz``: their fields concatenated, ``episode`` (the
     index of each row's demonstration), per demonstration ``push_step``, ``seed`` and the
     ``corrected`` steps' count, and the ``policy`` and ``scenario`` they come from."""
     from biped_env.util.atomic import atomic_write
@@ -57,7 +57,7 @@ def save_demos(path: str | Path, demos: Sequence[dict[str, np.ndarray]], policy:
                    action=np.zeros((0, 4)), episode=np.zeros(0, np.int64))
     out["push_step"] = np.array([int(d["push_step"]) for d in demos], dtype=np.int64)
     out["seed"] = np.array([int(d["seed"]) for d in demos], dtype=np.int64)
-    atomic_write(path, lambda fh: np.savez(fh, **out))
+    atomic_write(path, lambda fh: np.savez_compressed(fh, **out))
 
 
 def load_demos(paths: Sequence[str | Path]) -> dict[str, np.ndarray]:
