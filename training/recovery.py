@@ -179,6 +179,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--demos", type=Path,
                     help="write the episodes of each seed's smallest surviving correction here (.npz), "
                          "demonstrations for python -m training.imitate")
+    ap.add_argument("--demo-correction", choices=("survivor", "mean"), default="survivor",
+                    help="the correction of a demonstration: the surviving draw of the smallest "
+                         "correction, or the search's last mean where it survives (else that draw)")
     return ap.parse_args(argv)
 
 
@@ -206,7 +209,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         for seed in args.seeds:
             records.append(search(rollouts, seed, args.rounds, args.sigma, rng, log=print))
             if args.demos is not None and records[-1]["survivor"] is not None:
-                demo = demonstration(rollouts, seed, np.array(records[-1]["survivor"]))
+                demo = None
+                if args.demo_correction == "mean":
+                    demo = demonstration(rollouts, seed, np.array(records[-1]["mean_correction"]))
+                if demo is None:
+                    demo = demonstration(rollouts, seed, np.array(records[-1]["survivor"]))
                 if demo is not None:
                     demos.append({**demo, "seed": np.array(seed)})
     finally:

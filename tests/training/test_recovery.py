@@ -135,3 +135,16 @@ def test_the_command_writes_demonstrations(tmp_path, capsys):
     assert sorted(set(demos["episode"].tolist())) == [0, 1]
     # round 1's first draw is no correction: PD alone walks through 1 N s, the smallest survivor
     assert not demos["corrected"].any()
+
+
+def test_demonstrations_from_the_search_mean(tmp_path, capsys):
+    from training.imitate import load_demos
+
+    out = tmp_path / "m.npz"
+    assert main(["--policy", "pd", "--scenario", "push_back_1", "--seeds", "0", "--envs", "4",
+                 "--rounds", "1", "--blocks", "1", "--after", "5", "--demos", str(out),
+                 "--demo-correction", "mean"]) == 0
+    demos = load_demos([out])
+    # the elite's mean after round 1 is not zero, and PD lives through 1 N s with it
+    assert demos["corrected"].sum() == 5
+    capsys.readouterr()
