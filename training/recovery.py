@@ -162,6 +162,22 @@ def demonstration(rollouts: PushRollouts, seed: int, correction: np.ndarray) -> 
     return rollouts.recorded
 
 
+def demo_corrections(record: dict[str, Any], mode: str = "survivor") -> list[np.ndarray]:
+    """The corrections to try, in turn, for the demonstration of a search's ``record``
+    (:func:`search`): none where the policy lived to the end alone (its own episode);
+    else with ``mode`` "mean" the search's last mean, then the surviving draw of the
+    smallest correction; with "survivor" that draw alone; nothing where none survived."""
+    if mode not in ("survivor", "mean"):
+        raise ValueError(f"mode must be 'survivor' or 'mean', got {mode!r}")
+    blocks = np.asarray(record["mean_correction"]).shape
+    if record["alone_steps"] == record["horizon"]:
+        return [np.zeros(blocks)]
+    out = [np.asarray(record["mean_correction"], dtype=np.float64)] if mode == "mean" else []
+    if record["survivor"] is not None:
+        out.append(np.asarray(record["survivor"], dtype=np.float64))
+    return out if record["survivor"] is not None else []
+
+
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="python -m training.recovery", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -180,8 +196,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                     help="write the episodes of each seed's smallest surviving correction here (.npz), "
                          "demonstrations for python -m training.imitate")
     ap.add_argument("--demo-correction", choices=("survivor", "mean"), default="survivor",
-                    help="the correction of a demonstration: the surviving draw of the smallest "
-                         "correction, or the search's last mean where it survives (else that draw)")
+                    help="the correction of a demonstration where the policy alone falls: the "
+                         "surviving draw of the smallest correction, or the search's last mean "
+                         "where it survives (else that draw); none where the policy lives on alone")
     return ap.parse_args(argv)
 
 
@@ -208,14 +225,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         for seed in args.seeds:
             records.append(search(rollouts, seed, args.rounds, args.sigma, rng, log=print))
-            if args.demos is not None and records[-1]["survivor"] is not None:
-                demo = None
-                if args.demo_correction == "mean":
-                    demo = demonstration(rollouts, seed, np.array(records[-1]["mean_correction"]))
-                if demo is None:
-                    demo = demonstration(rollouts, seed, np.array(records[-1]["survivor"]))
-                if demo is not None:
-                    demos.append({**demo, "seed": np.array(seed)})
+            if args.demos is not None:
+                for correction in demo_corrections(records[-1], args.demo_correction):
+                    demo = demonstration(rollouts, seed, correction)
+                    if demo is not None:
+                        demos.append({**demo, "seed": np.array(seed)})
+                        break
     finally:
         rollouts.close()
     if args.demos is not None:

@@ -139,12 +139,22 @@ def test_the_command_writes_demonstrations(tmp_path, capsys):
 
 def test_demonstrations_from_the_search_mean(tmp_path, capsys):
     from training.imitate import load_demos
+    from training.recovery import demo_corrections
 
     out = tmp_path / "m.npz"
     assert main(["--policy", "pd", "--scenario", "push_back_1", "--seeds", "0", "--envs", "4",
                  "--rounds", "1", "--blocks", "1", "--after", "5", "--demos", str(out),
                  "--demo-correction", "mean"]) == 0
-    demos = load_demos([out])
-    # the elite's mean after round 1 is not zero, and PD lives through 1 N s with it
-    assert demos["corrected"].sum() == 5
+    # PD lives through 1 N s alone: its own episode, though the search's mean is not zero
+    assert not load_demos([out])["corrected"].any()
     capsys.readouterr()
+    mu, best = np.full((2, 4), 0.3), np.full((2, 4), 0.1)
+    rec = {"alone_steps": 12, "horizon": 30, "mean_correction": mu.tolist(), "survivor": best.tolist()}
+    got = demo_corrections(rec, "mean")
+    assert len(got) == 2 and np.array_equal(got[0], mu) and np.array_equal(got[1], best)
+    assert len(demo_corrections(rec)) == 1 and np.array_equal(demo_corrections(rec)[0], best)
+    assert demo_corrections({**rec, "survivor": None}, "mean") == []
+    alone = demo_corrections({**rec, "alone_steps": 30}, "mean")
+    assert len(alone) == 1 and not alone[0].any() and alone[0].shape == (2, 4)
+    with pytest.raises(ValueError, match="mode must be"):
+        demo_corrections(rec, "median")
