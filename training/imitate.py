@@ -202,6 +202,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.out.exists() and not args.overwrite:
             raise ValueError(f"--out {args.out} exists (pass --overwrite to write into it)")
+        if args.model.is_file() and run_config_path(args.model) is None:
+            raise ValueError(f"no config.yaml beside {str(args.model)!r}: the taught model is written "
+                             f"as a model of that run")
         policy = load_policy(str(args.model))
         model, _, _ = policy_parts(policy)
         demos = load_demos(args.demos)

@@ -113,3 +113,10 @@ def test_the_command_writes_a_model_every_tool_loads(tmp_path, capsys):
     assert main(["--model", str(GAIT), "--demos", str(path), "--out", str(out)]) == 2   # exists
     assert "exists" in capsys.readouterr().err
     assert main(["--model", "pd", "--demos", str(path), "--out", str(tmp_path / "x")]) == 2
+    import shutil
+    lone = tmp_path / "lone" / "m.zip"
+    lone.parent.mkdir()
+    shutil.copy(GAIT, lone)
+    capsys.readouterr()
+    assert main(["--model", str(lone), "--demos", str(path), "--out", str(tmp_path / "y")]) == 2
+    assert "no config.yaml beside" in capsys.readouterr().err
