@@ -290,11 +290,10 @@ def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
     check_terms(cfg.get("reward_terms"))
     if check_clock(cfg.get("clock")) is not None and residual is not None:
         raise ValueError("clock: a residual policy with a clock is not supported (set one of them to null)")
-    from .grace import check_grace
+    from .grace import check_floor, check_grace
     if check_grace(cfg.get("push_grace")) > 0 and not (cfg.get("env_kwargs") or {}).get("pushes"):
         raise ValueError("push_grace: the training envs have no pushes (set env_kwargs.pushes, or "
                          "push_grace to null)")
-    from .grace import check_floor
     if check_floor(cfg.get("push_grace_floor")) is not None and check_grace(cfg.get("push_grace")) <= 0:
         raise ValueError("push_grace_floor: needs a grace window (set push_grace to seconds > 0, or "
                          "push_grace_floor to null)")

@@ -97,8 +97,10 @@ class PushRollouts:
             if 0 <= k < self.blocks * self.block_steps:
                 a = np.clip(own + correction[:, k // self.block_steps], low, high).astype(np.float32)
             if record is not None and (k < 0 or alive[record]):
-                for key, v in (("obs", obs), ("step", t), ("own", own), ("action", a)):
-                    rows[key].append(np.array(v[record] if key != "step" else v))
+                rows["obs"].append(obs[record].copy())
+                rows["step"].append(t)
+                rows["own"].append(own[record].copy())
+                rows["action"].append(np.array(a[record]))
             obs, _, term, trunc, _ = env.step(a)
             if k >= 0:
                 alive &= ~(term | trunc)
@@ -169,13 +171,13 @@ def demo_corrections(record: dict[str, Any], mode: str = "survivor") -> list[np.
     smallest correction; with "survivor" that draw alone; nothing where none survived."""
     if mode not in ("survivor", "mean"):
         raise ValueError(f"mode must be 'survivor' or 'mean', got {mode!r}")
-    blocks = np.asarray(record["mean_correction"]).shape
+    mean = np.asarray(record["mean_correction"], dtype=np.float64)
     if record["alone_steps"] == record["horizon"]:
-        return [np.zeros(blocks)]
-    out = [np.asarray(record["mean_correction"], dtype=np.float64)] if mode == "mean" else []
-    if record["survivor"] is not None:
-        out.append(np.asarray(record["survivor"], dtype=np.float64))
-    return out if record["survivor"] is not None else []
+        return [np.zeros(mean.shape)]
+    if record["survivor"] is None:
+        return []
+    survivor = np.asarray(record["survivor"], dtype=np.float64)
+    return [mean, survivor] if mode == "mean" else [survivor]
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -204,11 +206,15 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
+    # training's thread rule (one torch thread), applied before torch is imported; the kernel
+    # runs on one thread too (PushRollouts)
+    from .threads import apply_thread_plan
+    torch_threads, _ = apply_thread_plan(None, None)
     from biped_env.util.extras import require
     for module in ("torch", "stable_baselines3"):
         require(module, "training")
     import torch
-    torch.set_num_threads(1)   # one torch and one kernel thread, as training runs (training.threads)
+    torch.set_num_threads(torch_threads)
     from biped_env.tool.policies import load_policy
     try:
         if args.rounds < 1:

@@ -228,7 +228,7 @@ def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True) -> Any:
     the training and evaluation envs get them; ``training=False`` (the
     evaluation env) pays the clock's and the energy term's final weights from the start (no
     ``clock.ramp``, no ``reward_terms.energy_ramp``)."""
-    from .grace import check_grace
+    from .grace import GraceFloor, check_floor, check_grace
     from .ramp import initial_weight
     from .reward import WEIGHTS, GaitReward, check_terms
     terms = check_terms(cfg.get("reward_terms"))
@@ -236,7 +236,6 @@ def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True) -> Any:
     ramp = terms["energy_ramp"]
     if any(terms[k] for k in WEIGHTS) or initial_weight(ramp) > 0:
         venv = GaitReward(venv, **{**terms, "energy_ramp": ramp if training else None}, push_grace=grace)
-    from .grace import GraceFloor, check_floor
     floor = check_floor(cfg.get("push_grace_floor"))
     if floor is not None:
         venv = GraceFloor(venv, grace, floor)
