@@ -229,6 +229,42 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
             raise ValueError("set_push_level: this env has no pushes (make it with pushes=...)")
         self._push_level[:] = _levels("set_push_level", "push level", values, self.num_envs)
 
+    def push_now(self, impulses: Any) -> None:
+        """Pushes on demand, for curricula that choose when to push (e.g. at a gait phase):
+        env i is pushed along x with ``impulses[i]`` N s (signed; 0: not pushed) from its
+        next step on, over the push spec's ``duration``, as a scheduled push of that impulse
+        would be. While it acts it takes the place of the env's scheduled pushes; after it the
+        schedule goes on where it stands (a scheduled push that began meanwhile acts for its
+        remaining steps; one that ended meanwhile is skipped). ``info["push"]`` reports it as
+        any push; the episode's push record does not hold it, so such an episode replays by
+        stepping it again with the same calls, not from its record. An env that resets at
+        its next step (autoreset) starts its new episode without it."""
+        spec = self._single.push_spec
+        if spec is None:
+            raise ValueError("push_now: this env has no pushes (make it with pushes=...)")
+        try:
+            v = np.asarray(impulses, dtype=np.float64)
+            ok = np.asarray(impulses).dtype.kind in "iuf"
+        except (TypeError, ValueError):
+            ok = False
+        if not ok or v.shape != (self.num_envs,):
+            raise ValueError(f"push_now: impulses must be {self.num_envs} numbers (N s), one per "
+                             f"env, got {impulses!r}")
+        bad = np.flatnonzero(~np.isfinite(v) | (np.abs(v) > worlds.MAX_IMPULSE))
+        if bad.size:
+            raise ValueError(f"push_now: an impulse must be finite and within "
+                             f"+-{worlds.MAX_IMPULSE} N s; env {int(bad[0])} got {v[bad[0]]}")
+        idx = np.flatnonzero(v != 0.0)
+        off = idx[~self._push_on[idx]]
+        if off.size:
+            raise ValueError(f"push_now: env {int(off[0])}'s episode has no pushes (its reset "
+                             "record gave none), so it cannot report one")
+        steps = worlds.steps_of("pushes.duration", spec["duration"], self.params.st)
+        k = self._elapsed[idx]
+        self._push_begin[idx] = k
+        self._push_end[idx] = k + steps
+        self._push_force[idx] = v[idx] / (steps * self.params.st)
+
     @property
     def push_levels(self) -> np.ndarray | None:
         """Each env's push level (None without pushes)."""

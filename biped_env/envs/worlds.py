@@ -190,7 +190,9 @@ def randomized_params(params, record: Mapping[str, Any]):
 
 
 # -- pushes -----------------------------------------------------------------------------------
-def _steps_of(field: str, seconds: float, st: float) -> int:
+def steps_of(field: str, seconds: float, st: float) -> int:
+    """``seconds`` as a whole number (>= 1) of sample times ``st``; ValueError naming
+    ``field`` where it is not one."""
     n = math.floor(seconds / st + 0.5)
     if n < 1 or abs(n * st - seconds) > 1e-9 * max(seconds, st):
         raise ValueError(f"{field} must be a whole number (>= 1) of sample times st = {st}, "
@@ -213,7 +215,7 @@ def parse_pushes(spec: Any, st: float, record: bool = False) -> dict[str, Any] |
     duration = finite_number("pushes.duration", s["duration"])
     if duration <= 0:
         raise ValueError(f"pushes.duration must be positive, got {duration}")
-    _steps_of("pushes.duration", duration, st)
+    steps_of("pushes.duration", duration, st)
     interval = number_range("pushes.interval", s["interval"], 0.0, MAX_INTERVAL, lo_open=True)
     if interval[0] < duration:
         raise ValueError(f"pushes.interval (the time between push starts) must be at least the "
@@ -251,7 +253,7 @@ class PushSchedule:
         self.record = record
         self.st = st
         self.seed = record["seed"]
-        self.steps = _steps_of("pushes.duration", record["duration"], st)
+        self.steps = steps_of("pushes.duration", record["duration"], st)
         self.direction = record["direction"]
         self._m = -1
         self.begin = 0      # start step of the current push
@@ -473,5 +475,5 @@ def vector_records(info: Mapping[str, Any], key: str, n: int) -> list:
 
 __all__ = ["RandomizeSpec", "parse_randomize", "check_randomization", "world_draws",
            "world_columns", "record_of", "add_columns",
-           "randomized_params", "parse_pushes", "check_pushes", "PushSchedule",
+           "randomized_params", "parse_pushes", "check_pushes", "PushSchedule", "steps_of",
            "normal_reference", "vector_records", "PUSH_DEFAULTS", "RANDOMIZE_KEYS"]

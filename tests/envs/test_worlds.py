@@ -429,6 +429,49 @@ def test_push_levels_scale_each_envs_impulses_and_their_records():
         plain.set_push_level([1.0, 1.0])
 
 
+def test_a_push_on_demand_equals_the_scheduled_push_of_its_impulse():
+    # env 0 is pushed by its schedule at step 50 (0.5 s), env 1 (whose schedule never comes)
+    # on demand before its step 50, env 2 not at all: 0 and 1 stay equal bit for bit
+    sched = {"interval": (0.5, 0.5), "impulse": (12.0, 12.0), "duration": 0.1, "direction": "backward"}
+    never = {**sched, "interval": (1000.0, 1000.0)}
+    env = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point",
+                       pushes=never).unwrapped
+    _, info = env.reset(seed=[7, 7, 7])      # the same start in each env
+    recs = worlds.vector_records(info, "pushes", 3)
+    recs[0] = {**recs[0], "interval": np.array(sched["interval"])}
+    obs, _ = env.reset(seed=[7, 7, 7], options={"pushes": recs})
+    from baselines.pd import PDController
+    pd = PDController()
+    forces = []
+    for k in range(80):
+        if k == 50:
+            env.push_now([0.0, -12.0, 0.0])
+        obs, _, term, trunc, info = env.step(pd.predict(obs)[0])
+        assert not (term.any() or trunc.any())
+        forces.append(np.asarray(info["push"])[:, 0].copy())
+        np.testing.assert_array_equal(env._X[0], env._X[1])
+    forces = np.array(forces)
+    np.testing.assert_allclose(forces[50:60, :2], -12.0 / 0.1)
+    assert not forces[:50].any() and not forces[60:].any() and not forces[:, 2].any()
+    assert not np.array_equal(env._X[1], env._X[2])
+    # a push on demand while a scheduled one waits: the schedule goes on after it
+    obs, _ = env.reset(seed=[7, 7, 7], options={"pushes": recs})
+    for k in range(60):
+        if k == 45:
+            env.push_now([5.0, 0.0, 0.0])      # 45 to 54 on demand, then 55 to 59 of the schedule's
+        obs, _, _, _, info = env.step(pd.predict(obs)[0])
+        f = np.asarray(info["push"])[0, 0]
+        want = 50.0 if 45 <= k < 55 else (-120.0 if 55 <= k < 60 else 0.0)
+        assert f == pytest.approx(want), k
+    with pytest.raises(ValueError, match="3 numbers"):
+        env.push_now([1.0, 2.0])
+    with pytest.raises(ValueError, match="finite"):
+        env.push_now([np.nan, 0.0, 0.0])
+    plain = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point").unwrapped
+    with pytest.raises(ValueError, match="no pushes"):
+        plain.push_now([1.0, 0.0])
+
+
 def test_push_ladder_is_the_standard_push_from_gentle_to_felling():
     from baselines import suite
     from baselines.pd import PDController
