@@ -218,9 +218,10 @@ def _with_zero_inputs(weight: Any, extra: int) -> Any:
     return torch.cat([weight, weight.new_zeros((weight.shape[0], extra))], dim=1)
 
 
-def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True) -> Any:
+def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True, seed: int | None = None) -> Any:
     """``venv`` (an SB3 VecEnv of the biped, below any VecNormalize) with the config's
-    ``reward_terms`` (:class:`training.reward.GaitReward`), ``residual``
+    ``liftoff_pushes`` (:class:`training.liftoff.LiftoffPushes`, innermost, training envs
+    only, its draws from ``seed``), ``reward_terms`` (:class:`training.reward.GaitReward`), ``residual``
     (:class:`training.residual.ResidualPD`, above it, so that the terms see the moments
     applied) and ``clock`` (:class:`training.clock.GaitClock`, outermost: only the agent
     sees the clock), both with the config's ``push_grace`` (:mod:`training.grace`), and the
@@ -231,6 +232,10 @@ def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True) -> Any:
     from .grace import GraceFloor, check_floor, check_grace
     from .ramp import initial_weight
     from .reward import WEIGHTS, GaitReward, check_terms
+    from .liftoff import LiftoffPushes, check_liftoff_pushes
+    liftoff = check_liftoff_pushes(cfg.get("liftoff_pushes"))
+    if liftoff is not None and training:
+        venv = LiftoffPushes(venv, liftoff, seed=seed)
     terms = check_terms(cfg.get("reward_terms"))
     grace = check_grace(cfg.get("push_grace"))
     ramp = terms["energy_ramp"]
@@ -352,7 +357,7 @@ def train(args: Args) -> Path:
     eval_kind = "native" if cfg.get("vec_env") == "native" else "dummy"
     eval_venv = make_vec_env(env_kwargs, ev["n_envs"], int(ev["max_episode_steps"]), eval_kind,
                              forward_speed_target=target)
-    venv, eval_venv = wrap_envs(cfg, venv), wrap_envs(cfg, eval_venv, training=False)
+    venv, eval_venv = wrap_envs(cfg, venv, seed=args.seed), wrap_envs(cfg, eval_venv, training=False)
     policy, normalizer = policy_and_normalizer(cfg)
     norm = cfg.get("normalize")
     if norm is not None:

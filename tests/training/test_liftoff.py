@@ -1,0 +1,92 @@
+"""Pushes at a foot's lift-off (training.liftoff): the spec's checks, and the pushes of a PD
+walk checked by hand against the sensors and the spec, in the native vector env."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from training import config as C  # noqa: E402
+from training.envs import make_vec_env  # noqa: E402
+from training.liftoff import DEFAULTS, LiftoffPushes, check_liftoff_pushes  # noqa: E402
+
+#: The env's own pushes never come (one every 1000 s): every push below is a lift-off push.
+NEVER = {"interval": (1000.0, 1000.0), "impulse": (1.0, 1.0), "duration": 0.05, "direction": "both"}
+
+
+def test_spec_defaults_and_errors_name_the_field():
+    assert check_liftoff_pushes(None) is None
+    full = check_liftoff_pushes({})
+    assert full["direction"] == DEFAULTS["direction"] and full["share"] == DEFAULTS["share"]
+    assert full["impulse"] == tuple(DEFAULTS["impulse"]) and full["gap"] == tuple(DEFAULTS["gap"])
+    assert check_liftoff_pushes({"impulse": 15.0})["impulse"] == (15.0, 15.0)
+    for bad, field in (({"impulse": [9.0, 3.0]}, "liftoff_pushes.impulse"),
+                       ({"impulse": [-1.0, 3.0]}, "liftoff_pushes.impulse"),
+                       ({"delay": [0.0, float("nan")]}, "liftoff_pushes.delay"),
+                       ({"gap": "often"}, "liftoff_pushes.gap"),
+                       ({"direction": "sideways"}, "liftoff_pushes.direction"),
+                       ({"share": 0.0}, "liftoff_pushes.share"),
+                       ({"share": 1.5}, "liftoff_pushes.share"),
+                       ({"when": "now"}, "liftoff_pushes"),
+                       ([5.0, 18.0], "liftoff_pushes")):
+        with pytest.raises(ValueError, match=field):
+            check_liftoff_pushes(bad)
+
+
+def test_config_needs_env_pushes_and_the_native_vector_env():
+    cfg = C.load_config("ppo")
+    pushed = {**cfg, "env_kwargs": {**cfg["env_kwargs"], "pushes": {"impulse": [0.0, 15.0]}}}
+    with pytest.raises(ValueError, match="liftoff_pushes: the training envs need pushes"):
+        C.check_config("ppo", {**cfg, "liftoff_pushes": {}})
+    with pytest.raises(ValueError, match="liftoff_pushes: needs vec_env: native"):
+        C.check_config("ppo", {**pushed, "vec_env": "dummy", "liftoff_pushes": {}})
+    C.check_config("ppo", {**pushed, "vec_env": "native", "liftoff_pushes": {"impulse": 15.0}})
+    with pytest.raises(ValueError, match="liftoff_pushes.share"):
+        C.check_config("ppo", {**pushed, "vec_env": "native", "liftoff_pushes": {"share": -1}})
+
+
+@pytest.mark.parametrize("direction", ["backward", "both"])
+def test_pushes_begin_after_a_liftoff_past_the_gap(direction):
+    """The PD controller's steps in 6 envs (episodes end and start again), pushed by the
+    wrapper only: each push begins ``delay`` steps after the step after one whose touch
+    sensor went from 1 to 0, that lift-off the first one ``gap`` or more after the env's
+    last pushed step or its episode's start; each has the spec's impulse and direction."""
+    from baselines.pd import PDController
+    n, st, steps, gap = 6, 0.01, 5, 60      # 0.05 s pushes of 2 N s: 40 N for 5 steps
+    spec = {"impulse": [2.0, 2.0], "direction": direction, "delay": [0.03, 0.03], "gap": [0.6, 0.6]}
+    venv = LiftoffPushes(make_vec_env({"pushes": NEVER}, n, 3000, "native"), spec, seed=3)
+    venv.seed(11)
+    obs = venv.reset()
+    pd = PDController()
+    touch = np.full((n, 2), -1.0)
+    last = np.full(n, -1)                 # the env's last pushed step (its start: the step before)
+    lifts = [[] for _ in range(n)]        # lift-off steps past the gap, not yet pushed
+    prev = np.zeros(n, dtype=bool)
+    signs, pushes, ended = set(), 0, 0
+    for k in range(900):
+        obs, _, dones, infos = venv.step(pd.predict(obs)[0])
+        force = np.array([np.asarray(i["push"])[0] for i in infos])
+        now = force != 0.0
+        for e in np.flatnonzero(now & ~prev):
+            # the first lift-off past the gap, 4 steps before (3 of delay, then the push)
+            assert lifts[e] and lifts[e][0] == k - 4, (e, k, lifts[e])
+            assert abs(force[e]) == pytest.approx(2.0 / (steps * st))
+            signs.add(np.sign(force[e]))
+            pushes += 1
+        for e in np.flatnonzero(now):
+            last[e] = k
+            lifts[e] = []
+        prev = now
+        s = np.array([[i["s_L"], i["s_R"]] for i in infos])
+        for e in np.flatnonzero(np.any((touch == 1.0) & (s == 0.0), axis=1) & ~now):
+            if k - last[e] >= gap:
+                lifts[e].append(k)
+        touch = s
+        for e in np.flatnonzero(dones):
+            touch[e], last[e], lifts[e], prev[e] = -1.0, k, [], False
+            ended += 1
+    assert venv.pushes == pushes >= 2 * n, (venv.pushes, pushes, ended)
+    assert signs == ({-1.0} if direction == "backward" else {-1.0, 1.0})
+    venv.close()
