@@ -76,11 +76,14 @@ class LiftoffPushes(VecEnvWrapper):
     ``spec`` says (the module's docstring; checked by :func:`check_liftoff_pushes`);
     ``st`` (s, the env step) is read from the env when None. Needs an env made with
     ``pushes`` (which reports every push in ``info["push"]``); the pushes on demand act
-    through ``env_method("push_now", impulses)``."""
+    through ``env_method("push_now", impulses)``. ``active=False`` pushes nothing: the
+    evaluation env's layer (SB3 syncs the normalization statistics by walking the training
+    and evaluation envs' wrappers side by side, so both need the same layers)."""
 
     def __init__(self, venv, spec: Mapping[str, Any] | None = None, seed: int | None = None,
-                 st: float | None = None):
+                 st: float | None = None, active: bool = True):
         super().__init__(venv)
+        self.active = bool(active)
         cfg = check_liftoff_pushes(dict(spec or {}))
         self.impulse, self.delay, self.gap = cfg["impulse"], cfg["delay"], cfg["gap"]
         self.direction, self.share = cfg["direction"], cfg["share"]
@@ -113,6 +116,8 @@ class LiftoffPushes(VecEnvWrapper):
 
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
+        if not self.active:
+            return obs, rewards, dones, infos
         n = self.num_envs
         dones = np.asarray(dones, dtype=bool)
         force = np.asarray(info_column(infos, "push", np.zeros(2)), dtype=np.float64).reshape(n, -1)

@@ -220,8 +220,8 @@ def _with_zero_inputs(weight: Any, extra: int) -> Any:
 
 def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True, seed: int | None = None) -> Any:
     """``venv`` (an SB3 VecEnv of the biped, below any VecNormalize) with the config's
-    ``liftoff_pushes`` (:class:`training.liftoff.LiftoffPushes`, innermost, training envs
-    only, its draws from ``seed``), ``reward_terms`` (:class:`training.reward.GaitReward`), ``residual``
+    ``liftoff_pushes`` (:class:`training.liftoff.LiftoffPushes`, innermost, its draws from
+    ``seed``; the evaluation env's pushes nothing), ``reward_terms`` (:class:`training.reward.GaitReward`), ``residual``
     (:class:`training.residual.ResidualPD`, above it, so that the terms see the moments
     applied) and ``clock`` (:class:`training.clock.GaitClock`, outermost: only the agent
     sees the clock), both with the config's ``push_grace`` (:mod:`training.grace`), and the
@@ -234,8 +234,8 @@ def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True, seed: int |
     from .reward import WEIGHTS, GaitReward, check_terms
     from .liftoff import LiftoffPushes, check_liftoff_pushes
     liftoff = check_liftoff_pushes(cfg.get("liftoff_pushes"))
-    if liftoff is not None and training:
-        venv = LiftoffPushes(venv, liftoff, seed=seed)
+    if liftoff is not None:
+        venv = LiftoffPushes(venv, liftoff, seed=seed, active=training)
     terms = check_terms(cfg.get("reward_terms"))
     grace = check_grace(cfg.get("push_grace"))
     ramp = terms["energy_ramp"]

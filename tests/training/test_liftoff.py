@@ -90,3 +90,28 @@ def test_pushes_begin_after_a_liftoff_past_the_gap(direction):
     assert venv.pushes == pushes >= 2 * n, (venv.pushes, pushes, ended)
     assert signs == ({-1.0} if direction == "backward" else {-1.0, 1.0})
     venv.close()
+
+
+def test_the_evaluation_envs_layer_pushes_nothing():
+    """``wrap_envs(..., training=False)`` gives the evaluation env the same layer (SB3's
+    statistics sync walks both wrapper chains side by side), inactive: its steps equal the
+    bare env's bit for bit, while the training env's layer pushes."""
+    from training import train as T
+    cfg = {"liftoff_pushes": {"impulse": 5.0, "gap": 0.1, "delay": 0.0}}
+    kw = {"pushes": NEVER}
+    runs = [T.wrap_envs(cfg, make_vec_env(dict(kw), 3, 400, "native"), training=False, seed=1),
+            make_vec_env(dict(kw), 3, 400, "native"),
+            T.wrap_envs(cfg, make_vec_env(dict(kw), 3, 400, "native"), seed=1)]
+    assert isinstance(runs[0], LiftoffPushes) and not runs[0].active and runs[2].active
+    for v in runs:
+        v.seed(5)
+        v.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        a = rng.uniform(-0.5, 0.5, (3, 4))
+        (o0, r0, *_), (o1, r1, *_), _ = (v.step(a) for v in runs)
+        np.testing.assert_array_equal(o0, o1)
+        np.testing.assert_array_equal(r0, r1)
+    assert runs[0].pushes == 0 and runs[2].pushes > 0
+    for v in runs:
+        v.close()
