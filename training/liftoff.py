@@ -3,13 +3,14 @@ env's own pushes (``env_kwargs.pushes``, at random times), each training env is 
 just after one of its feet leaves the ground, through the vector env's pushes on demand
 (:meth:`biped_env.envs.vector.FiveLinkBipedVectorEnv.push_now`).
 
-Why: the pushes that fell the symmetric walks are those of one gait phase. Over 744
-backward pushes of 15 N s (the standard suite's scenario, 200 episodes; a walk that took
-60 % of them), every push in double support was lived through, and in single support the
-fall came after 57 % of those that began 0.2 to 0.3 s after the stance foot's touchdown
-(the first 0.1 s after the other foot's lift-off) and after 0 to 3 % of the later ones.
-Pushes at random times put one in six into that window; here the chosen ones all land in
-it, while the random ones keep the rest of the gait in the training.
+Why: the pushes that fell the symmetric walks are those of one gait phase
+(``python -m training.pushphase``). Of 744 backward pushes of 15 N s (the standard suite's
+scenario, 200 episodes of a walk at 1.1 m/s that lived through 90 % of them), every push in
+double support was lived through; in single support the walk fell after 57 % of those that
+began 0.2 to 0.3 s after the stance foot's touchdown (the first 0.1 s after the other
+foot's lift-off) and after 0 to 3 % of the later ones. Pushes at random times put one in six
+into that window; here the chosen ones all land in it, while the random ones keep the rest
+of the gait in the training.
 
 The spec, every field optional (:data:`DEFAULTS`):
 
