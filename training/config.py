@@ -75,9 +75,10 @@ CONFIG_KEYS = {
     "exploration": "PPO only: null, or {std, correlation}: the policy's standard deviation set at the "
                    "start (after --init-from; null keeps it) and the lag-1 correlation in [0, 1) of "
                    "the rollout's Gaussian draws per env (0: white noise; training.exploration)",
-    "liftoff_pushes": "null, or {impulse, direction, delay, gap, share}: training envs are also pushed "
-                      "just after a foot's lift-off, the gait phase where the walks fell after pushes "
-                      "(training.liftoff; needs env_kwargs.pushes and vec_env: native)",
+    "phase_pushes": "null, {event, impulse, direction, delay, gap, share} or a list of them: training "
+                    "envs are also pushed just after a foot's lift-off or touchdown, the gait phases "
+                    "where the walks fell after pushes (training.phasepush; needs env_kwargs.pushes "
+                    "and vec_env: native)",
     "push_curriculum": "null, or {up, down, step, start} (defaults 6, 6, 0.05, 0): each env's push level, a "
                        "factor in [0, 1] on env_kwargs.pushes' impulses, rises by step after an "
                        "episode of >= up metres, falls after one of < down (training.curriculum; "
@@ -300,13 +301,13 @@ def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
     if check_floor(cfg.get("push_grace_floor")) is not None and check_grace(cfg.get("push_grace")) <= 0:
         raise ValueError("push_grace_floor: needs a grace window (set push_grace to seconds > 0, or "
                          "push_grace_floor to null)")
-    from .liftoff import check_liftoff_pushes
-    if check_liftoff_pushes(cfg.get("liftoff_pushes")) is not None:
+    from .phasepush import check_phase_pushes_key
+    if check_phase_pushes_key(cfg.get("phase_pushes")):
         if not (cfg.get("env_kwargs") or {}).get("pushes"):
-            raise ValueError("liftoff_pushes: the training envs need pushes (env_kwargs.pushes, e.g. "
+            raise ValueError("phase_pushes: the training envs need pushes (env_kwargs.pushes, e.g. "
                              "{impulse: [5, 18]}), which report every push in info['push']")
         if cfg.get("vec_env", "dummy") != "native":
-            raise ValueError("liftoff_pushes: needs vec_env: native (its vector env pushes on demand)")
+            raise ValueError("phase_pushes: needs vec_env: native (its vector env pushes on demand)")
     for curriculum in CURRICULA:
         if curriculum.check(cfg.get(curriculum.key)) is None:
             continue

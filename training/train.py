@@ -220,8 +220,9 @@ def _with_zero_inputs(weight: Any, extra: int) -> Any:
 
 def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True, seed: int | None = None) -> Any:
     """``venv`` (an SB3 VecEnv of the biped, below any VecNormalize) with the config's
-    ``liftoff_pushes`` (:class:`training.liftoff.LiftoffPushes`, innermost, its draws from
-    ``seed``; the evaluation env's pushes nothing), ``reward_terms`` (:class:`training.reward.GaitReward`), ``residual``
+    ``phase_pushes`` (one :class:`training.phasepush.PhasePushes` per spec, innermost, the
+    draws of spec i from ``seed + i``; the evaluation env's push nothing), ``reward_terms``
+    (:class:`training.reward.GaitReward`), ``residual``
     (:class:`training.residual.ResidualPD`, above it, so that the terms see the moments
     applied) and ``clock`` (:class:`training.clock.GaitClock`, outermost: only the agent
     sees the clock), both with the config's ``push_grace`` (:mod:`training.grace`), and the
@@ -232,10 +233,9 @@ def wrap_envs(cfg: dict[str, Any], venv: Any, training: bool = True, seed: int |
     from .grace import GraceFloor, check_floor, check_grace
     from .ramp import initial_weight
     from .reward import WEIGHTS, GaitReward, check_terms
-    from .liftoff import LiftoffPushes, check_liftoff_pushes
-    liftoff = check_liftoff_pushes(cfg.get("liftoff_pushes"))
-    if liftoff is not None:
-        venv = LiftoffPushes(venv, liftoff, seed=seed, active=training)
+    from .phasepush import PhasePushes, check_phase_pushes_key
+    for i, spec in enumerate(check_phase_pushes_key(cfg.get("phase_pushes"))):
+        venv = PhasePushes(venv, spec, seed=None if seed is None else seed + i, active=training)
     terms = check_terms(cfg.get("reward_terms"))
     grace = check_grace(cfg.get("push_grace"))
     ramp = terms["energy_ramp"]

@@ -1,6 +1,7 @@
-"""Pushes at a foot's lift-off (config key ``liftoff_pushes``; null: none): on top of the
-env's own pushes (``env_kwargs.pushes``, at random times), each training env is also pushed
-just after one of its feet leaves the ground, through the vector env's pushes on demand
+"""Pushes at a gait event (config key ``phase_pushes``; null: none): on top of the env's own
+pushes (``env_kwargs.pushes``, at random times), each training env is also pushed just after
+one of its feet leaves the ground (``event: liftoff``) or lands (``event: touchdown``),
+through the vector env's pushes on demand
 (:meth:`biped_env.envs.vector.FiveLinkBipedVectorEnv.push_now`).
 
 Why: the pushes that fell the symmetric walks are those of one gait phase
@@ -10,21 +11,24 @@ double support was lived through; in single support the walk fell after 57 % of 
 began 0.2 to 0.3 s after the stance foot's touchdown (the first 0.1 s after the other
 foot's lift-off) and after 0 to 3 % of the later ones. Pushes at random times put one in six
 into that window; here the chosen ones all land in it, while the random ones keep the rest
-of the gait in the training.
+of the gait in the training. Once the walk had learned those, its falls after forward
+pushes came in double support, the first 0.2 s after a touchdown.
 
-The spec, every field optional (:data:`DEFAULTS`):
+A spec, every field optional (:data:`DEFAULTS`); ``phase_pushes`` is one spec or a list of
+them (one layer each, every layer counting the pushes of all):
 
+- ``event``: ``liftoff`` (a touch sensor, ``info["s_L"]`` or ``info["s_R"]``, reads 0 where
+  the step before read 1) or ``touchdown`` (1 where it read 0); a new episode's first step
+  has no step before;
 - ``impulse``: [lo, hi] N s, drawn uniformly for each push (times the env's push level
   where a ``push_curriculum`` sets one);
 - ``direction``: ``forward``, ``backward`` or ``both`` (each push either way at even odds);
-- ``delay``: [lo, hi] s after the lift-off step at which the push begins (0: the next step);
+- ``delay``: [lo, hi] s after the event's step at which the push begins (0: the next step);
 - ``gap``: [lo, hi] s, the least time since the env's last pushed step (of any push) or its
-  episode's start before a lift-off may be chosen, drawn afresh after each push;
-- ``share``: the probability that a lift-off past the gap is pushed (1: the first one is).
+  episode's start before an event may be chosen, drawn afresh after each push;
+- ``share``: the probability that an event past the gap is pushed (1: the first one is).
 
-A lift-off is a step whose touch sensor (``info["s_L"]``, ``info["s_R"]``) reads 0 where
-the step before read 1; a new episode's first step has no step before. The draws come from
-a generator of the given seed, so a run repeats with its seed.
+The draws come from a generator of the given seed, so a run repeats with its seed.
 """
 
 from __future__ import annotations
@@ -37,44 +41,59 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from .infos import info_column
 
-#: What ``liftoff_pushes`` takes where it is silent: the suite's moderate push and a little
-#: more (its pushes are 15 N s), either way, within the first 0.1 s of single support, no
-#: sooner than 3 to 5 s after the last push (the suite's interval), every time.
-DEFAULTS: dict[str, Any] = {"impulse": [5.0, 18.0], "direction": "both", "delay": [0.0, 0.1],
-                            "gap": [3.0, 5.0], "share": 1.0}
+#: What a ``phase_pushes`` spec takes where it is silent: the suite's moderate push and a
+#: little more (its pushes are 15 N s), either way, within the first 0.1 s of single
+#: support, no sooner than 3 to 5 s after the last push (the suite's interval), every time.
+DEFAULTS: dict[str, Any] = {"event": "liftoff", "impulse": [5.0, 18.0], "direction": "both",
+                            "delay": [0.0, 0.1], "gap": [3.0, 5.0], "share": 1.0}
 DIRECTIONS = ("forward", "backward", "both")
+EVENTS = ("liftoff", "touchdown")
 
 
-def check_liftoff_pushes(spec: Any) -> dict[str, Any] | None:
-    """``liftoff_pushes`` of a config (None: none) with :data:`DEFAULTS` filled in;
-    ValueError naming the field that is wrong."""
+def check_phase_pushes(spec: Any, where: str = "phase_pushes") -> dict[str, Any] | None:
+    """One ``phase_pushes`` spec (None: none) with :data:`DEFAULTS` filled in; ValueError
+    naming the field that is wrong (``where``: the spec's name in the message)."""
     from biped_env.envs.worlds import MAX_IMPULSE
     from biped_env.util.checks import finite_number, known_fields, number_range
 
     if spec is None:
         return None
     if not isinstance(spec, Mapping):
-        raise ValueError(f"liftoff_pushes must be null or a mapping of {list(DEFAULTS)}, got {spec!r}")
-    known_fields("liftoff_pushes", spec, tuple(DEFAULTS), kind="a mapping or null")
+        raise ValueError(f"{where} must be null, a mapping of {list(DEFAULTS)} or a list of them, "
+                         f"got {spec!r}")
+    known_fields(where, spec, tuple(DEFAULTS), kind="a mapping or null")
     s = {**DEFAULTS, **spec}
     out: dict[str, Any] = {}
-    out["impulse"] = number_range("liftoff_pushes.impulse", s["impulse"], 0.0, MAX_IMPULSE)
-    out["delay"] = number_range("liftoff_pushes.delay", s["delay"], 0.0, 10.0)
-    out["gap"] = number_range("liftoff_pushes.gap", s["gap"], 0.0, 1e4)
-    if s["direction"] not in DIRECTIONS:
-        raise ValueError(f"liftoff_pushes.direction must be one of {list(DIRECTIONS)}, got "
-                         f"{s['direction']!r}")
-    out["direction"] = s["direction"]
-    share = finite_number("liftoff_pushes.share", s["share"])
+    for key, choices in (("event", EVENTS), ("direction", DIRECTIONS)):
+        if s[key] not in choices:
+            raise ValueError(f"{where}.{key} must be one of {list(choices)}, got {s[key]!r}")
+        out[key] = s[key]
+    out["impulse"] = number_range(f"{where}.impulse", s["impulse"], 0.0, MAX_IMPULSE)
+    out["delay"] = number_range(f"{where}.delay", s["delay"], 0.0, 10.0)
+    out["gap"] = number_range(f"{where}.gap", s["gap"], 0.0, 1e4)
+    share = finite_number(f"{where}.share", s["share"])
     if not 0.0 < share <= 1.0:
-        raise ValueError(f"liftoff_pushes.share must lie in (0, 1], got {share!r}")
+        raise ValueError(f"{where}.share must lie in (0, 1], got {share!r}")
     out["share"] = share
     return out
 
 
-class LiftoffPushes(VecEnvWrapper):
-    """Pushes each env of the native vector env below ``venv`` at its feet's lift-offs as
-    ``spec`` says (the module's docstring; checked by :func:`check_liftoff_pushes`);
+def check_phase_pushes_key(value: Any) -> list[dict[str, Any]]:
+    """The config's ``phase_pushes`` as a list of checked specs (null: none; one mapping: one
+    spec; a list: one spec per entry, ``phase_pushes[i]`` in the messages)."""
+    if value is None:
+        return []
+    if isinstance(value, Mapping):
+        return [check_phase_pushes(value)]
+    if not isinstance(value, (list, tuple)) or not value:
+        raise ValueError(f"phase_pushes must be null, a mapping of {list(DEFAULTS)} or a non-empty "
+                         f"list of them, got {value!r}")
+    return [check_phase_pushes(v, f"phase_pushes[{i}]") for i, v in enumerate(value)]
+
+
+class PhasePushes(VecEnvWrapper):
+    """Pushes each env of the native vector env below ``venv`` at a gait event as ``spec``
+    says (the module's docstring; checked by :func:`check_phase_pushes`);
     ``st`` (s, the env step) is read from the env when None. Needs an env made with
     ``pushes`` (which reports every push in ``info["push"]``); the pushes on demand act
     through ``env_method("push_now", impulses)``. ``active=False`` pushes nothing: the
@@ -85,7 +104,8 @@ class LiftoffPushes(VecEnvWrapper):
                  st: float | None = None, active: bool = True):
         super().__init__(venv)
         self.active = bool(active)
-        cfg = check_liftoff_pushes(dict(spec or {}))
+        cfg = check_phase_pushes(dict(spec or {}))
+        self.event = cfg["event"]
         self.impulse, self.delay, self.gap = cfg["impulse"], cfg["delay"], cfg["gap"]
         self.direction, self.share = cfg["direction"], cfg["share"]
         if st is None:
@@ -126,10 +146,11 @@ class LiftoffPushes(VecEnvWrapper):
         self._since = np.where(pushed, 0, self._since + 1)
         touch = np.stack([info_column(infos, "s_L", -1.0), info_column(infos, "s_R", -1.0)], axis=1)
         touch = touch.astype(np.float64)
-        lift = np.any((self._touch == 1.0) & (touch == 0.0), axis=1)
+        before, after = (1.0, 0.0) if self.event == "liftoff" else (0.0, 1.0)
+        event = np.any((self._touch == before) & (touch == after), axis=1)
         self._touch = touch
-        # a lift-off past the gap, with no push acting or chosen: choose one (at the share's odds)
-        free = lift & (self._due < 0) & ~pushed & (self._since >= self._gap) & ~dones
+        # an event past the gap, with no push acting or chosen: choose one (at the share's odds)
+        free = event & (self._due < 0) & ~pushed & (self._since >= self._gap) & ~dones
         if free.any() and self.share < 1.0:
             free &= self._rng.random(n) < self.share
         chosen = np.flatnonzero(free)
@@ -167,4 +188,4 @@ class LiftoffPushes(VecEnvWrapper):
         return obs, rewards, dones, infos
 
 
-__all__ = ["DEFAULTS", "LiftoffPushes", "check_liftoff_pushes"]
+__all__ = ["DEFAULTS", "EVENTS", "PhasePushes", "check_phase_pushes", "check_phase_pushes_key"]
