@@ -117,7 +117,7 @@ class PhasePushes(VecEnvWrapper):
         self._gap = np.zeros(n, dtype=np.int64)         # the gap each env waits for
         self._due = np.full(n, -1, dtype=np.int64)      # steps until a chosen push (-1: none)
         self._touch = np.full((n, 2), -1.0)             # the sensors of the step before (-1: none)
-        self.pushes = 0                                 # pushes given so far
+        self.pushes = 0                                 # pushes given so far (not of size 0)
         self._new_gaps(np.arange(n))
 
     def _steps(self, seconds: np.ndarray) -> np.ndarray:
@@ -177,7 +177,7 @@ class PhasePushes(VecEnvWrapper):
             self._due[idx] = -1
             self._since[idx] = 0
             self._new_gaps(idx)
-            self.pushes += int(idx.size)
+            self.pushes += int(np.count_nonzero(impulses))   # a push level of 0 pushes nothing
         # an env that ended starts its next episode afresh
         if dones.any():
             ended = np.flatnonzero(dones)
