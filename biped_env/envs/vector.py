@@ -27,16 +27,23 @@ PARALLEL_FROM = 8
 PARALLEL_CHUNK = 4
 
 
-def _levels(method: str, what: str, values: Any, n: int) -> np.ndarray:
-    """``values`` as n levels in [0, 1], one per env; ValueError naming ``method`` and the
-    first bad env."""
+def _per_env(method: str, name: str, values: Any, n: int) -> np.ndarray:
+    """``values`` as n floats, one per env; ValueError naming ``method`` and ``name`` where
+    they are not n real numbers."""
     try:
         v = np.asarray(values, dtype=np.float64)
         ok = np.asarray(values).dtype.kind in "iuf"
     except (TypeError, ValueError):
         ok = False
     if not ok or v.shape != (n,):
-        raise ValueError(f"{method}: values must be {n} numbers, one per env, got {values!r}")
+        raise ValueError(f"{method}: {name} must be {n} numbers, one per env, got {values!r}")
+    return v
+
+
+def _levels(method: str, what: str, values: Any, n: int) -> np.ndarray:
+    """``values`` as n levels in [0, 1], one per env; ValueError naming ``method`` and the
+    first bad env."""
+    v = _per_env(method, "values", values, n)
     bad = np.flatnonzero(~(np.isfinite(v) & (v >= 0.0) & (v <= 1.0)))
     if bad.size:
         raise ValueError(f"{what} must lie in [0, 1]; env {int(bad[0])} got {v[bad[0]]}")
@@ -242,14 +249,7 @@ class FiveLinkBipedVectorEnv(ParamsView, VectorEnv):
         spec = self._single.push_spec
         if spec is None:
             raise ValueError("push_now: this env has no pushes (make it with pushes=...)")
-        try:
-            v = np.asarray(impulses, dtype=np.float64)
-            ok = np.asarray(impulses).dtype.kind in "iuf"
-        except (TypeError, ValueError):
-            ok = False
-        if not ok or v.shape != (self.num_envs,):
-            raise ValueError(f"push_now: impulses must be {self.num_envs} numbers (N s), one per "
-                             f"env, got {impulses!r}")
+        v = _per_env("push_now", "impulses (N s)", impulses, self.num_envs)
         bad = np.flatnonzero(~np.isfinite(v) | (np.abs(v) > worlds.MAX_IMPULSE))
         if bad.size:
             raise ValueError(f"push_now: an impulse must be finite and within "
