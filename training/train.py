@@ -285,31 +285,40 @@ def model_class(algo: str, cfg: dict[str, Any], hyperparams: dict[str, Any]) -> 
     return algo_class(algo)
 
 
-def train(args: Args) -> Path:
-    """Train one model as ``args`` say; return the run folder."""
-    t_start = time.time()
-
-    # 1. Resolved config: the file, the command-line overrides, the backend that exists.
+def resolve_config(args: Args) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The config a run of ``args`` trains with (the file, ``--env-kwargs`` and ``--set``
+    applied, the backend resolved, the evaluation settings filled in) and its SB3
+    hyperparameters, everything checked (ValueError naming what is wrong); writes nothing."""
     cfg = apply_overrides(load_config(args.algo, args.config), args.env_kwargs, args.set)
     cfg["env_kwargs"] = resolve_backend(cfg.get("env_kwargs") or {})
     check_env_kwargs(cfg["env_kwargs"])
-    env_kwargs = cfg["env_kwargs"]
-    n_envs = int(cfg.get("n_envs", 1))
-    max_steps = int(cfg.get("max_episode_steps", 1000))
-    ev = eval_settings(cfg.get("eval"))
-    cfg["eval"] = ev
-    ckpt_freq = int((cfg.get("checkpoint") or {}).get("freq", 0))
+    cfg["eval"] = eval_settings(cfg.get("eval"))
     if args.timesteps < 1:
         raise ValueError(f"--timesteps must be >= 1, got {args.timesteps}")
-    # Everything the config says is checked before a file is written.
     check_config(args.algo, cfg)
     hyperparams = build_hyperparams(args.algo, cfg.get("hyperparams"))
     build_policy_kwargs(cfg.get("policy_kwargs"))
     build_action_noise(cfg.get("action_noise"), 4)
     if cfg.get("vec_env", "dummy") not in VEC_ENVS:
         raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {cfg.get('vec_env')!r}")
-    if cfg.get("vec_env") == "native" and env_kwargs["backend"] != "compiled":
-        raise ValueError(f"vec_env native needs the compiled backend, got {env_kwargs['backend']!r}")
+    if cfg.get("vec_env") == "native" and cfg["env_kwargs"]["backend"] != "compiled":
+        raise ValueError(f"vec_env native needs the compiled backend, got {cfg['env_kwargs']['backend']!r}")
+    return cfg, hyperparams
+
+
+def train(args: Args, command: str | None = None) -> Path:
+    """Train one model as ``args`` say; return the run folder. ``command``: the command line
+    recorded in ``command.sh`` and ``run.json`` (none: this process's own)."""
+    t_start = time.time()
+
+    # 1. Resolved config: the file, the command-line overrides, the backend that exists;
+    #    everything it says checked before a file is written.
+    cfg, hyperparams = resolve_config(args)
+    env_kwargs = cfg["env_kwargs"]
+    n_envs = int(cfg.get("n_envs", 1))
+    max_steps = int(cfg.get("max_episode_steps", 1000))
+    ev = cfg["eval"]
+    ckpt_freq = int((cfg.get("checkpoint") or {}).get("freq", 0))
     init_stats = _check_init_from(args.init_from, cfg.get("normalize") is not None)
     # (main applies the rule before torch is imported; from Python, call
     # training.threads.apply_thread_plan before importing torch for the wait policy)
@@ -327,7 +336,8 @@ def train(args: Args) -> Path:
         shutil.rmtree(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(_plain(cfg), sort_keys=False))
-    command = shlex.join([Path(sys.executable).name, "-m", "training.train", *sys.argv[1:]])
+    if command is None:
+        command = shlex.join([Path(sys.executable).name, "-m", "training.train", *sys.argv[1:]])
     atomic_write_text(run_dir / "command.sh", command + "\n")
     record = {"algo": args.algo, "seed": args.seed, "timesteps_requested": args.timesteps,
               "init_from": None if args.init_from is None else str(Path(args.init_from).resolve()),
@@ -450,7 +460,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 
-__all__ = ["Args", "parse_args", "train", "main", "wrap_envs", "model_class", "apply_fast_tanh",
+__all__ = ["Args", "parse_args", "resolve_config", "train", "main", "wrap_envs", "model_class", "apply_fast_tanh",
            "apply_exploration",
            # config
            "ACTIVATIONS", "ALGOS", "CHECKPOINT_KEYS", "CONFIG_DIR", "CONFIG_KEYS", "EVAL_KEYS", "NORMALIZE_KEYS",

@@ -22,3 +22,10 @@ def saved_tiny_ppo(tmp_path):
     venv.save(str(tmp_path / "a_vecnormalize.pkl"))
     yield model, venv, list(TINY_PPO)
     venv.close()
+
+
+@pytest.fixture
+def tiny_ppo_sets():
+    """:data:`TINY_PPO` as a mapping of dotted key to value (a plan's ``set``)."""
+    import yaml
+    return {k: yaml.safe_load(v) for k, v in (a.split("=", 1) for a in TINY_PPO)}

@@ -1,0 +1,136 @@
+"""Tests of the staged training command (training/stages.py): a plan of tiny stages run as a
+user runs it, each stage against the ``training.train`` command it records."""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from training import stages as S
+from training import train as T
+
+ROOT = Path(__file__).resolve().parents[2]
+ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
+SHORT = {"eval.freq": 128, "eval.episodes": 1, "eval.max_episode_steps": 40, "checkpoint.freq": 0}
+
+
+def _plan(tmp_path: Path, tiny: dict, **changes) -> Path:
+    plan = {"algo": "ppo", "set": {**tiny, **SHORT},
+            "stages": [{"name": "first", "timesteps": 128},
+                       {"name": "second", "timesteps": 128, "pick": "final",
+                        "set": {"hyperparams.learning_rate": 2.0e-4, "max_episode_steps": 300},
+                        "env_kwargs": {"ctrl_cost_weight": 0.02}}]}
+    plan.update(changes)
+    path = tmp_path / "plan.yaml"
+    path.write_text(yaml.safe_dump(plan, sort_keys=False))
+    return path
+
+
+def _run(*argv: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, *argv], cwd=ROOT, capture_output=True, text=True, timeout=600, env=ENV)
+
+
+def _params(model_path: Path) -> dict[str, np.ndarray]:
+    pol = T.load_policy(model_path)
+    return {k: v.detach().numpy().copy() for k, v in pol.model.policy.state_dict().items()}
+
+
+@pytest.mark.slow
+def test_a_plan_trains_each_stage_from_the_last_and_equals_its_commands(tmp_path, tiny_ppo_sets):
+    plan = _plan(tmp_path, tiny_ppo_sets)
+    run = tmp_path / "run"
+    res = _run("-m", "training.stages", "--plan", str(plan), "--seed", "3", "--run-dir", str(run),
+               "--verbose", "0", "--torch-threads", "1", "--env-threads", "1")
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    first, second = run / "1_first", run / "2_second"
+    for name in ("plan.yaml", "command.sh", "stages.json", "final_model.zip", "final_model_vecnormalize.pkl",
+                 "config.yaml", "1_first/final_model.zip", "2_second/final_model.zip"):
+        assert (run / name).is_file(), name
+    log = json.loads((run / "stages.json").read_text())
+    assert [s["name"] for s in log["stages"]] == ["first", "second"]
+    assert log["stages"][0]["init_from"] is None
+    assert log["stages"][1]["init_from"] == str(first / "final_model.zip")
+    assert log["wall_s"] == pytest.approx(sum(s["wall_s"] for s in log["stages"]), abs=0.2)
+    assert json.loads((second / "run.json").read_text())["init_from"] == str((first / "final_model.zip").resolve())
+    cfg1 = yaml.safe_load((first / "config.yaml").read_text())
+    cfg2 = yaml.safe_load((second / "config.yaml").read_text())
+    # the plan's overrides in both, the stage's only in its own
+    assert cfg1["n_envs"] == cfg2["n_envs"] == 2 and cfg1["eval"]["freq"] == 128
+    assert cfg2["hyperparams"]["learning_rate"] == 2.0e-4 and cfg2["max_episode_steps"] == 300
+    assert cfg2["env_kwargs"]["ctrl_cost_weight"] == 0.02 and cfg1["env_kwargs"].get("ctrl_cost_weight") != 0.02
+    assert cfg1["hyperparams"]["learning_rate"] != 2.0e-4
+    assert (run / "final_model.zip").read_bytes() == (second / "final_model.zip").read_bytes()
+    assert (run / "config.yaml").read_text() == (second / "config.yaml").read_text()
+    T.load_policy(run / "final_model.zip")
+
+    # each stage is the training.train command in its command.sh: run by hand into another
+    # folder, the same networks bit for bit
+    for stage, start in ((first, None), (second, first / "final_model.zip")):
+        words = (stage / "command.sh").read_text().split("\n")[0]
+        argv = shlex.split(words)
+        assert argv[:3] == ["python", "-m", "training.train"]
+        again = tmp_path / f"again_{stage.name}"
+        argv[argv.index("--run-dir") + 1] = str(again)
+        assert ("--init-from" in argv) == (start is not None)
+        res = _run(*argv[1:], "--verbose", "0", "--no-progress-bar", "--torch-threads", "1", "--env-threads", "1")
+        assert res.returncode == 0, res.stderr[-3000:]
+        a, b = _params(stage / "final_model.zip"), _params(again / "final_model.zip")
+        assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a), stage.name
+    # the second stage moved away from the first's networks
+    a, b = _params(first / "final_model.zip"), _params(second / "final_model.zip")
+    assert any(not np.array_equal(a[k], b[k]) for k in a)
+
+    # --resume with every stage done trains nothing; without it the folder is refused
+    mtime = (second / "final_model.zip").stat().st_mtime_ns
+    res = _run("-m", "training.stages", "--plan", str(plan), "--seed", "3", "--run-dir", str(run),
+               "--verbose", "0", "--resume")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert (second / "final_model.zip").stat().st_mtime_ns == mtime
+    assert json.loads((run / "stages.json").read_text())["stages"] == log["stages"]
+    res = _run("-m", "training.stages", "--plan", str(plan), "--seed", "3", "--run-dir", str(run), "--verbose", "0")
+    assert res.returncode == 2 and "exists and is not empty" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_a_bad_plan_is_refused_before_anything_is_written(tmp_path, tiny_ppo_sets):
+    run = tmp_path / "run"
+    cases = [
+        (dict(stages=[]), "stages must be a non-empty list"),
+        (dict(stage=[{"name": "a", "timesteps": 1}]), "unknown key(s) ['stage']"),
+        (dict(stages=[{"name": "a", "timesteps": 10, "steps": 3}]), "stage 1: unknown key(s) ['steps']"),
+        (dict(stages=[{"name": "a b", "timesteps": 10}]), "stage 1: name must be"),
+        (dict(stages=[{"name": "a", "timesteps": 10}, {"name": "a", "timesteps": 10}]), "stage 2: name must be"),
+        (dict(stages=[{"name": "a", "timesteps": 0}]), "(a): timesteps must be an integer >= 1"),
+        (dict(stages=[{"name": "a", "timesteps": 10, "pick": "last"}]), "(a): pick must be one of"),
+        (dict(stages=[{"name": "a", "timesteps": 10, "set": [1]}]), "(a): set must be a mapping"),
+        (dict(init_from=str(tmp_path / "none.zip")), "init_from: no model file"),
+        # a bad override of the last stage fails before the first stage trains
+        (dict(stages=[{"name": "a", "timesteps": 10}, {"name": "b", "timesteps": 10,
+                                                       "set": {"hyperparams.gama": 0.9}}]), "gama"),
+        (dict(stages=[{"name": "a", "timesteps": 10}, {"name": "b", "timesteps": 10,
+                                                       "set": {"clok.weight": 1.0}}]), "unknown config key 'clok'"),
+    ]
+    for changes, message in cases:
+        with pytest.raises(ValueError) as info:
+            S.run_plan(_plan(tmp_path, tiny_ppo_sets, **changes), 0, run)
+        assert message in str(info.value), (changes, str(info.value))
+        assert not run.exists()
+    with pytest.raises(ValueError, match="does not exist"):
+        S.read_plan(tmp_path / "missing.yaml")
+
+
+def test_a_stage_is_the_plan_then_the_stage(tmp_path, tiny_ppo_sets):
+    plan = S.read_plan(_plan(tmp_path, tiny_ppo_sets))
+    args = S.stage_args(plan, 1, 5, tmp_path / "r", "m.zip")
+    assert args.run_dir == str(tmp_path / "r" / "2_second") and args.seed == 5 and args.init_from == "m.zip"
+    cfg, hyper = T.resolve_config(args)
+    assert hyper["learning_rate"] == 2.0e-4 and cfg["n_envs"] == 2 and cfg["env_kwargs"]["ctrl_cost_weight"] == 0.02
+    cmd = S.train_command(args)
+    assert T.resolve_config(T.parse_args(shlex.split(cmd)[3:]))[0] == cfg

@@ -1,0 +1,253 @@
+"""Train in stages with one command: each stage a run of :func:`training.train.train` that
+starts from the model the stage before it ended with.
+
+    python -m training.stages --plan training/plans/robust_walk.yaml --seed 0 --run-dir runs/robust_s0
+
+A fine-tuning that needs its settings changed on the way (pushes of one direction first,
+then both; a light gait clock, then a full one) is a chain of ``training.train
+--init-from`` commands, each pointing at a model of the one before. A plan is that chain
+written down once, so that the whole road is one command with one seed, and repeatable
+over seeds. The plan (YAML):
+
+.. code-block:: yaml
+
+    algo: ppo                                   # default ppo
+    config: training/configs/ppo_gait.yaml      # default: the algorithm's shipped config
+    init_from: training/policies/gait/ppo_gait.zip   # the first stage's start; none: fresh networks
+    set: {hyperparams.learning_rate: 3.0e-4}    # overrides of every stage (dotted key: value)
+    env_kwargs: {pushes: {interval: [4.0, 6.0]}}     # env kwargs of every stage
+    stages:
+      - name: backward                          # a folder name (letters, digits, _ . -)
+        timesteps: 4000000
+        set: {phase_pushes: {direction: backward}}   # over the plan's set
+        env_kwargs: {}                          # over the plan's env_kwargs
+        pick: final                             # what the next stage starts from: final or best
+      - name: both
+        timesteps: 3000000
+
+The run folder holds ``plan.yaml`` (the plan as read), ``command.sh``, one ordinary run
+folder per stage (``1_backward/``, ``2_both/``: each with its ``command.sh``, the
+``training.train`` command that makes the same stage by hand), ``stages.json`` (each
+stage's start, folder and wall time; the total) and the last stage's final model with its
+statistics and config (``final_model.zip``, ``final_model_vecnormalize.pkl``,
+``config.yaml``), which every tool loads like any run's model. Every stage's config is
+checked before the first stage starts. ``--resume`` keeps the stages whose final model
+exists and goes on from there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shlex
+import shutil
+import sys
+import time
+from pathlib import Path
+from collections.abc import Sequence
+from typing import Any
+
+from biped_env.util.atomic import atomic_write_text
+
+#: The keys of a plan and of each of its stages.
+PLAN_KEYS = ("algo", "config", "init_from", "set", "env_kwargs", "stages")
+STAGE_KEYS = ("name", "timesteps", "set", "env_kwargs", "pick")
+PICKS = ("final", "best")
+_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
+
+
+def _mapping(value: Any, where: str) -> dict[str, Any]:
+    if value is None:
+        return {}
+    if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
+        raise ValueError(f"{where} must be a mapping of key: value, got {value!r}")
+    return dict(value)
+
+
+def read_plan(path: str | Path) -> dict[str, Any]:
+    """Read a plan file and check its form (ValueError naming the field): the plan with
+    every key present (``set`` and ``env_kwargs`` mappings, each stage with ``pick``)."""
+    from .config import _need_yaml, _yaml_load
+    _need_yaml()
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"plan file {str(p)!r} does not exist")
+    plan = _yaml_load(p.read_text())
+    if not isinstance(plan, dict):
+        raise ValueError(f"plan {str(p)!r} must be a YAML mapping, got {type(plan).__name__}")
+    unknown = sorted(set(plan) - set(PLAN_KEYS))
+    if unknown:
+        raise ValueError(f"plan {str(p)!r}: unknown key(s) {unknown}; known: {list(PLAN_KEYS)}")
+    out = {"algo": plan.get("algo", "ppo"), "config": plan.get("config"), "init_from": plan.get("init_from"),
+           "set": _mapping(plan.get("set"), "plan: set"),
+           "env_kwargs": _mapping(plan.get("env_kwargs"), "plan: env_kwargs")}
+    stages = plan.get("stages")
+    if not isinstance(stages, list) or not stages:
+        raise ValueError(f"plan {str(p)!r}: stages must be a non-empty list of stages")
+    out["stages"], names = [], set()
+    for i, stage in enumerate(stages, 1):
+        where = f"plan: stage {i}"
+        if not isinstance(stage, dict):
+            raise ValueError(f"{where} must be a mapping, got {stage!r}")
+        unknown = sorted(set(stage) - set(STAGE_KEYS))
+        if unknown:
+            raise ValueError(f"{where}: unknown key(s) {unknown}; known: {list(STAGE_KEYS)}")
+        name = stage.get("name")
+        if not isinstance(name, str) or not _NAME.match(name) or name in names:
+            raise ValueError(f"{where}: name must be a new name of letters, digits, _ . or -, got {name!r}")
+        names.add(name)
+        steps = stage.get("timesteps")
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+            raise ValueError(f"{where} ({name}): timesteps must be an integer >= 1, got {steps!r}")
+        pick = stage.get("pick", "final")
+        if pick not in PICKS:
+            raise ValueError(f"{where} ({name}): pick must be one of {PICKS}, got {pick!r}")
+        out["stages"].append({"name": name, "timesteps": steps, "pick": pick,
+                              "set": _mapping(stage.get("set"), f"{where} ({name}): set"),
+                              "env_kwargs": _mapping(stage.get("env_kwargs"), f"{where} ({name}): env_kwargs")})
+    return out
+
+
+def _assignments(values: dict[str, Any]) -> list[str]:
+    """``{key: value}`` as ``key=value`` strings (the value in JSON, which YAML reads back)."""
+    return [f"{k}={json.dumps(v)}" for k, v in values.items()]
+
+
+def stage_args(plan: dict[str, Any], index: int, seed: int, run_dir: Path, init_from: str | None,
+               **options: Any) -> Any:
+    """The :class:`training.train.Args` of stage ``index`` (0-based) of ``plan``: the plan's
+    overrides, then the stage's, its folder ``run_dir/<index+1>_<name>``, its start
+    ``init_from``; ``options``: the other fields (threads, device, verbosity)."""
+    from .train import Args
+    stage = plan["stages"][index]
+    return Args(algo=plan["algo"], timesteps=stage["timesteps"], seed=seed, config=plan["config"],
+                env_kwargs=_assignments({**plan["env_kwargs"], **stage["env_kwargs"]}),
+                set=_assignments({**plan["set"], **stage["set"]}),
+                run_dir=str(run_dir / f"{index + 1}_{stage['name']}"), init_from=init_from, **options)
+
+
+def train_command(args: Any) -> str:
+    """The ``python -m training.train`` command line that trains as ``args`` say."""
+    words = ["python", "-m", "training.train", "--algo", args.algo, "--timesteps", str(args.timesteps),
+             "--seed", str(args.seed)]
+    if args.config is not None:
+        words += ["--config", args.config]
+    if args.init_from is not None:
+        words += ["--init-from", args.init_from]
+    words += ["--run-dir", args.run_dir]
+    if args.set:
+        words += ["--set", *args.set]
+    if args.env_kwargs:
+        words += ["--env-kwargs", *args.env_kwargs]
+    return shlex.join(words)
+
+
+def _picked(stage_dir: Path, pick: str) -> Path:
+    return stage_dir / f"{pick}_model.zip"
+
+
+def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool = False,
+             overwrite: bool = False, command: str | None = None, **options: Any) -> Path:
+    """Train every stage of the plan at ``plan_path`` in turn (see the module's text) with
+    ``options`` (:class:`training.train.Args` fields: threads, device, verbosity); return
+    the run folder. ``command``: the command line for ``command.sh`` (none: no file)."""
+    from biped_env.tool.policies import vecnormalize_path
+    from .train import _check_init_from, resolve_config, train
+
+    plan = read_plan(plan_path)
+    run_dir = Path(run_dir)
+    if plan["init_from"] is not None and not Path(plan["init_from"]).is_file():
+        raise ValueError(f"plan: init_from: no model file {plan['init_from']!r}")
+    # every stage's config checked before anything is trained (a typo in the last stage
+    # fails now, not after the first ones)
+    for i in range(len(plan["stages"])):
+        args = stage_args(plan, i, seed, run_dir, plan["init_from"] if i == 0 else None, **options)
+        cfg, _ = resolve_config(args)
+        if i == 0:
+            _check_init_from(args.init_from, cfg.get("normalize") is not None)
+    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())) and not resume:
+        if not overwrite or not run_dir.is_dir():
+            raise ValueError(f"run folder {str(run_dir)!r} exists and is not empty; give another "
+                             f"--run-dir, --resume to go on with its stages, or --overwrite to replace it")
+        shutil.rmtree(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(run_dir / "plan.yaml", Path(plan_path).read_text())
+    if command is not None:
+        atomic_write_text(run_dir / "command.sh", command + "\n")
+    log_path = run_dir / "stages.json"
+    log = json.loads(log_path.read_text()) if resume and log_path.is_file() else {}
+    done = {s["name"]: s for s in log.get("stages", [])}
+    record = {"plan": str(plan_path), "seed": seed, "stages": []}
+    t0 = time.time()
+    start = plan["init_from"]
+    for i, stage in enumerate(plan["stages"]):
+        args = stage_args(plan, i, seed, run_dir, start, **options)
+        stage_dir = Path(args.run_dir)
+        if resume and _picked(stage_dir, stage["pick"]).is_file() and stage["name"] in done \
+                and done[stage["name"]].get("init_from") == start:
+            record["stages"].append(done[stage["name"]])
+        else:
+            t = time.time()
+            args.overwrite = True   # a stage folder of an unfinished run is trained again
+            train(args, command=train_command(args))
+            record["stages"].append({"name": stage["name"], "run_dir": str(stage_dir), "init_from": start,
+                                     "timesteps": stage["timesteps"], "pick": stage["pick"],
+                                     "wall_s": round(time.time() - t, 1)})
+        record["wall_s"] = round(sum(s["wall_s"] for s in record["stages"]), 1)
+        atomic_write_text(log_path, json.dumps(record, indent=2) + "\n")
+        start = str(_picked(stage_dir, stage["pick"]))
+    last = Path(start)
+    shutil.copyfile(last, run_dir / "final_model.zip")
+    stats = vecnormalize_path(last)
+    if stats is not None:
+        shutil.copyfile(stats, run_dir / "final_model_vecnormalize.pkl")
+    shutil.copyfile(last.parent / "config.yaml", run_dir / "config.yaml")
+    record.update(final_model=str(last), this_call_s=round(time.time() - t0, 1))
+    atomic_write_text(log_path, json.dumps(record, indent=2) + "\n")
+    return run_dir
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m training.stages``: exit status 2, with the reason, for a bad plan."""
+    parser = argparse.ArgumentParser(prog="python -m training.stages", description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--plan", required=True, help="the plan's YAML file")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every stage")
+    parser.add_argument("--run-dir", required=True, help="the run folder (a folder per stage inside)")
+    parser.add_argument("--resume", action="store_true", help="keep the stages already trained and go on")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
+    parser.add_argument("--torch-threads", type=int, default=None, help="as training.train's")
+    parser.add_argument("--env-threads", type=int, default=None, help="as training.train's")
+    parser.add_argument("--device", default="cpu", help="torch device")
+    parser.add_argument("--progress-bar", action=argparse.BooleanOptionalAction, default=False,
+                        help="show SB3's progress bar")
+    parser.add_argument("--verbose", type=int, default=1, help="as training.train's")
+    ns = parser.parse_args(argv)
+    from .threads import apply_thread_plan
+    try:
+        apply_thread_plan(ns.torch_threads, ns.env_threads)   # before torch is imported
+    except ValueError as exc:
+        print(f"python -m training.stages: error: {exc}", file=sys.stderr)
+        return 2
+    from biped_env.util.extras import require
+    for module in ("yaml", "torch", "stable_baselines3"):
+        require(module, "training")
+    try:
+        command = shlex.join([Path(sys.executable).name, "-m", "training.stages",
+                              *(sys.argv[1:] if argv is None else argv)])
+        run_dir = run_plan(ns.plan, ns.seed, ns.run_dir, resume=ns.resume, overwrite=ns.overwrite, command=command,
+                           torch_threads=ns.torch_threads, env_threads=ns.env_threads, device=ns.device,
+                           progress_bar=ns.progress_bar, verbose=ns.verbose)
+    except ValueError as exc:
+        print(f"python -m training.stages: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"run folder: {run_dir}")
+    return 0
+
+
+__all__ = ["PLAN_KEYS", "STAGE_KEYS", "PICKS", "read_plan", "stage_args", "train_command", "run_plan", "main"]
+
+if __name__ == "__main__":
+    from biped_env.util.extras import run_main
+    sys.exit(run_main("python -m training.stages", main))
