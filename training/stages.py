@@ -30,7 +30,8 @@ folder per stage (``1_backward/``, ``2_both/``: each with its ``command.sh``, th
 ``training.train`` command that makes the same stage by hand), ``stages.json`` (each
 stage's start, folder and wall time; the total) and the last stage's final model with its
 statistics and config (``final_model.zip``, ``final_model_vecnormalize.pkl``,
-``config.yaml``), which every tool loads like any run's model. Every stage's config is
+``config.yaml``), which every tool loads like any run's model, and the stages' evaluation
+curves joined end to end (``curve.csv``, ``curve.png``). Every stage's config is
 checked before the first stage starts. ``--resume`` keeps the stages whose final model
 exists and goes on from there.
 """
@@ -147,6 +148,31 @@ def _picked(stage_dir: Path, pick: str) -> Path:
     return stage_dir / f"{pick}_model.zip"
 
 
+def join_curves(run_dir: str | Path, stage_dirs: Sequence[str | Path], title: str = "") -> Path | None:
+    """The stages' evaluation curves as one, ``run_dir/curve.csv`` (each stage's env steps
+    and wall time after the stages before it: their ``run.json``'s ``timesteps_done`` and
+    ``wall_s``) and its plot ``curve.png``; returns the csv's path (none: no curve)."""
+    from .records import CURVE_FIELDS, plot_curve, read_curve, write_curve_row
+    out = Path(run_dir) / "curve.csv"
+    out.unlink(missing_ok=True)
+    steps = wall = 0.0
+    for stage in map(Path, stage_dirs):
+        if (stage / "curve.csv").is_file():
+            curve = read_curve(stage / "curve.csv")
+            for i in range(len(curve["timesteps"])):
+                row = {k: float(curve[k][i]) for k in CURVE_FIELDS}
+                row["timesteps"] = int(round(row["timesteps"] + steps))
+                row["wall_s"] = round(row["wall_s"] + wall, 1)
+                write_curve_row(str(out), row)
+        record = json.loads((stage / "run.json").read_text())
+        steps += record["timesteps_done"]
+        wall += record["wall_s"]
+    if not out.is_file():
+        return None
+    plot_curve(out, out.with_suffix(".png"), title=title)
+    return out
+
+
 def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool = False,
              overwrite: bool = False, command: str | None = None, **options: Any) -> Path:
     """Train every stage of the plan at ``plan_path`` in turn (see the module's text) with
@@ -203,6 +229,8 @@ def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool
     if stats is not None:
         shutil.copyfile(stats, run_dir / "final_model_vecnormalize.pkl")
     shutil.copyfile(last.parent / "config.yaml", run_dir / "config.yaml")
+    join_curves(run_dir, [s["run_dir"] for s in record["stages"]],
+                title=f"{Path(plan_path).stem}, seed {seed}: " + ", ".join(s["name"] for s in record["stages"]))
     record.update(final_model=str(last), this_call_s=round(time.time() - t0, 1))
     atomic_write_text(log_path, json.dumps(record, indent=2) + "\n")
     return run_dir
@@ -246,7 +274,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["PLAN_KEYS", "STAGE_KEYS", "PICKS", "read_plan", "stage_args", "train_command", "run_plan", "main"]
+__all__ = ["PLAN_KEYS", "STAGE_KEYS", "PICKS", "read_plan", "stage_args", "train_command", "join_curves",
+           "run_plan", "main"]
 
 if __name__ == "__main__":
     from biped_env.util.extras import run_main

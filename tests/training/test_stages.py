@@ -70,6 +70,11 @@ def test_a_plan_trains_each_stage_from_the_last_and_equals_its_commands(tmp_path
     assert (run / "final_model.zip").read_bytes() == (second / "final_model.zip").read_bytes()
     assert (run / "config.yaml").read_text() == (second / "config.yaml").read_text()
     T.load_policy(run / "final_model.zip")
+    joined, parts = T.read_curve(run / "curve.csv"), [T.read_curve(d / "curve.csv") for d in (first, second)]
+    done1 = json.loads((first / "run.json").read_text())["timesteps_done"]
+    assert np.array_equal(joined["timesteps"], np.concatenate([parts[0]["timesteps"], parts[1]["timesteps"] + done1]))
+    assert np.array_equal(joined["mean_reward"], np.concatenate([p["mean_reward"] for p in parts]))
+    assert np.all(np.diff(joined["wall_s"]) > 0) and (run / "curve.png").is_file()
 
     # each stage is the training.train command in its command.sh: run by hand into another
     # folder, the same networks bit for bit
