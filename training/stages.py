@@ -21,7 +21,8 @@ over seeds. The plan (YAML):
         timesteps: 4000000
         set: {phase_pushes: {direction: backward}}   # over the plan's set
         env_kwargs: {}                          # over the plan's env_kwargs
-        pick: final                             # what the next stage starts from: final or best
+        pick: final                             # what the next stage starts from: final, best, or
+                                                # {validate: [push_back_15], episodes: 20, seed: 50000}
       - name: both
         timesteps: 3000000
 
@@ -34,6 +35,15 @@ statistics and config (``final_model.zip``, ``final_model_vecnormalize.pkl``,
 curves joined end to end (``curve.csv``, ``curve.png``). Every stage's config is
 checked before the first stage starts. ``--resume`` keeps the stages whose final model
 exists and goes on from there.
+
+``pick: {validate: [SCENARIO, ...], episodes: N, seed: S}`` picks the stage's model on
+held-out episodes: each of the stage's checkpoints and its final model walks ``N`` episodes
+of each named scenario of the standard suite (:data:`baselines.suite.STANDARD`) from the
+reset seeds ``S, S + 1, ...`` (the suite's own start at 0: set ``S`` apart from them), and
+the one whose worst success rate over the scenarios is highest goes on (ties: the higher
+mean, then the later model). The candidates' rates are in ``stages.json``. Why: under
+pushes the success of a policy swings from checkpoint to checkpoint (35 to 100 % of one
+scenario within a million steps), more than the return of the stage's evaluation shows.
 """
 
 from __future__ import annotations
@@ -55,6 +65,7 @@ from biped_env.util.atomic import atomic_write_text
 PLAN_KEYS = ("algo", "config", "init_from", "set", "env_kwargs", "stages")
 STAGE_KEYS = ("name", "timesteps", "set", "env_kwargs", "pick")
 PICKS = ("final", "best")
+VALIDATE_KEYS = ("validate", "episodes", "seed")
 _NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 
@@ -101,13 +112,66 @@ def read_plan(path: str | Path) -> dict[str, Any]:
         steps = stage.get("timesteps")
         if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
             raise ValueError(f"{where} ({name}): timesteps must be an integer >= 1, got {steps!r}")
-        pick = stage.get("pick", "final")
-        if pick not in PICKS:
-            raise ValueError(f"{where} ({name}): pick must be one of {PICKS}, got {pick!r}")
+        pick = _check_pick(stage.get("pick", "final"), f"{where} ({name})")
         out["stages"].append({"name": name, "timesteps": steps, "pick": pick,
                               "set": _mapping(stage.get("set"), f"{where} ({name}): set"),
                               "env_kwargs": _mapping(stage.get("env_kwargs"), f"{where} ({name}): env_kwargs")})
     return out
+
+
+def _check_pick(pick: Any, where: str) -> Any:
+    """A stage's ``pick``: ``final``, ``best`` or a validation mapping (filled in)."""
+    if isinstance(pick, dict):
+        from baselines.suite import STANDARD
+        unknown = sorted(set(pick) - set(VALIDATE_KEYS))
+        if unknown:
+            raise ValueError(f"{where}: pick: unknown key(s) {unknown}; known: {list(VALIDATE_KEYS)}")
+        names = pick.get("validate")
+        if not isinstance(names, list) or not names or any(n not in STANDARD for n in names):
+            raise ValueError(f"{where}: pick: validate must be a list of the standard suite's scenarios "
+                             f"({sorted(STANDARD)}), got {names!r}")
+        episodes, seed = pick.get("episodes", 20), pick.get("seed", 50_000)
+        for key, value, low in (("episodes", episodes, 1), ("seed", seed, 0)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"{where}: pick: {key} must be an integer >= {low}, got {value!r}")
+        return {"validate": list(names), "episodes": episodes, "seed": seed}
+    if pick not in PICKS:
+        raise ValueError(f"{where}: pick must be one of {PICKS} or a mapping with validate, got {pick!r}")
+    return pick
+
+
+def validate_models(models: Sequence[str | Path], validate: Sequence[str], episodes: int,
+                    seed: int) -> list[dict[str, Any]]:
+    """Each model's success rate in ``episodes`` episodes (reset seeds ``seed, seed + 1,
+    ...``) of each named scenario of the standard suite: a list of ``{model, rates,
+    worst, mean}``."""
+    from baselines.suite import STANDARD, run_scenario
+    from biped_env.tool.policies import load_policy
+    out = []
+    for m in models:
+        policy = load_policy(m)
+        rates = {name: float(run_scenario(policy, STANDARD[name], episodes, seed=seed)["success_rate"])
+                 for name in validate}
+        out.append({"model": str(m), "rates": rates, "worst": min(rates.values()),
+                    "mean": sum(rates.values()) / len(rates)})
+    return out
+
+
+def _candidates(stage_dir: Path) -> list[Path]:
+    """A stage's checkpoints in order of their steps, then its final model."""
+    def steps(p: Path) -> int:
+        return int(re.search(r"_(\d+)_steps\.zip$", p.name).group(1))
+    points = sorted((stage_dir / "checkpoints").glob("model_*_steps.zip"), key=steps)
+    return [*points, stage_dir / "final_model.zip"]
+
+
+def _pick_model(stage_dir: Path, pick: Any) -> tuple[Path, list[dict[str, Any]] | None]:
+    """The model a stage hands on, and the validation that chose it (none for final/best)."""
+    if not isinstance(pick, dict):
+        return stage_dir / f"{pick}_model.zip", None
+    scores = validate_models(_candidates(stage_dir), pick["validate"], pick["episodes"], pick["seed"])
+    order = max(range(len(scores)), key=lambda i: (scores[i]["worst"], scores[i]["mean"], i))
+    return Path(scores[order]["model"]), scores
 
 
 def _assignments(values: dict[str, Any]) -> list[str]:
@@ -142,10 +206,6 @@ def train_command(args: Any) -> str:
     if args.env_kwargs:
         words += ["--env-kwargs", *args.env_kwargs]
     return shlex.join(words)
-
-
-def _picked(stage_dir: Path, pick: str) -> Path:
-    return stage_dir / f"{pick}_model.zip"
 
 
 def join_curves(run_dir: str | Path, stage_dirs: Sequence[str | Path], title: str = "") -> Path | None:
@@ -210,25 +270,30 @@ def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool
     for i, stage in enumerate(plan["stages"]):
         args = stage_args(plan, i, seed, run_dir, start, **options)
         stage_dir = Path(args.run_dir)
-        if resume and _picked(stage_dir, stage["pick"]).is_file() and stage["name"] in done \
-                and done[stage["name"]].get("init_from") == start:
-            record["stages"].append(done[stage["name"]])
+        kept = done.get(stage["name"])
+        if resume and kept is not None and kept.get("init_from") == start and Path(kept["picked"]).is_file():
+            record["stages"].append(kept)
         else:
             t = time.time()
             args.overwrite = True   # a stage folder of an unfinished run is trained again
             train(args, command=train_command(args))
-            record["stages"].append({"name": stage["name"], "run_dir": str(stage_dir), "init_from": start,
-                                     "timesteps": stage["timesteps"], "pick": stage["pick"],
-                                     "wall_s": round(time.time() - t, 1)})
+            trained = round(time.time() - t, 1)
+            picked, scores = _pick_model(stage_dir, stage["pick"])
+            entry = {"name": stage["name"], "run_dir": str(stage_dir), "init_from": start,
+                     "timesteps": stage["timesteps"], "pick": stage["pick"], "picked": str(picked),
+                     "train_s": trained, "wall_s": round(time.time() - t, 1)}
+            if scores is not None:
+                entry["validation"] = scores
+            record["stages"].append(entry)
         record["wall_s"] = round(sum(s["wall_s"] for s in record["stages"]), 1)
         atomic_write_text(log_path, json.dumps(record, indent=2) + "\n")
-        start = str(_picked(stage_dir, stage["pick"]))
+        start = record["stages"][-1]["picked"]
     last = Path(start)
     shutil.copyfile(last, run_dir / "final_model.zip")
     stats = vecnormalize_path(last)
     if stats is not None:
         shutil.copyfile(stats, run_dir / "final_model_vecnormalize.pkl")
-    shutil.copyfile(last.parent / "config.yaml", run_dir / "config.yaml")
+    shutil.copyfile(Path(record["stages"][-1]["run_dir"]) / "config.yaml", run_dir / "config.yaml")
     join_curves(run_dir, [s["run_dir"] for s in record["stages"]],
                 title=f"{Path(plan_path).stem}, seed {seed}: " + ", ".join(s["name"] for s in record["stages"]))
     record.update(final_model=str(last), this_call_s=round(time.time() - t0, 1))
@@ -274,7 +339,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["PLAN_KEYS", "STAGE_KEYS", "PICKS", "read_plan", "stage_args", "train_command", "join_curves",
+__all__ = ["PLAN_KEYS", "STAGE_KEYS", "PICKS", "VALIDATE_KEYS", "read_plan", "stage_args", "train_command",
+           "validate_models", "join_curves",
            "run_plan", "main"]
 
 if __name__ == "__main__":

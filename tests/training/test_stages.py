@@ -114,6 +114,12 @@ def test_a_bad_plan_is_refused_before_anything_is_written(tmp_path, tiny_ppo_set
         (dict(stages=[{"name": "a", "timesteps": 10}, {"name": "a", "timesteps": 10}]), "stage 2: name must be"),
         (dict(stages=[{"name": "a", "timesteps": 0}]), "(a): timesteps must be an integer >= 1"),
         (dict(stages=[{"name": "a", "timesteps": 10, "pick": "last"}]), "(a): pick must be one of"),
+        (dict(stages=[{"name": "a", "timesteps": 10, "pick": {"validate": ["push_sideways"]}}]),
+         "(a): pick: validate must be a list of the standard suite's scenarios"),
+        (dict(stages=[{"name": "a", "timesteps": 10, "pick": {"validate": ["flat"], "episodes": 0}}]),
+         "(a): pick: episodes must be an integer >= 1"),
+        (dict(stages=[{"name": "a", "timesteps": 10, "pick": {"validate": ["flat"], "runs": 3}}]),
+         "(a): pick: unknown key(s) ['runs']"),
         (dict(stages=[{"name": "a", "timesteps": 10, "set": [1]}]), "(a): set must be a mapping"),
         (dict(init_from=str(tmp_path / "none.zip")), "init_from: no model file"),
         # a bad override of the last stage fails before the first stage trains
@@ -139,3 +145,40 @@ def test_a_stage_is_the_plan_then_the_stage(tmp_path, tiny_ppo_sets):
     assert hyper["learning_rate"] == 2.0e-4 and cfg["n_envs"] == 2 and cfg["env_kwargs"]["ctrl_cost_weight"] == 0.02
     cmd = S.train_command(args)
     assert T.resolve_config(T.parse_args(shlex.split(cmd)[3:]))[0] == cfg
+
+
+def test_a_validated_pick_takes_the_model_that_walks_the_worst_scenario_best(tmp_path, monkeypatch,
+                                                                             saved_tiny_ppo):
+    stage = tmp_path / "stage"
+    (stage / "checkpoints").mkdir(parents=True)
+    for n in (1000, 200, 30):
+        (stage / "checkpoints" / f"model_{n}_steps.zip").write_bytes(b"")
+    (stage / "final_model.zip").write_bytes(b"")
+    names = [p.name for p in S._candidates(stage)]
+    assert names == ["model_30_steps.zip", "model_200_steps.zip", "model_1000_steps.zip", "final_model.zip"]
+    table = {"model_30_steps.zip": (0.9, 0.2), "model_200_steps.zip": (0.6, 0.7),
+             "model_1000_steps.zip": (0.7, 0.6), "final_model.zip": (0.6, 0.65)}
+
+    def fake(models, validate, episodes, seed):
+        assert validate == ["push_back_15", "push_fwd_15"] and episodes == 7 and seed == 123
+        return [{"model": str(m), "rates": dict(zip(validate, table[Path(m).name])),
+                 "worst": min(table[Path(m).name]), "mean": sum(table[Path(m).name]) / 2} for m in models]
+    monkeypatch.setattr(S, "validate_models", fake)
+    pick = S._check_pick({"validate": ["push_back_15", "push_fwd_15"], "episodes": 7, "seed": 123}, "x")
+    picked, scores = S._pick_model(stage, pick)
+    # worst 0.6 for three of them: the higher mean (0.65) of 200 and 1000, then the later one
+    assert picked.name == "model_1000_steps.zip" and len(scores) == 4
+    assert S._pick_model(stage, "final") == (stage / "final_model.zip", None)
+    monkeypatch.undo()
+
+    # the rates are those of the suite's own scenario run from the given seeds
+    from baselines.suite import STANDARD, run_scenario
+    from biped_env.tool.policies import load_policy
+    scores = S.validate_models(["pd", tmp_path / "a.zip"], ["flat", "latency_1"], 2, 77)
+    for spec, score in zip(["pd", tmp_path / "a.zip"], scores):
+        policy = load_policy(spec)
+        for name in ("flat", "latency_1"):
+            assert score["rates"][name] == run_scenario(policy, STANDARD[name], 2, seed=77)["success_rate"]
+        assert score["worst"] == min(score["rates"].values())
+    # PD walks flat ground and falls with a step of latency (the suite's table)
+    assert scores[0]["rates"] == {"flat": 1.0, "latency_1": 0.0} and scores[1]["rates"]["flat"] == 0.0
