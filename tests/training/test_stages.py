@@ -182,3 +182,32 @@ def test_a_validated_pick_takes_the_model_that_walks_the_worst_scenario_best(tmp
         assert score["worst"] == min(score["rates"].values())
     # PD walks flat ground and falls with a step of latency (the suite's table)
     assert scores[0]["rates"] == {"flat": 1.0, "latency_1": 0.0} and scores[1]["rates"]["flat"] == 0.0
+
+
+def test_the_shipped_robust_walk_comes_from_its_plan_and_walks(monkeypatch):
+    """policies/robust/: its config is the shipped plan's last stage resolved, its plan the
+    shipped file, its stages a chain from the plan's start; it walks 3 s from a noisy start."""
+    folder = ROOT / "training" / "policies" / "robust"
+    if not (folder / "ppo_robust.zip").is_file():
+        pytest.skip("policies/robust is not shipped")
+    monkeypatch.chdir(ROOT)
+    plan_file = ROOT / "training" / "plans" / "robust_walk.yaml"
+    assert (folder / "plan.yaml").read_text() == plan_file.read_text()
+    plan = S.read_plan(plan_file)
+    log = json.loads((folder / "stages.json").read_text())
+    args = S.stage_args(plan, len(plan["stages"]) - 1, log["seed"], Path("runs"), None)
+    want, _ = T.resolve_config(args)
+    ran = yaml.safe_load((folder / "config.yaml").read_text())
+    assert ran == yaml.safe_load(yaml.safe_dump(T._plain(want), sort_keys=False))
+    assert [s["name"] for s in log["stages"]] == [s["name"] for s in plan["stages"]]
+    assert log["stages"][0]["init_from"] == plan["init_from"] and Path(plan["init_from"]).is_file()
+    for before, after in zip(log["stages"], log["stages"][1:]):
+        assert after["init_from"] == f"{before['run_dir']}/final_model.zip"
+    from baselines import evaluate
+    from biped_env.tool.clock import ClockPolicy
+    policy = T.load_policy(folder / "ppo_robust.zip")
+    assert type(policy) is ClockPolicy
+    env = evaluate.make_env(3.0)
+    ro = evaluate.rollout(policy, env, seed=4)
+    assert not ro.terminated and ro.q.shape[0] == 301 and ro.q[-1, 0] - ro.q[0, 0] > 2.0
+    env.close()

@@ -20,23 +20,19 @@ env_kwargs:
 stages:
   - name: backward                 # backward pushes in the phase that fells the walk
     timesteps: 4000000
-    pick: {validate: [push_back_15], episodes: 20, seed: 50000}   # held-out starts (the suite's: 0 to 19)
     set:
       hyperparams.learning_rate: 3.0e-4
       clock.weight: 0.3            # a light clock: a recovery is a step out of turn
       phase_pushes: {impulse: [8.0, 18.0], direction: backward, gap: [2.0, 4.0]}
   - name: both                     # the same phase, either way
     timesteps: 3000000
-    pick: {validate: [push_back_15, push_fwd_15], episodes: 20, seed: 50000}
     set:
       hyperparams.learning_rate: 3.0e-4
       clock.weight: 0.3
       phase_pushes: {impulse: [8.0, 18.0], direction: both, gap: [2.0, 4.0]}
   - name: walk                     # the full clock and sparser pushes: a walk again, not a shuffle
-    timesteps: 4000000
-    pick: {validate: [push_back_15, push_fwd_15], episodes: 20, seed: 50000}
+    timesteps: 3000000
     set:
-      checkpoint.freq: 500000      # more candidates for the pick
       hyperparams.learning_rate: 1.0e-4
       clock.weight: 1.0
       phase_pushes:
