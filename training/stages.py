@@ -26,6 +26,9 @@ over seeds. The plan (YAML):
       - name: both
         timesteps: 3000000
 
+Paths in a plan (``config``, ``init_from``) are read from the working directory, as on the
+command line of ``training.train`` (the shipped plans: from the repository's root).
+
 The run folder holds ``plan.yaml`` (the plan as read), ``command.sh``, one ordinary run
 folder per stage (``1_backward/``, ``2_both/``: each with its ``command.sh``, the
 ``training.train`` command that makes the same stage by hand), ``stages.json`` (each
@@ -33,8 +36,9 @@ stage's start, folder and wall time; the total) and the last stage's final model
 statistics and config (``final_model.zip``, ``final_model_vecnormalize.pkl``,
 ``config.yaml``), which every tool loads like any run's model, and the stages' evaluation
 curves joined end to end (``curve.csv``, ``curve.png``). Every stage's config is
-checked before the first stage starts. ``--resume`` keeps the stages whose final model
-exists and goes on from there.
+checked before the first stage starts. ``--resume`` keeps the stages that ``stages.json``
+records as done, from the same start, with their picked model on disk, and goes on from
+the first one that is not.
 
 ``pick: {validate: [SCENARIO, ...], episodes: N, seed: S}`` picks the stage's model on
 held-out episodes: each of the stage's checkpoints and its final model walks ``N`` episodes
@@ -85,7 +89,10 @@ def read_plan(path: str | Path) -> dict[str, Any]:
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"plan file {str(p)!r} does not exist")
-    plan = _yaml_load(p.read_text())
+    try:
+        plan = _yaml_load(p.read_text())
+    except Exception as exc:   # yaml's errors: a file that is not YAML
+        raise ValueError(f"plan {str(p)!r} is not readable YAML: {exc}") from None
     if not isinstance(plan, dict):
         raise ValueError(f"plan {str(p)!r} must be a YAML mapping, got {type(plan).__name__}")
     unknown = sorted(set(plan) - set(PLAN_KEYS))
@@ -271,7 +278,8 @@ def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool
         args = stage_args(plan, i, seed, run_dir, start, **options)
         stage_dir = Path(args.run_dir)
         kept = done.get(stage["name"])
-        if resume and kept is not None and kept.get("init_from") == start and Path(kept["picked"]).is_file():
+        if resume and kept is not None and kept.get("init_from") == start \
+                and Path(kept.get("picked", "")).is_file():
             record["stages"].append(kept)
         else:
             t = time.time()

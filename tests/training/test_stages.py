@@ -135,6 +135,9 @@ def test_a_bad_plan_is_refused_before_anything_is_written(tmp_path, tiny_ppo_set
         assert not run.exists()
     with pytest.raises(ValueError, match="does not exist"):
         S.read_plan(tmp_path / "missing.yaml")
+    (tmp_path / "bad.yaml").write_text("stages: [name: a\n")
+    with pytest.raises(ValueError, match="is not readable YAML"):
+        S.read_plan(tmp_path / "bad.yaml")
 
 
 def test_a_stage_is_the_plan_then_the_stage(tmp_path, tiny_ppo_sets):
