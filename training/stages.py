@@ -246,7 +246,7 @@ def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool
     ``options`` (:class:`training.train.Args` fields: threads, device, verbosity); return
     the run folder. ``command``: the command line for ``command.sh`` (none: no file)."""
     from biped_env.tool.policies import vecnormalize_path
-    from .train import _check_init_from, resolve_config, train
+    from .train import _check_init_from, claim_run_dir, resolve_config, train
 
     plan = read_plan(plan_path)
     run_dir = Path(run_dir)
@@ -259,12 +259,8 @@ def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool
         cfg, _ = resolve_config(args)
         if i == 0:
             _check_init_from(args.init_from, cfg.get("normalize") is not None)
-    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())) and not resume:
-        if not overwrite or not run_dir.is_dir():
-            raise ValueError(f"run folder {str(run_dir)!r} exists and is not empty; give another "
-                             f"--run-dir, --resume to go on with its stages, or --overwrite to replace it")
-        shutil.rmtree(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    claim_run_dir(run_dir, overwrite, keep=resume,
+                  choices="--resume to go on with its stages, or --overwrite to replace it")
     atomic_write_text(run_dir / "plan.yaml", Path(plan_path).read_text())
     if command is not None:
         atomic_write_text(run_dir / "command.sh", command + "\n")
@@ -325,26 +321,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="show SB3's progress bar")
     parser.add_argument("--verbose", type=int, default=1, help="as training.train's")
     ns = parser.parse_args(argv)
-    from .threads import apply_thread_plan
-    try:
-        apply_thread_plan(ns.torch_threads, ns.env_threads)   # before torch is imported
-    except ValueError as exc:
-        print(f"python -m training.stages: error: {exc}", file=sys.stderr)
-        return 2
-    from biped_env.util.extras import require
-    for module in ("yaml", "torch", "stable_baselines3"):
-        require(module, "training")
-    try:
-        command = shlex.join([Path(sys.executable).name, "-m", "training.stages",
-                              *(sys.argv[1:] if argv is None else argv)])
-        run_dir = run_plan(ns.plan, ns.seed, ns.run_dir, resume=ns.resume, overwrite=ns.overwrite, command=command,
-                           torch_threads=ns.torch_threads, env_threads=ns.env_threads, device=ns.device,
-                           progress_bar=ns.progress_bar, verbose=ns.verbose)
-    except ValueError as exc:
-        print(f"python -m training.stages: error: {exc}", file=sys.stderr)
-        return 2
-    print(f"run folder: {run_dir}")
-    return 0
+    from .train import run_command
+    command = shlex.join([Path(sys.executable).name, "-m", "training.stages",
+                          *(sys.argv[1:] if argv is None else argv)])
+    return run_command("python -m training.stages", ns.torch_threads, ns.env_threads, lambda: run_plan(
+        ns.plan, ns.seed, ns.run_dir, resume=ns.resume, overwrite=ns.overwrite, command=command,
+        torch_threads=ns.torch_threads, env_threads=ns.env_threads, device=ns.device,
+        progress_bar=ns.progress_bar, verbose=ns.verbose))
 
 
 __all__ = ["PLAN_KEYS", "STAGE_KEYS", "PICKS", "VALIDATE_KEYS", "read_plan", "stage_args", "train_command",

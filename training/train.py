@@ -306,6 +306,44 @@ def resolve_config(args: Args) -> tuple[dict[str, Any], dict[str, Any]]:
     return cfg, hyperparams
 
 
+def claim_run_dir(run_dir: Path, overwrite: bool, keep: bool = False,
+                  choices: str = "or --overwrite to replace it") -> None:
+    """Make ``run_dir`` the run's empty folder: an existing folder that is not empty is
+    refused (ValueError naming ``choices``, the options that would take it), or with
+    ``overwrite`` deleted first, so that two runs' files never mix; ``keep``: an existing
+    folder is taken as it is (a run that goes on)."""
+    if not keep and run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+        if not overwrite or not run_dir.is_dir():
+            raise ValueError(f"run folder {str(run_dir)!r} exists and is not empty; give another "
+                             f"--run-dir, {choices}")
+        import shutil
+        shutil.rmtree(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+
+
+def run_command(prog: str, torch_threads: int | None, env_threads: int | None, work: Any) -> int:
+    """The start and end of a training command line: the thread rule applied before torch
+    is imported (OpenMP reads its wait policy when it loads), the training extra required,
+    then ``work()`` (which returns the run folder); exit status 2, with the reason, for a
+    ValueError (a bad config, plan or thread count), before anything is written."""
+    from .threads import apply_thread_plan
+    try:
+        apply_thread_plan(torch_threads, env_threads)
+    except ValueError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    from biped_env.util.extras import require
+    for module in ("yaml", "torch", "stable_baselines3"):
+        require(module, "training")
+    try:
+        run_dir = work()
+    except ValueError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"run folder: {run_dir}")
+    return 0
+
+
 def train(args: Args, command: str | None = None) -> Path:
     """Train one model as ``args`` say; return the run folder. ``command``: the command line
     recorded in ``command.sh`` and ``run.json`` (none: this process's own)."""
@@ -328,13 +366,7 @@ def train(args: Args, command: str | None = None) -> Path:
     # 2. Run folder and its record.
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     run_dir = Path(args.run_dir or f"runs/{args.algo}_s{args.seed}_{stamp}")
-    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
-        if not args.overwrite or not run_dir.is_dir():
-            raise ValueError(f"run folder {str(run_dir)!r} exists and is not empty; give another "
-                             f"--run-dir, or --overwrite to replace it")
-        import shutil
-        shutil.rmtree(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    claim_run_dir(run_dir, args.overwrite)
     atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(_plain(cfg), sort_keys=False))
     if command is None:
         command = shlex.join([Path(sys.executable).name, "-m", "training.train", *sys.argv[1:]])
@@ -440,27 +472,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``python -m training.train``: exit status 2, with the reason, for a bad config or a
     missing extra, before anything is written."""
     args = parse_args(argv)
-    from .threads import apply_thread_plan
-    try:
-        # before torch is imported: OpenMP reads its wait policy when it loads
-        apply_thread_plan(args.torch_threads, args.env_threads)
-    except ValueError as exc:
-        print(f"python -m training.train: error: {exc}", file=sys.stderr)
-        return 2
-    from biped_env.util.extras import require
-    for module in ("yaml", "torch", "stable_baselines3"):
-        require(module, "training")
-    try:
-        run_dir = train(args)
-    except ValueError as exc:
-        print(f"python -m training.train: error: {exc}", file=sys.stderr)
-        return 2
-    print(f"run folder: {run_dir}")
-    return 0
+    return run_command("python -m training.train", args.torch_threads, args.env_threads, lambda: train(args))
 
 
 
-__all__ = ["Args", "parse_args", "resolve_config", "train", "main", "wrap_envs", "model_class", "apply_fast_tanh",
+__all__ = ["Args", "parse_args", "resolve_config", "claim_run_dir", "run_command", "train", "main", "wrap_envs",
+           "model_class", "apply_fast_tanh",
            "apply_exploration",
            # config
            "ACTIVATIONS", "ALGOS", "CHECKPOINT_KEYS", "CONFIG_DIR", "CONFIG_KEYS", "EVAL_KEYS", "NORMALIZE_KEYS",
