@@ -193,6 +193,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--block-steps", type=int, default=5, help="env steps per block (10 ms each)")
     ap.add_argument("--after", type=int, default=250, help="steps the policy walks alone after them")
     ap.add_argument("--sigma", type=float, default=0.6, help="the first round's spread (action units)")
+    ap.add_argument("--search-seed", type=int, default=0,
+                    help="seed of the search's draws (one generator for all --seeds, in their order)")
     ap.add_argument("--json", type=Path, help="write the records here")
     ap.add_argument("--demos", type=Path,
                     help="write the episodes of each seed's smallest surviving correction here (.npz), "
@@ -219,12 +221,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.rounds < 1:
             raise ValueError(f"--rounds must be >= 1, got {args.rounds}")
+        if args.search_seed < 0:
+            raise ValueError(f"--search-seed must be >= 0, got {args.search_seed}")
         policy = load_policy(args.policy)
         rollouts = PushRollouts(policy, args.scenario, args.envs, args.blocks, args.block_steps, args.after)
     except ValueError as exc:
         print(f"python -m training.recovery: error: {exc}", file=sys.stderr)
         return 2
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(args.search_seed)
     records = []
     t0 = time.time()
     demos: list[dict[str, np.ndarray]] = []

@@ -26,6 +26,32 @@ over seeds. The plan (YAML):
       - name: both
         timesteps: 3000000
 
+A stage with ``imitate`` instead of ``timesteps`` trains no PPO: it searches recoveries of
+the model so far (``python -m training.recovery``, one process per entry of ``searches``,
+run side by side, ``processes`` at a time) and fits them into it (``python -m
+training.imitate``); the next stage goes on from the fit:
+
+.. code-block:: yaml
+
+      - name: recoveries
+        imitate:
+          searches:                               # each: the --demos of one training.recovery run
+            - {scenario: push_back_15, seeds: 100-115, rounds: 5, envs: 128}
+            - {scenario: push_back_15, seeds: 116-131, rounds: 5, envs: 128}
+          own:                                    # walks whose every step is the policy's own (--own)
+            - {scenario: push_fwd_15, seeds: 100-131, rounds: 1, envs: 8}
+          own_weight: 10                          # training.imitate's --own-weight, --lr, --epochs
+          lr: 1.0e-4
+
+``seeds`` is a list of reset seeds or ``FIRST-LAST``; a search's other keys are the
+command's options (``rounds``, ``envs``, ``blocks``, ``block_steps``, ``after``,
+``sigma``), and its draws are seeded with the plan's seed (``--search-seed``). Where the
+search's seeds are split among processes matters (one generator serves a process's seeds
+in turn); how many run at once does not. The stage's folder holds each search's
+demonstrations and log, the fit (``best_model.zip`` with the start's statistics and config,
+``imitate.json``), ``command.sh`` (the commands, to run by hand) and ``run.json`` (its
+commands and wall time).
+
 Paths in a plan (``config``, ``init_from``) are read from the working directory, as on the
 command line of ``training.train`` (the shipped plans: from the repository's root).
 
@@ -54,6 +80,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import re
 import shlex
 import shutil
@@ -67,9 +95,13 @@ from biped_env.util.atomic import atomic_write_text
 
 #: The keys of a plan and of each of its stages.
 PLAN_KEYS = ("algo", "config", "init_from", "set", "env_kwargs", "stages")
-STAGE_KEYS = ("name", "timesteps", "set", "env_kwargs", "pick")
+STAGE_KEYS = ("name", "timesteps", "set", "env_kwargs", "pick", "imitate")
 PICKS = ("final", "best")
 VALIDATE_KEYS = ("validate", "episodes", "seed")
+#: The keys of an ``imitate`` stage's mapping, and of each of its searches (the options of
+#: ``python -m training.recovery`` they set).
+IMITATE_KEYS = ("searches", "own", "own_weight", "lr", "epochs", "processes")
+SEARCH_KEYS = ("scenario", "seeds", "rounds", "envs", "blocks", "block_steps", "after", "sigma")
 _NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 
@@ -116,6 +148,15 @@ def read_plan(path: str | Path) -> dict[str, Any]:
         if not isinstance(name, str) or not _NAME.match(name) or name in names:
             raise ValueError(f"{where}: name must be a new name of letters, digits, _ . or -, got {name!r}")
         names.add(name)
+        if "imitate" in stage:
+            extra = sorted(set(stage) - {"name", "imitate"})
+            if extra:
+                raise ValueError(f"{where} ({name}): an imitate stage trains no PPO: it takes no {extra}")
+            if i == 1 and out["init_from"] is None:
+                raise ValueError(f"{where} ({name}): an imitate stage needs a model to start from "
+                                 f"(init_from, or a stage before it)")
+            out["stages"].append({"name": name, "imitate": _check_imitate(stage["imitate"], f"{where} ({name})")})
+            continue
         steps = stage.get("timesteps")
         if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
             raise ValueError(f"{where} ({name}): timesteps must be an integer >= 1, got {steps!r}")
@@ -124,6 +165,139 @@ def read_plan(path: str | Path) -> dict[str, Any]:
                               "set": _mapping(stage.get("set"), f"{where} ({name}): set"),
                               "env_kwargs": _mapping(stage.get("env_kwargs"), f"{where} ({name}): env_kwargs")})
     return out
+
+
+def _int(value: Any, low: int, where: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{where} must be an integer >= {low}, got {value!r}")
+    return value
+
+
+def _number(value: Any, where: str, positive: bool) -> float:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) \
+        and (value > 0 if positive else value >= 0)
+    if not ok:
+        raise ValueError(f"{where} must be a number {'> 0' if positive else '>= 0'}, got {value!r}")
+    return float(value)
+
+
+def _seeds(value: Any, where: str) -> list[int]:
+    """A search's reset seeds: a list of integers >= 0, or ``FIRST-LAST`` (both included)."""
+    if isinstance(value, str):
+        m = re.fullmatch(r"\s*(\d+)\s*-\s*(\d+)\s*", value)
+        if m is None or int(m.group(1)) > int(m.group(2)):
+            raise ValueError(f"{where}: seeds must be a list of integers or FIRST-LAST, got {value!r}")
+        return list(range(int(m.group(1)), int(m.group(2)) + 1))
+    if not isinstance(value, list) or not value:
+        raise ValueError(f"{where}: seeds must be a list of integers or FIRST-LAST, got {value!r}")
+    return [_int(v, 0, f"{where}: seeds") for v in value]
+
+
+def _check_imitate(spec: Any, where: str) -> dict[str, Any]:
+    """An ``imitate`` stage's mapping, checked and filled in (the module's text)."""
+    from baselines.suite import PUSHES, STANDARD
+    spec = _mapping(spec, f"{where}: imitate")
+    unknown = sorted(set(spec) - set(IMITATE_KEYS))
+    if unknown:
+        raise ValueError(f"{where}: imitate: unknown key(s) {unknown}; known: {list(IMITATE_KEYS)}")
+    out: dict[str, Any] = {}
+    for part in ("searches", "own"):
+        runs = spec.get(part, [] if part == "own" else None)
+        if not isinstance(runs, list) or (part == "searches" and not runs):
+            raise ValueError(f"{where}: imitate: {part} must be a {'non-empty ' * (part == 'searches')}"
+                             f"list of searches, got {runs!r}")
+        out[part] = []
+        for k, run in enumerate(runs, 1):
+            at = f"{where}: imitate: {part} {k}"
+            run = _mapping(run, at)
+            unknown = sorted(set(run) - set(SEARCH_KEYS))
+            if unknown:
+                raise ValueError(f"{at}: unknown key(s) {unknown}; known: {list(SEARCH_KEYS)}")
+            scenario = run.get("scenario")
+            pushed = {n for n, sc in {**STANDARD, **PUSHES}.items() if "pushes" in sc}
+            if scenario not in pushed:
+                raise ValueError(f"{at}: scenario must be a suite scenario with pushes ({sorted(pushed)}), "
+                                 f"got {scenario!r}")
+            checked = {"scenario": scenario, "seeds": _seeds(run.get("seeds"), at)}
+            for key in ("rounds", "envs", "blocks", "block_steps"):
+                if key in run:
+                    checked[key] = _int(run[key], 1, f"{at}: {key}")
+            if "after" in run:
+                checked["after"] = _int(run["after"], 0, f"{at}: after")
+            if "sigma" in run:
+                checked["sigma"] = _number(run["sigma"], f"{at}: sigma", positive=True)
+            out[part].append(checked)
+    out["own_weight"] = _number(spec.get("own_weight", 1.0), f"{where}: imitate: own_weight", positive=False)
+    out["lr"] = _number(spec.get("lr", 3e-4), f"{where}: imitate: lr", positive=True)
+    out["epochs"] = _int(spec.get("epochs", 300), 0, f"{where}: imitate: epochs")
+    out["processes"] = _int(spec.get("processes", os.cpu_count() or 1), 1, f"{where}: imitate: processes")
+    return out
+
+
+def imitate_commands(spec: dict[str, Any], start: str, stage_dir: Path, seed: int) -> tuple[list[list[str]], list[str]]:
+    """The ``training.recovery`` commands of an imitate stage (searches, then own walks) and
+    its ``training.imitate`` command, as argument lists (after ``python -m``)."""
+    searches, demos, own = [], [], []
+    for part, runs in (("search", spec["searches"]), ("own", spec["own"])):
+        for k, run in enumerate(runs, 1):
+            path = stage_dir / f"{part}_{k}.npz"
+            (demos if part == "search" else own).append(str(path))
+            words = ["training.recovery", "--policy", start, "--scenario", run["scenario"],
+                     "--seeds", *map(str, run["seeds"])]
+            for key in ("rounds", "envs", "blocks", "block_steps", "after", "sigma"):
+                if key in run:
+                    words += ["--" + key.replace("_", "-"), str(run[key])]
+            searches.append(words + ["--search-seed", str(seed), "--demos", str(path)])
+    fit = ["training.imitate", "--model", start, "--demos", *demos, *(["--own", *own] if own else []),
+           "--out", str(stage_dir), "--own-weight", str(spec["own_weight"]), "--lr", str(spec["lr"]),
+           "--epochs", str(spec["epochs"]), "--overwrite"]
+    return searches, fit
+
+
+def run_imitate(spec: dict[str, Any], start: str, stage_dir: Path, seed: int) -> dict[str, Any]:
+    """Run an imitate stage into ``stage_dir`` (emptied first): the searches side by side,
+    ``spec["processes"]`` at a time, each logging to ``<name>.log``, then the fit. Returns
+    its ``run.json`` record; a failed command raises RuntimeError naming its log."""
+    import subprocess
+    if stage_dir.exists():
+        shutil.rmtree(stage_dir)
+    stage_dir.mkdir(parents=True)
+    searches, fit = imitate_commands(spec, start, stage_dir, seed)
+    lines = [shlex.join(["python", "-m", *w]) for w in searches]
+    atomic_write_text(stage_dir / "command.sh",
+                      "# the searches (independent: run them side by side or one after another), then the fit\n"
+                      + "\n".join(lines) + "\n" + shlex.join(["python", "-m", *fit]) + "\n")
+    t0 = time.time()
+
+    def launch(words: list[str]) -> tuple[Any, Path, Any]:
+        log = stage_dir / (Path(words[words.index("--demos") + 1]).stem + ".log"
+                           if "--demos" in words and words[0] == "training.recovery" else "fit.log")
+        handle = open(log, "w")
+        return subprocess.Popen([sys.executable, "-m", *words], stdout=handle, stderr=subprocess.STDOUT), log, handle
+
+    def finish(job: tuple[Any, Path, Any]) -> None:
+        proc, log, handle = job
+        rc = proc.wait()
+        handle.close()
+        if rc != 0:
+            tail = log.read_text()[-2000:]
+            raise RuntimeError(f"{shlex.join(proc.args[1:])} failed (exit {rc}; {log}):\n{tail}")
+
+    pending, running = list(searches), []
+    try:
+        while pending or running:
+            while pending and len(running) < spec["processes"]:
+                running.append(launch(pending.pop(0)))
+            finish(running.pop(0))
+        finish(launch(fit))
+    finally:
+        for proc, _, handle in running:
+            proc.kill()
+            handle.close()
+    record = {"kind": "imitate", "init_from": start, "commands": [*lines, shlex.join(["python", "-m", *fit])],
+              "timesteps_done": 0, "wall_s": round(time.time() - t0, 1)}
+    atomic_write_text(stage_dir / "run.json", json.dumps(record, indent=2) + "\n")
+    return record
 
 
 def _check_pick(pick: Any, where: str) -> Any:
@@ -254,7 +428,9 @@ def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool
         raise ValueError(f"plan: init_from: no model file {plan['init_from']!r}")
     # every stage's config checked before anything is trained (a typo in the last stage
     # fails now, not after the first ones)
-    for i in range(len(plan["stages"])):
+    for i, stage in enumerate(plan["stages"]):
+        if "imitate" in stage:
+            continue
         args = stage_args(plan, i, seed, run_dir, plan["init_from"] if i == 0 else None, **options)
         cfg, _ = resolve_config(args)
         if i == 0:
@@ -271,13 +447,18 @@ def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool
     t0 = time.time()
     start = plan["init_from"]
     for i, stage in enumerate(plan["stages"]):
-        args = stage_args(plan, i, seed, run_dir, start, **options)
-        stage_dir = Path(args.run_dir)
+        stage_dir = run_dir / f"{i + 1}_{stage['name']}"
         kept = done.get(stage["name"])
         if resume and kept is not None and kept.get("init_from") == start \
                 and Path(kept.get("picked", "")).is_file():
             record["stages"].append(kept)
+        elif "imitate" in stage:
+            ran = run_imitate(stage["imitate"], start, stage_dir, seed)
+            record["stages"].append({"name": stage["name"], "run_dir": str(stage_dir), "init_from": start,
+                                     "imitate": stage["imitate"], "picked": str(stage_dir / "best_model.zip"),
+                                     "wall_s": ran["wall_s"]})
         else:
+            args = stage_args(plan, i, seed, run_dir, start, **options)
             t = time.time()
             args.overwrite = True   # a stage folder of an unfinished run is trained again
             train(args, command=train_command(args))
@@ -330,8 +511,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         progress_bar=ns.progress_bar, verbose=ns.verbose))
 
 
-__all__ = ["PLAN_KEYS", "STAGE_KEYS", "PICKS", "VALIDATE_KEYS", "read_plan", "stage_args", "train_command",
-           "validate_models", "join_curves",
+__all__ = ["PLAN_KEYS", "STAGE_KEYS", "PICKS", "VALIDATE_KEYS", "IMITATE_KEYS", "SEARCH_KEYS", "read_plan",
+           "stage_args", "train_command", "imitate_commands", "run_imitate", "validate_models", "join_curves",
            "run_plan", "main"]
 
 if __name__ == "__main__":

@@ -60,6 +60,7 @@ def test_bad_arguments_are_named():
     r.close()
     assert main(["--policy", "pd", "--scenario", "flat"]) == 2
     assert main(["--policy", "pd", "--rounds", "0"]) == 2
+    assert main(["--policy", "pd", "--search-seed", "-1"]) == 2
 
 
 def test_the_command_prints_its_table(tmp_path, capsys):

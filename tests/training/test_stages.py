@@ -39,8 +39,9 @@ def _run(*argv: str) -> subprocess.CompletedProcess:
 
 
 def _params(model_path: Path) -> dict[str, np.ndarray]:
-    pol = T.load_policy(model_path)
-    return {k: v.detach().numpy().copy() for k, v in pol.model.policy.state_dict().items()}
+    from training.imitate import policy_parts
+    model, _, _ = policy_parts(T.load_policy(model_path))   # through a clock's wrapper
+    return {k: v.detach().numpy().copy() for k, v in model.policy.state_dict().items()}
 
 
 @pytest.mark.slow
@@ -214,3 +215,102 @@ def test_the_shipped_robust_walk_comes_from_its_plan_and_walks(monkeypatch):
     ro = evaluate.rollout(policy, env, seed=4)
     assert not ro.terminated and ro.q.shape[0] == 301 and ro.q[-1, 0] - ro.q[0, 0] > 2.0
     env.close()
+
+
+GAIT = ROOT / "training" / "policies" / "gait" / "ppo_gait.zip"
+SEARCH = {"rounds": 2, "envs": 16, "blocks": 4, "after": 40}
+
+
+def _imitate_plan(tmp_path: Path) -> Path:
+    plan = {"config": "training/configs/ppo_gait.yaml", "init_from": str(GAIT),
+            "set": {"vec_env": "native", "n_envs": 2, "hyperparams.n_steps": 64, "hyperparams.batch_size": 32,
+                    "hyperparams.n_epochs": 1, "clock.ramp": None, "reward_terms.energy_ramp": None,
+                    "eval.best_from": 0, **SHORT},
+            "stages": [{"name": "recoveries",
+                        "imitate": {"searches": [{"scenario": "push_back_15", "seeds": "100-101", **SEARCH},
+                                                 {"scenario": "push_back_15", "seeds": [102], **SEARCH}],
+                                    "own": [{"scenario": "push_fwd_15", "seeds": [100], "rounds": 1, "envs": 2,
+                                             "blocks": 4, "after": 40}],
+                                    "own_weight": 10, "lr": 1.0e-4, "epochs": 5}},
+                       {"name": "after", "timesteps": 128}]}
+    path = tmp_path / "plan.yaml"
+    path.write_text(yaml.safe_dump(plan, sort_keys=False))
+    return path
+
+
+@pytest.mark.slow
+def test_an_imitate_stage_fits_its_searches_and_equals_its_commands(tmp_path):
+    if not GAIT.is_file():
+        pytest.skip("policies/gait is not shipped")
+    run = tmp_path / "run"
+    res = _run("-m", "training.stages", "--plan", str(_imitate_plan(tmp_path)), "--seed", "3", "--run-dir",
+               str(run), "--verbose", "0", "--torch-threads", "1", "--env-threads", "1")
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    fit, after = run / "1_recoveries", run / "2_after"
+    for name in ("search_1.npz", "search_2.npz", "own_1.npz", "search_1.log", "fit.log", "best_model.zip",
+                 "best_model_vecnormalize.pkl", "config.yaml", "imitate.json", "command.sh", "run.json"):
+        assert (fit / name).is_file(), name
+    log = json.loads((run / "stages.json").read_text())
+    first, second = log["stages"]
+    assert first["init_from"] == str(GAIT) and first["picked"] == str(fit / "best_model.zip")
+    assert first["imitate"]["searches"][0]["seeds"] == [100, 101] and first["imitate"]["processes"] >= 1
+    assert second["init_from"] == str(fit / "best_model.zip")
+    assert json.loads((after / "run.json").read_text())["init_from"] == str((fit / "best_model.zip").resolve())
+    record = json.loads((fit / "imitate.json").read_text())
+    assert record["own_weight"] == 10 and record["epochs"] == 5 and record["corrected_steps"] > 0
+    # the fit moved the gait's networks; its statistics are the gait's
+    a, b = _params(GAIT), _params(fit / "best_model.zip")
+    assert any(not np.array_equal(a[k], b[k]) for k in a if "log_std" not in k)
+    assert (fit / "best_model_vecnormalize.pkl").read_bytes() == \
+        (GAIT.parent / "ppo_gait_vecnormalize.pkl").read_bytes()
+    # the joined curve: the fit adds no steps, only its time
+    joined, part = T.read_curve(run / "curve.csv"), T.read_curve(after / "curve.csv")
+    assert np.array_equal(joined["timesteps"], part["timesteps"])
+    assert np.allclose(joined["wall_s"], part["wall_s"] + first["wall_s"], atol=0.11)
+
+    # command.sh run by hand into another folder: the same demonstrations and fit
+    lines = [ln for ln in (fit / "command.sh").read_text().splitlines() if ln and not ln.startswith("#")]
+    assert len(lines) == 4 and all("--search-seed 3" in ln for ln in lines[:3])
+    again = tmp_path / "again"
+    again.mkdir()
+    for line in lines:
+        argv = [w.replace(str(fit), str(again)) for w in shlex.split(line)]
+        res = _run(*argv[1:])
+        assert res.returncode == 0, res.stderr[-3000:]
+    for name in ("search_1.npz", "search_2.npz", "own_1.npz"):
+        x, y = np.load(fit / name), np.load(again / name)
+        assert all(np.array_equal(x[k], y[k]) for k in x.files), name
+    a, b = _params(fit / "best_model.zip"), _params(again / "best_model.zip")
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_a_bad_imitate_stage_is_refused(tmp_path):
+    good = {"searches": [{"scenario": "push_back_15", "seeds": [1]}]}
+    cases = [
+        ([{"name": "a", "imitate": good, "timesteps": 10}], str(GAIT), "takes no ['timesteps']"),
+        ([{"name": "a", "imitate": good}], None, "needs a model to start from"),
+        ([{"name": "a", "imitate": {**good, "rounds": 3}}], str(GAIT), "imitate: unknown key(s) ['rounds']"),
+        ([{"name": "a", "imitate": {"searches": []}}], str(GAIT), "searches must be a non-empty list"),
+        ([{"name": "a", "imitate": {"searches": [{"scenario": "flat", "seeds": [1]}]}}], str(GAIT),
+         "scenario must be a suite scenario with pushes"),
+        ([{"name": "a", "imitate": {"searches": [{"scenario": "push_back_15", "seeds": "5-2"}]}}], str(GAIT),
+         "seeds must be a list of integers or FIRST-LAST"),
+        ([{"name": "a", "imitate": {"searches": [{"scenario": "push_back_15", "seeds": [1], "rnds": 2}]}}],
+         str(GAIT), "searches 1: unknown key(s) ['rnds']"),
+        ([{"name": "a", "imitate": {"searches": [{"scenario": "push_back_15", "seeds": [1], "envs": 0}]}}],
+         str(GAIT), "envs must be an integer >= 1"),
+        ([{"name": "a", "imitate": {**good, "lr": 0}}], str(GAIT), "lr must be a number > 0"),
+    ]
+    for stages, init_from, message in cases:
+        path = tmp_path / "plan.yaml"
+        path.write_text(yaml.safe_dump({"init_from": init_from, "stages": stages}))
+        with pytest.raises(ValueError) as info:
+            S.read_plan(path)
+        assert message in str(info.value), (stages, str(info.value))
+    # the commands: the options named, the plan's seed as the search's seed
+    spec = S._check_imitate({**good, "own": [{"scenario": "push_fwd_15", "seeds": "3-4", "block_steps": 2}]}, "x")
+    searches, fitting = S.imitate_commands(spec, "m.zip", tmp_path, 7)
+    assert searches[1][:6] == ["training.recovery", "--policy", "m.zip", "--scenario", "push_fwd_15", "--seeds"]
+    assert searches[1][6:] == ["3", "4", "--block-steps", "2", "--search-seed", "7", "--demos",
+                               str(tmp_path / "own_1.npz")]
+    assert fitting[fitting.index("--own") + 1] == str(tmp_path / "own_1.npz")
