@@ -13,6 +13,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from biped_env.util.checks import known_fields
+
 try:
     import yaml
 except ImportError:  # the train extra is missing: main() says which before doing anything
@@ -148,11 +150,7 @@ def load_config(algo: str, path: str | os.PathLike | None = None) -> dict[str, A
         raise ValueError(f"config file {str(path)!r} does not exist")
     with open(path) as fh:
         cfg = _yaml_load(fh) or {}
-    if not isinstance(cfg, dict):
-        raise ValueError(f"config {str(path)!r} must be a YAML mapping, got {type(cfg).__name__}")
-    unknown = set(cfg) - set(CONFIG_KEYS)
-    if unknown:
-        raise ValueError(f"config {str(path)!r}: unknown key(s) {sorted(unknown)}; known: {sorted(CONFIG_KEYS)}")
+    known_fields(f"config {str(path)!r}", cfg, sorted(CONFIG_KEYS), kind="a YAML mapping")
     if cfg.get("algo", algo) != algo:
         raise ValueError(f"config {str(path)!r} is for algo {cfg['algo']!r}, not {algo!r}")
     cfg["algo"] = algo
@@ -321,11 +319,7 @@ def check_config(algo: str, cfg: Mapping[str, Any]) -> None:
         value = cfg.get(key)
         if value is None:
             continue
-        if not isinstance(value, Mapping):
-            raise ValueError(f"{key} must be a mapping of {list(valid)}, got {value!r}")
-        unknown = sorted(set(value) - set(valid))
-        if unknown:
-            raise ValueError(f"{key}: unknown key(s) {unknown}; valid: {list(valid)}")
+        known_fields(key, value, valid, kind=f"a mapping of {list(valid)}")
     eval_settings(cfg.get("eval"))
     fast_tanh_setting(cfg)
     from .exploration import check_exploration

@@ -22,7 +22,6 @@ takes"); white noise of 0.03 per step at 100 Hz averages such corrections away.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -35,15 +34,11 @@ EXPLORATION_KEYS = ("std", "correlation")
 def check_exploration(spec: Any) -> dict[str, Any] | None:
     """The config's ``exploration`` as ``{"std": float | None, "correlation": float}``, or None
     where it is null; ``ValueError`` naming what is wrong."""
-    from biped_env.util.checks import finite_number
+    from biped_env.util.checks import finite_number, known_fields
 
     if spec is None:
         return None
-    if not isinstance(spec, Mapping):
-        raise ValueError(f"exploration must be null or a mapping of {list(EXPLORATION_KEYS)}, got {spec!r}")
-    unknown = sorted(set(spec) - set(EXPLORATION_KEYS))
-    if unknown:
-        raise ValueError(f"exploration: unknown key(s) {unknown}; valid: {list(EXPLORATION_KEYS)}")
+    known_fields("exploration", spec, EXPLORATION_KEYS, kind=f"null or a mapping of {list(EXPLORATION_KEYS)}")
     std = spec.get("std")
     if std is not None:
         std = finite_number("exploration.std", std)

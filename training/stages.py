@@ -92,6 +92,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from biped_env.util.atomic import atomic_write_text
+from biped_env.util.checks import known_fields
 
 #: The keys of a plan and of each of its stages.
 PLAN_KEYS = ("algo", "config", "init_from", "set", "env_kwargs", "stages")
@@ -125,11 +126,7 @@ def read_plan(path: str | Path) -> dict[str, Any]:
         plan = _yaml_load(p.read_text())
     except Exception as exc:   # yaml's errors: a file that is not YAML
         raise ValueError(f"plan {str(p)!r} is not readable YAML: {exc}") from None
-    if not isinstance(plan, dict):
-        raise ValueError(f"plan {str(p)!r} must be a YAML mapping, got {type(plan).__name__}")
-    unknown = sorted(set(plan) - set(PLAN_KEYS))
-    if unknown:
-        raise ValueError(f"plan {str(p)!r}: unknown key(s) {unknown}; known: {list(PLAN_KEYS)}")
+    known_fields(f"plan {str(p)!r}", plan, PLAN_KEYS, kind="a YAML mapping")
     out = {"algo": plan.get("algo", "ppo"), "config": plan.get("config"), "init_from": plan.get("init_from"),
            "set": _mapping(plan.get("set"), "plan: set"),
            "env_kwargs": _mapping(plan.get("env_kwargs"), "plan: env_kwargs")}
@@ -139,11 +136,7 @@ def read_plan(path: str | Path) -> dict[str, Any]:
     out["stages"], names = [], set()
     for i, stage in enumerate(stages, 1):
         where = f"plan: stage {i}"
-        if not isinstance(stage, dict):
-            raise ValueError(f"{where} must be a mapping, got {stage!r}")
-        unknown = sorted(set(stage) - set(STAGE_KEYS))
-        if unknown:
-            raise ValueError(f"{where}: unknown key(s) {unknown}; known: {list(STAGE_KEYS)}")
+        known_fields(where, stage, STAGE_KEYS, kind="a mapping")
         name = stage.get("name")
         if not isinstance(name, str) or not _NAME.match(name) or name in names:
             raise ValueError(f"{where}: name must be a new name of letters, digits, _ . or -, got {name!r}")
@@ -196,10 +189,7 @@ def _seeds(value: Any, where: str) -> list[int]:
 def _check_imitate(spec: Any, where: str) -> dict[str, Any]:
     """An ``imitate`` stage's mapping, checked and filled in (the module's text)."""
     from baselines.suite import PUSHES, STANDARD
-    spec = _mapping(spec, f"{where}: imitate")
-    unknown = sorted(set(spec) - set(IMITATE_KEYS))
-    if unknown:
-        raise ValueError(f"{where}: imitate: unknown key(s) {unknown}; known: {list(IMITATE_KEYS)}")
+    known_fields(f"{where}: imitate", spec, IMITATE_KEYS, kind="a mapping")
     out: dict[str, Any] = {}
     for part in ("searches", "own"):
         runs = spec.get(part, [] if part == "own" else None)
@@ -209,10 +199,7 @@ def _check_imitate(spec: Any, where: str) -> dict[str, Any]:
         out[part] = []
         for k, run in enumerate(runs, 1):
             at = f"{where}: imitate: {part} {k}"
-            run = _mapping(run, at)
-            unknown = sorted(set(run) - set(SEARCH_KEYS))
-            if unknown:
-                raise ValueError(f"{at}: unknown key(s) {unknown}; known: {list(SEARCH_KEYS)}")
+            known_fields(at, run, SEARCH_KEYS, kind="a mapping")
             scenario = run.get("scenario")
             pushed = {n for n, sc in {**STANDARD, **PUSHES}.items() if "pushes" in sc}
             if scenario not in pushed:
@@ -304,9 +291,7 @@ def _check_pick(pick: Any, where: str) -> Any:
     """A stage's ``pick``: ``final``, ``best`` or a validation mapping (filled in)."""
     if isinstance(pick, dict):
         from baselines.suite import STANDARD
-        unknown = sorted(set(pick) - set(VALIDATE_KEYS))
-        if unknown:
-            raise ValueError(f"{where}: pick: unknown key(s) {unknown}; known: {list(VALIDATE_KEYS)}")
+        known_fields(f"{where}: pick", pick, VALIDATE_KEYS)
         names = pick.get("validate")
         if not isinstance(names, list) or not names or any(n not in STANDARD for n in names):
             raise ValueError(f"{where}: pick: validate must be a list of the standard suite's scenarios "
