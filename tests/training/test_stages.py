@@ -314,3 +314,22 @@ def test_a_bad_imitate_stage_is_refused(tmp_path):
     assert searches[1][6:] == ["3", "4", "--block-steps", "2", "--search-seed", "7", "--demos",
                                str(tmp_path / "own_1.npz")]
     assert fitting[fitting.index("--own") + 1] == str(tmp_path / "own_1.npz")
+
+
+def test_the_plan_from_scratch_ends_in_the_robust_plans_stages(monkeypatch):
+    """plans/robust_from_scratch.yaml: read as a plan; its first stage is configs/ppo_gait.yaml
+    as it is, and its last three stages train with exactly the configs of
+    plans/robust_walk.yaml's three stages."""
+    monkeypatch.chdir(ROOT)
+    scratch = S.read_plan(ROOT / "training" / "plans" / "robust_from_scratch.yaml")
+    robust = S.read_plan(ROOT / "training" / "plans" / "robust_walk.yaml")
+    assert scratch["init_from"] is None and [s["name"] for s in scratch["stages"]][-3:] == \
+        [s["name"] for s in robust["stages"]]
+    assert "imitate" in scratch["stages"][2]
+    gait = S.stage_args(scratch, 0, 0, Path("runs"), None)
+    assert gait.set == [] and gait.env_kwargs == [] and scratch["stages"][0]["pick"] == "best"
+    n = len(scratch["stages"])
+    for k in range(3):
+        a = T.resolve_config(S.stage_args(scratch, n - 3 + k, 0, Path("runs"), None))[0]
+        b = T.resolve_config(S.stage_args(robust, k, 0, Path("runs"), None))[0]
+        assert a == b, robust["stages"][k]["name"]

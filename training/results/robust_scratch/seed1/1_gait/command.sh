@@ -1,0 +1,1 @@
+python -m training.train --algo ppo --timesteps 10000000 --seed 1 --config training/configs/ppo_gait.yaml --run-dir runs/robust_scratch_s1/1_gait

@@ -1,0 +1,1 @@
+python -m training.train --algo ppo --timesteps 10000000 --seed 2 --config training/configs/ppo_gait.yaml --run-dir runs/robust_scratch_s2/1_gait

@@ -1,0 +1,1 @@
+python -m training.stages --plan training/plans/robust_from_scratch.yaml --seed 4 --run-dir runs/robust_scratch_s4
