@@ -270,16 +270,20 @@ def run_imitate(spec: dict[str, Any], start: str, stage_dir: Path, seed: int) ->
             tail = log.read_text()[-2000:]
             raise RuntimeError(f"{shlex.join(proc.args[1:])} failed (exit {rc}; {log}):\n{tail}")
 
-    pending, running = list(searches), []
+    pending, running = [*searches, None], []   # None: the fit, once every search is done
     try:
         while pending or running:
-            while pending and len(running) < spec["processes"]:
+            while pending and pending[0] is not None and len(running) < spec["processes"]:
                 running.append(launch(pending.pop(0)))
-            finish(running.pop(0))
-        finish(launch(fit))
+            if not running:
+                pending.pop(0)
+                running.append(launch(fit))
+            finish(running[0])     # waited on while still listed: an interrupt kills it too
+            running.pop(0)
     finally:
         for proc, _, handle in running:
-            proc.kill()
+            if proc.poll() is None:
+                proc.kill()
             handle.close()
     record = {"kind": "imitate", "init_from": start, "commands": [*lines, shlex.join(["python", "-m", *fit])],
               "timesteps_done": 0, "wall_s": round(time.time() - t0, 1)}

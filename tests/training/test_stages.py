@@ -314,6 +314,10 @@ def test_a_bad_imitate_stage_is_refused(tmp_path):
     assert searches[1][6:] == ["3", "4", "--block-steps", "2", "--search-seed", "7", "--demos",
                                str(tmp_path / "own_1.npz")]
     assert fitting[fitting.index("--own") + 1] == str(tmp_path / "own_1.npz")
+    # a command that fails stops the stage, naming its log; nothing runs on after it
+    with pytest.raises(RuntimeError, match=r"failed \(exit 2; .*search_1\.log\)") as info:
+        S.run_imitate(S._check_imitate(good, "x"), str(tmp_path / "missing.zip"), tmp_path / "stage", 0)
+    assert "training.recovery" in str(info.value) and not (tmp_path / "stage" / "fit.log").exists()
 
 
 def test_the_plan_from_scratch_ends_in_the_robust_plans_stages(monkeypatch):
