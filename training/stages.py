@@ -80,7 +80,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import re
 import shlex
@@ -92,7 +91,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from biped_env.util.atomic import atomic_write_text
-from biped_env.util.checks import known_fields
+from biped_env.util.checks import finite_number, known_fields
 
 #: The keys of a plan and of each of its stages.
 PLAN_KEYS = ("algo", "config", "init_from", "set", "env_kwargs", "stages")
@@ -150,9 +149,7 @@ def read_plan(path: str | Path) -> dict[str, Any]:
                                  f"(init_from, or a stage before it)")
             out["stages"].append({"name": name, "imitate": _check_imitate(stage["imitate"], f"{where} ({name})")})
             continue
-        steps = stage.get("timesteps")
-        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-            raise ValueError(f"{where} ({name}): timesteps must be an integer >= 1, got {steps!r}")
+        steps = _int(stage.get("timesteps"), 1, f"{where} ({name}): timesteps")
         pick = _check_pick(stage.get("pick", "final"), f"{where} ({name})")
         out["stages"].append({"name": name, "timesteps": steps, "pick": pick,
                               "set": _mapping(stage.get("set"), f"{where} ({name}): set"),
@@ -167,11 +164,10 @@ def _int(value: Any, low: int, where: str) -> int:
 
 
 def _number(value: Any, where: str, positive: bool) -> float:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) \
-        and (value > 0 if positive else value >= 0)
-    if not ok:
+    v = finite_number(where, value)
+    if not (v > 0 if positive else v >= 0):
         raise ValueError(f"{where} must be a number {'> 0' if positive else '>= 0'}, got {value!r}")
-    return float(value)
+    return v
 
 
 def _seeds(value: Any, where: str) -> list[int]:
@@ -190,6 +186,7 @@ def _check_imitate(spec: Any, where: str) -> dict[str, Any]:
     """An ``imitate`` stage's mapping, checked and filled in (the module's text)."""
     from baselines.suite import PUSHES, STANDARD
     known_fields(f"{where}: imitate", spec, IMITATE_KEYS, kind="a mapping")
+    pushed = {n for n, sc in {**STANDARD, **PUSHES}.items() if "pushes" in sc}
     out: dict[str, Any] = {}
     for part in ("searches", "own"):
         runs = spec.get(part, [] if part == "own" else None)
@@ -201,7 +198,6 @@ def _check_imitate(spec: Any, where: str) -> dict[str, Any]:
             at = f"{where}: imitate: {part} {k}"
             known_fields(at, run, SEARCH_KEYS, kind="a mapping")
             scenario = run.get("scenario")
-            pushed = {n for n, sc in {**STANDARD, **PUSHES}.items() if "pushes" in sc}
             if scenario not in pushed:
                 raise ValueError(f"{at}: scenario must be a suite scenario with pushes ({sorted(pushed)}), "
                                  f"got {scenario!r}")
@@ -250,15 +246,15 @@ def run_imitate(spec: dict[str, Any], start: str, stage_dir: Path, seed: int) ->
         shutil.rmtree(stage_dir)
     stage_dir.mkdir(parents=True)
     searches, fit = imitate_commands(spec, start, stage_dir, seed)
-    lines = [shlex.join(["python", "-m", *w]) for w in searches]
+    lines = [shlex.join(["python", "-m", *w]) for w in (*searches, fit)]
     atomic_write_text(stage_dir / "command.sh",
                       "# the searches (independent: run them side by side or one after another), then the fit\n"
-                      + "\n".join(lines) + "\n" + shlex.join(["python", "-m", *fit]) + "\n")
+                      + "\n".join(lines) + "\n")
+    # each search logs beside its demonstrations (its last argument), the fit to fit.log
+    logs = [Path(w[-1]).with_suffix(".log") for w in searches]
     t0 = time.time()
 
-    def launch(words: list[str]) -> tuple[Any, Path, Any]:
-        log = stage_dir / (Path(words[words.index("--demos") + 1]).stem + ".log"
-                           if "--demos" in words and words[0] == "training.recovery" else "fit.log")
+    def launch(words: list[str], log: Path) -> tuple[Any, Path, Any]:
         handle = open(log, "w")
         return subprocess.Popen([sys.executable, "-m", *words], stdout=handle, stderr=subprocess.STDOUT), log, handle
 
@@ -270,14 +266,14 @@ def run_imitate(spec: dict[str, Any], start: str, stage_dir: Path, seed: int) ->
             tail = log.read_text()[-2000:]
             raise RuntimeError(f"{shlex.join(proc.args[1:])} failed (exit {rc}; {log}):\n{tail}")
 
-    pending, running = [*searches, None], []   # None: the fit, once every search is done
+    pending, running = [*zip(searches, logs), None], []   # None: the fit, once every search is done
     try:
         while pending or running:
             while pending and pending[0] is not None and len(running) < spec["processes"]:
-                running.append(launch(pending.pop(0)))
+                running.append(launch(*pending.pop(0)))
             if not running:
                 pending.pop(0)
-                running.append(launch(fit))
+                running.append(launch(fit, stage_dir / "fit.log"))
             finish(running[0])     # waited on while still listed: an interrupt kills it too
             running.pop(0)
     finally:
@@ -285,7 +281,7 @@ def run_imitate(spec: dict[str, Any], start: str, stage_dir: Path, seed: int) ->
             if proc.poll() is None:
                 proc.kill()
             handle.close()
-    record = {"kind": "imitate", "init_from": start, "commands": [*lines, shlex.join(["python", "-m", *fit])],
+    record = {"kind": "imitate", "init_from": start, "commands": lines,
               "timesteps_done": 0, "wall_s": round(time.time() - t0, 1)}
     atomic_write_text(stage_dir / "run.json", json.dumps(record, indent=2) + "\n")
     return record
@@ -302,8 +298,7 @@ def _check_pick(pick: Any, where: str) -> Any:
                              f"({sorted(STANDARD)}), got {names!r}")
         episodes, seed = pick.get("episodes", 20), pick.get("seed", 50_000)
         for key, value, low in (("episodes", episodes, 1), ("seed", seed, 0)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise ValueError(f"{where}: pick: {key} must be an integer >= {low}, got {value!r}")
+            _int(value, low, f"{where}: pick: {key}")
         return {"validate": list(names), "episodes": episodes, "seed": seed}
     if pick not in PICKS:
         raise ValueError(f"{where}: pick must be one of {PICKS} or a mapping with validate, got {pick!r}")
@@ -359,7 +354,12 @@ def stage_args(plan: dict[str, Any], index: int, seed: int, run_dir: Path, init_
     return Args(algo=plan["algo"], timesteps=stage["timesteps"], seed=seed, config=plan["config"],
                 env_kwargs=_assignments({**plan["env_kwargs"], **stage["env_kwargs"]}),
                 set=_assignments({**plan["set"], **stage["set"]}),
-                run_dir=str(run_dir / f"{index + 1}_{stage['name']}"), init_from=init_from, **options)
+                run_dir=str(stage_folder(plan, index, run_dir)), init_from=init_from, **options)
+
+
+def stage_folder(plan: dict[str, Any], index: int, run_dir: Path) -> Path:
+    """The folder of stage ``index`` (0-based) of ``plan`` in ``run_dir``: ``<index+1>_<name>``."""
+    return Path(run_dir) / f"{index + 1}_{plan['stages'][index]['name']}"
 
 
 def train_command(args: Any) -> str:
@@ -436,7 +436,7 @@ def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool
     t0 = time.time()
     start = plan["init_from"]
     for i, stage in enumerate(plan["stages"]):
-        stage_dir = run_dir / f"{i + 1}_{stage['name']}"
+        stage_dir = stage_folder(plan, i, run_dir)
         kept = done.get(stage["name"])
         if resume and kept is not None and kept.get("init_from") == start \
                 and Path(kept.get("picked", "")).is_file():
@@ -501,8 +501,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 __all__ = ["PLAN_KEYS", "STAGE_KEYS", "PICKS", "VALIDATE_KEYS", "IMITATE_KEYS", "SEARCH_KEYS", "read_plan",
-           "stage_args", "train_command", "imitate_commands", "run_imitate", "validate_models", "join_curves",
-           "run_plan", "main"]
+           "stage_args", "stage_folder", "train_command", "imitate_commands", "run_imitate", "validate_models",
+           "join_curves", "run_plan", "main"]
 
 if __name__ == "__main__":
     from biped_env.util.extras import run_main
