@@ -160,6 +160,13 @@ def evaluate(policy: Any | Callable[[gym.Env], Any], env: gym.Env, episodes: int
     return {"episodes": per, "mean": mean, "std": std, "wall_s": time.perf_counter() - t0}
 
 
+def survivors(result: Mapping[str, Any], seconds: float, st: float) -> int:
+    """How many episodes of :func:`evaluate`'s ``result`` lasted ``seconds`` (samples of
+    ``st``) without falling."""
+    steps = int(round(seconds / st))
+    return int(sum(1 for ep in result["episodes"] if not ep["terminated"] and round(ep["time"] / st) >= steps))
+
+
 def format_table(results: Mapping[str, Mapping[str, Any]]) -> str:
     """A text table: one row per metric, one column per policy (mean +- std over episodes)."""
     names = list(results)

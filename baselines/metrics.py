@@ -138,6 +138,43 @@ def moment_stats(moments: np.ndarray, max_torque: float) -> dict[str, float]:
     }
 
 
+#: The bounds of a walk, the learned gaits' criteria on flat ground (training/README.md):
+#: every episode survives, the legs' step lengths and step periods differ by at most 5 % of
+#: their mean (:func:`step_symmetry`), 60 to 150 steps a minute, at least 0.5 m/s, and a cost
+#: of transport no higher than the PD controller's (0.528: ``python -m training.compare
+#: --policy pd --episodes 10 --seconds 20``). A foot that slides (a "walk" of one touchdown
+#: in 20 s, or of 21 steps a minute) fails the cadence.
+WALK_BOUNDS = {"length_asymmetry": 0.05, "period_asymmetry": 0.05, "cadence": (60.0, 150.0),
+               "speed": 0.5, "cost_of_transport": 0.528}
+
+
+def walk_failures(mean: dict[str, float], survived: int, episodes: int) -> list[str]:
+    """What keeps the gait of ``mean`` (episode means of :func:`gait_metrics`), of which
+    ``survived`` of ``episodes`` episodes lasted, from a walk by :data:`WALK_BOUNDS`: one
+    phrase per failed bound (``"cadence 21 (60 to 150)"``); empty for a walk. A metric that
+    is NaN (no steps, one leg's steps only) fails its bound."""
+    b = WALK_BOUNDS
+    out = [] if survived == episodes else [f"survived {survived}/{episodes}"]
+
+    def bad(v: float) -> bool:
+        return v is None or math.isnan(v)
+    for key, name in (("length_asymmetry", "length asymmetry"), ("period_asymmetry", "period asymmetry")):
+        v = mean.get(key, math.nan)
+        if bad(v) or v > b[key]:
+            out.append(f"{name} {'-' if bad(v) else f'{v:.3f}'} (at most {b[key]})")
+    lo, hi = b["cadence"]
+    v = mean.get("cadence", math.nan)
+    if bad(v) or not lo <= v <= hi:
+        out.append(f"cadence {'-' if bad(v) else f'{v:.0f}'} ({lo:g} to {hi:g} steps/min)")
+    v = mean.get("speed", math.nan)
+    if bad(v) or v < b["speed"]:
+        out.append(f"speed {'-' if bad(v) else f'{v:.3f}'} (at least {b['speed']} m/s)")
+    v = mean.get("cost_of_transport", math.nan)
+    if bad(v) or v > b["cost_of_transport"]:
+        out.append(f"cost of transport {'-' if bad(v) else f'{v:.3f}'} (at most {b['cost_of_transport']})")
+    return out
+
+
 def gait_metrics(x0: np.ndarray, touch: np.ndarray, tip_x: np.ndarray, moments: np.ndarray,
                  joint_rates: np.ndarray, st: float, total_mass: float, g: float,
                  max_torque: float, skip_steps: int = 2) -> dict[str, float]:

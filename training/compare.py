@@ -13,7 +13,8 @@ loads with its run's config and VecNormalize statistics); give it a label with
 ``LABEL=SPEC``. The report folder receives:
 
 - ``results.md``: the Markdown table (mean +- std over episodes; ``survived`` counts the
-  episodes that lasted the whole ``--seconds``);
+  episodes that lasted the whole ``--seconds``; the last column says whether the gait is a
+  walk by :data:`baselines.metrics.WALK_BOUNDS`, or which bounds it fails);
 - ``results.json``: every figure, per episode and summarized, and the command;
 - ``bars.png``: distance, speed and cost of transport;
 - ``phase_portraits.png``: joint angle against joint rate (betaL, betaR, gammaL, gammaR)
@@ -39,6 +40,7 @@ from typing import Any
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from baselines.metrics import walk_failures
 from biped_env.tool.backend import resolve_backend
 from biped_env.tool.policies import load_policy, policy_env_kwargs
 from biped_env.util.atomic import atomic_savefig, atomic_write_text
@@ -84,7 +86,6 @@ def compare(policies: Sequence[tuple[str, str]], episodes: int = 10, seconds: fl
         raise ValueError(f"policy labels must differ, got {labels}; name them with LABEL=SPEC")
     env = evaluate.make_env(seconds, groundp, backend=resolve_backend(backend))
     base = env.unwrapped
-    steps = int(round(seconds / base.params.st))
     results, rollouts = {}, {}
     for label, spec in policies:
         policy = load_policy(spec, env)
@@ -94,9 +95,9 @@ def compare(policies: Sequence[tuple[str, str]], episodes: int = 10, seconds: fl
             if kept else env
         res = evaluate.evaluate(policy, penv, episodes, seed)
         res["spec"] = spec
-        res["survived"] = int(sum(1 for ep in res["episodes"]
-                                  if not ep["terminated"] and round(ep["time"] / base.params.st) >= steps))
+        res["survived"] = evaluate.survivors(res, seconds, base.params.st)
         res["episodes_run"] = episodes
+        res["walk"] = walk_failures(res["mean"], res["survived"], episodes)
         results[label] = res
         # The first episode again, for the plots (policy and env are deterministic for a seed).
         rollouts[label] = evaluate.rollout(policy, penv, seed=seed)
@@ -138,7 +139,7 @@ def _cell(mean: float, std: float, fmt: str) -> str:
 def markdown_table(results: Mapping[str, Mapping[str, Any]], seconds: float) -> str:
     """One row per policy: survived episodes, time, then :data:`COLUMNS` (mean ± std)."""
     head = ["policy", f"survived {seconds:g} s", "time (s)"] + [h for _, h, _ in COLUMNS] + \
-        ["equivariance residual"]
+        ["equivariance residual", "a walk (baselines.metrics.WALK_BOUNDS)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] + ["---:"] * (len(head) - 1)) + "|"]
     for label, r in results.items():
         m, s = r["mean"], r["std"]
@@ -146,6 +147,8 @@ def markdown_table(results: Mapping[str, Mapping[str, Any]], seconds: float) -> 
         row += [_cell(m.get(k, math.nan), s.get(k, math.nan), fmt) for k, _, fmt in COLUMNS]
         eq = r.get("equivariance_residual")
         row.append("-" if eq is None else f"{eq:.3f}")
+        fails = r.get("walk")
+        row.append("-" if fails is None else "yes" if not fails else "no: " + "; ".join(fails))
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 

@@ -22,7 +22,8 @@ over seeds. The plan (YAML):
         set: {phase_pushes: {direction: backward}}   # over the plan's set
         env_kwargs: {}                          # over the plan's env_kwargs
         pick: final                             # what the next stage starts from: final, best, or
-                                                # {validate: [push_back_15], episodes: 20, seed: 50000}
+                                                # {validate: [push_back_15], episodes: 20, seed: 50000,
+                                                #  walk: false, from_steps: 0}
       - name: both
         timesteps: 3000000
 
@@ -63,8 +64,9 @@ statistics and config (``final_model.zip``, ``final_model_vecnormalize.pkl``,
 ``config.yaml``), which every tool loads like any run's model, and the stages' evaluation
 curves joined end to end (``curve.csv``, ``curve.png``). Every stage's config is
 checked before the first stage starts. ``--resume`` keeps the stages that ``stages.json``
-records as done, from the same start, with their picked model on disk, and goes on from
-the first one that is not.
+records as done, with the same seed, from the same start, as the plan now writes them
+(its steps, sets, pick), with their picked model on disk, and goes on from the first one
+that is not.
 
 ``pick: {validate: [SCENARIO, ...], episodes: N, seed: S}`` picks the stage's model on
 held-out episodes: each of the stage's checkpoints and its final model walks ``N`` episodes
@@ -74,6 +76,14 @@ the one whose worst success rate over the scenarios is highest goes on (ties: th
 mean, then the later model). The candidates' rates are in ``stages.json``. Why: under
 pushes the success of a policy swings from checkpoint to checkpoint (35 to 100 % of one
 scenario within a million steps), more than the return of the stage's evaluation shows.
+``from_steps: S`` leaves out the checkpoints before ``S`` steps (the final model stays).
+``walk: true`` (or ``{episodes: 3, seconds: 10}``, the defaults) scores each candidate's
+gait on flat ground as well, from the same seeds (:func:`walk_check`), and a candidate that
+meets every bound of a walk (:data:`baselines.metrics.WALK_BOUNDS`) ranks above every one
+that does not; the stage's start is a candidate too, so a stage whose every model lost the
+walk hands on the walk it started from. Why: a stage of pushes at a light clock can trade
+the steps for a slide that takes pushes as well (one touchdown in 20 s), and a later stage
+does not bring the steps back.
 """
 
 from __future__ import annotations
@@ -97,7 +107,9 @@ from biped_env.util.checks import finite_number, known_fields
 PLAN_KEYS = ("algo", "config", "init_from", "set", "env_kwargs", "stages")
 STAGE_KEYS = ("name", "timesteps", "set", "env_kwargs", "pick", "imitate")
 PICKS = ("final", "best")
-VALIDATE_KEYS = ("validate", "episodes", "seed")
+VALIDATE_KEYS = ("validate", "episodes", "seed", "walk", "from_steps")
+#: The keys of a validated pick's ``walk`` check, and their defaults.
+WALK_DEFAULTS = {"episodes": 3, "seconds": 10.0}
 #: The keys of an ``imitate`` stage's mapping, and of each of its searches (the options of
 #: ``python -m training.recovery`` they set).
 IMITATE_KEYS = ("searches", "own", "own_weight", "lr", "epochs", "processes")
@@ -297,19 +309,53 @@ def _check_pick(pick: Any, where: str) -> Any:
             raise ValueError(f"{where}: pick: validate must be a list of the standard suite's scenarios "
                              f"({sorted(STANDARD)}), got {names!r}")
         episodes, seed = pick.get("episodes", 20), pick.get("seed", 50_000)
-        for key, value, low in (("episodes", episodes, 1), ("seed", seed, 0)):
+        from_steps = pick.get("from_steps", 0)
+        for key, value, low in (("episodes", episodes, 1), ("seed", seed, 0), ("from_steps", from_steps, 0)):
             _int(value, low, f"{where}: pick: {key}")
-        return {"validate": list(names), "episodes": episodes, "seed": seed}
+        return {"validate": list(names), "episodes": episodes, "seed": seed, "from_steps": from_steps,
+                "walk": _check_walk(pick.get("walk", False), f"{where}: pick: walk")}
     if pick not in PICKS:
         raise ValueError(f"{where}: pick must be one of {PICKS} or a mapping with validate, got {pick!r}")
     return pick
 
 
+def _check_walk(walk: Any, where: str) -> dict[str, Any] | None:
+    """A validated pick's ``walk``: false (none), true (the defaults) or ``{episodes,
+    seconds}``; filled in."""
+    if walk is False or walk is None:
+        return None
+    if walk is True:
+        return dict(WALK_DEFAULTS)
+    known_fields(where, _mapping(walk, where), tuple(WALK_DEFAULTS))
+    episodes = _int(walk.get("episodes", WALK_DEFAULTS["episodes"]), 1, f"{where}: episodes")
+    seconds = _number(walk.get("seconds", WALK_DEFAULTS["seconds"]), f"{where}: seconds", positive=True)
+    if seconds < 3.0:
+        raise ValueError(f"{where}: seconds must be at least 3 (a gait needs steps to measure), got {seconds}")
+    return {"episodes": episodes, "seconds": seconds}
+
+
+def walk_check(policy: Any, episodes: int, seconds: float, seed: int) -> list[str]:
+    """What keeps ``policy`` from a walk (:func:`baselines.metrics.walk_failures`) in
+    ``episodes`` episodes of ``seconds`` on flat ground from the env's noisy starts (reset
+    seeds ``seed, seed + 1, ...``, as ``training.compare`` scores a gait); empty: a walk."""
+    from baselines import evaluate
+    from baselines.metrics import walk_failures
+    from biped_env.tool.policies import policy_env_kwargs
+    env = evaluate.make_env(seconds, **policy_env_kwargs(policy))
+    try:
+        res = evaluate.evaluate(policy, env, episodes, seed)
+        survived = evaluate.survivors(res, seconds, env.unwrapped.params.st)
+    finally:
+        env.close()
+    return walk_failures(res["mean"], survived, episodes)
+
+
 def validate_models(models: Sequence[str | Path], validate: Sequence[str], episodes: int,
-                    seed: int) -> list[dict[str, Any]]:
+                    seed: int, walk: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     """Each model's success rate in ``episodes`` episodes (reset seeds ``seed, seed + 1,
     ...``) of each named scenario of the standard suite: a list of ``{model, rates,
-    worst, mean}``."""
+    worst, mean}``; with ``walk`` (``{episodes, seconds}``) also ``walk``, the bounds of a
+    walk the model fails on flat ground (:func:`walk_check`, from the same seeds)."""
     from baselines.suite import STANDARD, run_scenario
     from biped_env.tool.policies import load_policy
     out = []
@@ -317,25 +363,36 @@ def validate_models(models: Sequence[str | Path], validate: Sequence[str], episo
         policy = load_policy(m)
         rates = {name: float(run_scenario(policy, STANDARD[name], episodes, seed=seed)["success_rate"])
                  for name in validate}
-        out.append({"model": str(m), "rates": rates, "worst": min(rates.values()),
-                    "mean": sum(rates.values()) / len(rates)})
+        entry = {"model": str(m), "rates": rates, "worst": min(rates.values()),
+                 "mean": sum(rates.values()) / len(rates)}
+        if walk is not None:
+            entry["walk"] = walk_check(policy, walk["episodes"], walk["seconds"], seed)
+        out.append(entry)
     return out
 
 
-def _candidates(stage_dir: Path) -> list[Path]:
-    """A stage's checkpoints in order of their steps, then its final model."""
+def _candidates(stage_dir: Path, from_steps: int = 0) -> list[Path]:
+    """A stage's checkpoints of ``from_steps`` steps or more in order of their steps, then
+    its final model."""
     def steps(p: Path) -> int:
         return int(re.search(r"_(\d+)_steps\.zip$", p.name).group(1))
-    points = sorted((stage_dir / "checkpoints").glob("model_*_steps.zip"), key=steps)
+    points = sorted((p for p in (stage_dir / "checkpoints").glob("model_*_steps.zip") if steps(p) >= from_steps),
+                    key=steps)
     return [*points, stage_dir / "final_model.zip"]
 
 
-def _pick_model(stage_dir: Path, pick: Any) -> tuple[Path, list[dict[str, Any]] | None]:
-    """The model a stage hands on, and the validation that chose it (none for final/best)."""
+def _pick_model(stage_dir: Path, pick: Any, start: str | None = None) -> tuple[Path, list[dict[str, Any]] | None]:
+    """The model a stage hands on, and the validation that chose it (none for final/best).
+    With a walk check the stage's ``start`` is a candidate too, and a model that walks
+    ranks above every one that does not."""
     if not isinstance(pick, dict):
         return stage_dir / f"{pick}_model.zip", None
-    scores = validate_models(_candidates(stage_dir), pick["validate"], pick["episodes"], pick["seed"])
-    order = max(range(len(scores)), key=lambda i: (scores[i]["worst"], scores[i]["mean"], i))
+    models = _candidates(stage_dir, pick["from_steps"])
+    if pick["walk"] is not None and start is not None:
+        models = [Path(start), *models]
+    scores = validate_models(models, pick["validate"], pick["episodes"], pick["seed"], pick["walk"])
+    order = max(range(len(scores)),
+                key=lambda i: (not scores[i].get("walk"), scores[i]["worst"], scores[i]["mean"], i))
     return Path(scores[order]["model"]), scores
 
 
@@ -403,6 +460,14 @@ def join_curves(run_dir: str | Path, stage_dirs: Sequence[str | Path], title: st
     return out
 
 
+def _same_stage(kept: dict[str, Any], stage: dict[str, Any]) -> bool:
+    """Whether the recorded stage ``kept`` was trained as the plan's ``stage`` says (its
+    whole mapping as read; a record without it: its steps, pick and search)."""
+    if "stage" in kept:
+        return kept["stage"] == json.loads(json.dumps(stage))
+    return all(kept.get(k) == stage.get(k) for k in ("timesteps", "pick", "imitate"))
+
+
 def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool = False,
              overwrite: bool = False, command: str | None = None, **options: Any) -> Path:
     """Train every stage of the plan at ``plan_path`` in turn (see the module's text) with
@@ -431,6 +496,8 @@ def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool
         atomic_write_text(run_dir / "command.sh", command + "\n")
     log_path = run_dir / "stages.json"
     log = json.loads(log_path.read_text()) if resume and log_path.is_file() else {}
+    if log.get("seed", seed) != seed:   # stages of another seed are not this run's
+        log = {}
     done = {s["name"]: s for s in log.get("stages", [])}
     record = {"plan": str(plan_path), "seed": seed, "stages": []}
     t0 = time.time()
@@ -439,23 +506,23 @@ def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool
         stage_dir = stage_folder(plan, i, run_dir)
         kept = done.get(stage["name"])
         if resume and kept is not None and kept.get("init_from") == start \
-                and Path(kept.get("picked", "")).is_file():
+                and _same_stage(kept, stage) and Path(kept.get("picked", "")).is_file():
             record["stages"].append(kept)
         elif "imitate" in stage:
             ran = run_imitate(stage["imitate"], start, stage_dir, seed)
             record["stages"].append({"name": stage["name"], "run_dir": str(stage_dir), "init_from": start,
                                      "imitate": stage["imitate"], "picked": str(stage_dir / "best_model.zip"),
-                                     "wall_s": ran["wall_s"]})
+                                     "wall_s": ran["wall_s"], "stage": stage})
         else:
             args = stage_args(plan, i, seed, run_dir, start, **options)
             t = time.time()
             args.overwrite = True   # a stage folder of an unfinished run is trained again
             train(args, command=train_command(args))
             trained = round(time.time() - t, 1)
-            picked, scores = _pick_model(stage_dir, stage["pick"])
+            picked, scores = _pick_model(stage_dir, stage["pick"], start)
             entry = {"name": stage["name"], "run_dir": str(stage_dir), "init_from": start,
                      "timesteps": stage["timesteps"], "pick": stage["pick"], "picked": str(picked),
-                     "train_s": trained, "wall_s": round(time.time() - t, 1)}
+                     "train_s": trained, "wall_s": round(time.time() - t, 1), "stage": stage}
             if scores is not None:
                 entry["validation"] = scores
             record["stages"].append(entry)

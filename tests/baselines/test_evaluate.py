@@ -105,6 +105,36 @@ def test_gait_metrics_of_a_hand_made_walk():
         metrics.gait_metrics(x0[:-1], touch, tip_x, M, rates, 0.01, 11.0, 9.81, 50.0)
 
 
+def test_walk_failures_name_each_bound_a_gait_misses():
+    walk = {"length_asymmetry": 0.01, "period_asymmetry": 0.05, "cadence": 120.0, "speed": 1.0,
+            "cost_of_transport": 0.4}
+    assert metrics.walk_failures(walk, 10, 10) == []
+    # the bounds themselves are inside
+    edge = {"length_asymmetry": 0.05, "period_asymmetry": 0.05, "cadence": 150.0, "speed": 0.5,
+            "cost_of_transport": metrics.WALK_BOUNDS["cost_of_transport"]}
+    assert metrics.walk_failures(edge, 3, 3) == [] and metrics.walk_failures({**edge, "cadence": 60.0}, 3, 3) == []
+    cases = [({"length_asymmetry": 0.051}, "length asymmetry 0.051 (at most 0.05)"),
+             ({"period_asymmetry": 0.2}, "period asymmetry 0.200 (at most 0.05)"),
+             ({"cadence": 21.0}, "cadence 21 (60 to 150 steps/min)"),
+             ({"cadence": 378.0}, "cadence 378 (60 to 150 steps/min)"),
+             ({"speed": 0.49}, "speed 0.490 (at least 0.5 m/s)"),
+             ({"cost_of_transport": 1.88}, "cost of transport 1.880 (at most 0.528)")]
+    for change, phrase in cases:
+        assert metrics.walk_failures({**walk, **change}, 10, 10) == [phrase], change
+    # a slide: no steps to measure fails each measure of the steps, and a fall is named
+    slide = {**walk, "length_asymmetry": math.nan, "period_asymmetry": math.nan, "cadence": math.nan}
+    assert metrics.walk_failures(slide, 9, 10) == [
+        "survived 9/10", "length asymmetry - (at most 0.05)", "period asymmetry - (at most 0.05)",
+        "cadence - (60 to 150 steps/min)"]
+    assert metrics.walk_failures({}, 1, 1)[-1] == "cost of transport - (at most 0.528)"
+
+
+def test_survivors_count_the_whole_episodes_that_did_not_fall():
+    res = {"episodes": [{"terminated": False, "time": 2.0}, {"terminated": True, "time": 2.0},
+                        {"terminated": False, "time": 1.5}, {"terminated": False, "time": 1.999999}]}
+    assert evaluate.survivors(res, 2.0, 0.01) == 2
+
+
 def test_load_policy_registry_and_errors():
     env = evaluate.make_env(0.1)
     from baselines import PDController

@@ -103,6 +103,31 @@ def test_a_plan_trains_each_stage_from_the_last_and_equals_its_commands(tmp_path
     assert json.loads((run / "stages.json").read_text())["stages"] == log["stages"]
     res = _run("-m", "training.stages", "--plan", str(plan), "--seed", "3", "--run-dir", str(run), "--verbose", "0")
     assert res.returncode == 2 and "exists and is not empty" in res.stderr and "Traceback" not in res.stderr
+    # a stage the plan now writes otherwise is trained again on --resume, the ones before it kept
+    edited = yaml.safe_load(plan.read_text())
+    edited["stages"][1]["set"]["hyperparams.learning_rate"] = 1.0e-4
+    plan.write_text(yaml.safe_dump(edited, sort_keys=False))
+    first_mtime = (first / "final_model.zip").stat().st_mtime_ns
+    res = _run("-m", "training.stages", "--plan", str(plan), "--seed", "3", "--run-dir", str(run),
+               "--verbose", "0", "--resume")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert (first / "final_model.zip").stat().st_mtime_ns == first_mtime
+    assert (second / "final_model.zip").stat().st_mtime_ns != mtime
+    assert yaml.safe_load((second / "config.yaml").read_text())["hyperparams"]["learning_rate"] == 1.0e-4
+    again = json.loads((run / "stages.json").read_text())["stages"]
+    assert again[0] == log["stages"][0] and again[1]["stage"]["set"]["hyperparams.learning_rate"] == 1.0e-4
+
+
+def test_resume_keeps_a_stage_only_as_the_plan_writes_it():
+    stage = {"name": "a", "timesteps": 10, "pick": "final", "set": {"clock.weight": 0.3}, "env_kwargs": {}}
+    kept = {"name": "a", "timesteps": 10, "pick": "final", "stage": json.loads(json.dumps(stage))}
+    assert S._same_stage(kept, stage)
+    for key, value in (("timesteps", 11), ("pick", "best"), ("set", {"clock.weight": 0.6}),
+                       ("env_kwargs", {"pushes": None})):
+        assert not S._same_stage(kept, {**stage, key: value}), key
+    # a record from before stages were recorded whole: its steps and pick
+    legacy = {"name": "a", "timesteps": 10, "pick": "final"}
+    assert S._same_stage(legacy, stage) and not S._same_stage(legacy, {**stage, "timesteps": 12})
 
 
 def test_a_bad_plan_is_refused_before_anything_is_written(tmp_path, tiny_ppo_sets):
@@ -121,6 +146,16 @@ def test_a_bad_plan_is_refused_before_anything_is_written(tmp_path, tiny_ppo_set
          "(a): pick: episodes must be an integer >= 1"),
         (dict(stages=[{"name": "a", "timesteps": 10, "pick": {"validate": ["flat"], "runs": 3}}]),
          "(a): pick: unknown key(s) ['runs']"),
+        (dict(stages=[{"name": "a", "timesteps": 10, "pick": {"validate": ["flat"], "from_steps": -1}}]),
+         "(a): pick: from_steps must be an integer >= 0"),
+        (dict(stages=[{"name": "a", "timesteps": 10, "pick": {"validate": ["flat"], "walk": {"runs": 2}}}]),
+         "(a): pick: walk: unknown key(s) ['runs']"),
+        (dict(stages=[{"name": "a", "timesteps": 10, "pick": {"validate": ["flat"], "walk": {"seconds": 1}}}]),
+         "(a): pick: walk: seconds must be at least 3"),
+        (dict(stages=[{"name": "a", "timesteps": 10, "pick": {"validate": ["flat"], "walk": {"episodes": 0}}}]),
+         "(a): pick: walk: episodes must be an integer >= 1"),
+        (dict(stages=[{"name": "a", "timesteps": 10, "pick": {"validate": ["flat"], "walk": "yes"}}]),
+         "(a): pick: walk must be a mapping"),
         (dict(stages=[{"name": "a", "timesteps": 10, "set": [1]}]), "(a): set must be a mapping"),
         (dict(init_from=str(tmp_path / "none.zip")), "init_from: no model file"),
         # a bad override of the last stage fails before the first stage trains
@@ -163,8 +198,8 @@ def test_a_validated_pick_takes_the_model_that_walks_the_worst_scenario_best(tmp
     table = {"model_30_steps.zip": (0.9, 0.2), "model_200_steps.zip": (0.6, 0.7),
              "model_1000_steps.zip": (0.7, 0.6), "final_model.zip": (0.6, 0.65)}
 
-    def fake(models, validate, episodes, seed):
-        assert validate == ["push_back_15", "push_fwd_15"] and episodes == 7 and seed == 123
+    def fake(models, validate, episodes, seed, walk=None):
+        assert validate == ["push_back_15", "push_fwd_15"] and episodes == 7 and seed == 123 and walk is None
         return [{"model": str(m), "rates": dict(zip(validate, table[Path(m).name])),
                  "worst": min(table[Path(m).name]), "mean": sum(table[Path(m).name]) / 2} for m in models]
     monkeypatch.setattr(S, "validate_models", fake)
@@ -186,6 +221,54 @@ def test_a_validated_pick_takes_the_model_that_walks_the_worst_scenario_best(tmp
         assert score["worst"] == min(score["rates"].values())
     # PD walks flat ground and falls with a step of latency (the suite's table)
     assert scores[0]["rates"] == {"flat": 1.0, "latency_1": 0.0} and scores[1]["rates"]["flat"] == 0.0
+
+
+def test_a_walk_check_ranks_every_walk_first_and_keeps_the_start_in_the_running(tmp_path, monkeypatch):
+    stage = tmp_path / "stage"
+    (stage / "checkpoints").mkdir(parents=True)
+    for n in (1000, 2000, 3000):
+        (stage / "checkpoints" / f"model_{n}_steps.zip").write_bytes(b"")
+    (stage / "final_model.zip").write_bytes(b"")
+    assert [p.name for p in S._candidates(stage, 2000)] == ["model_2000_steps.zip", "model_3000_steps.zip",
+                                                            "final_model.zip"]
+    start = tmp_path / "start.zip"
+    # (rate, fails of the walk): the best rates slide, one checkpoint walks
+    table = {"start.zip": (0.2, []), "model_2000_steps.zip": (0.5, []),
+             "model_3000_steps.zip": (0.9, ["cadence 21 (60 to 150 steps/min)"]),
+             "final_model.zip": (0.8, ["cadence - (60 to 150 steps/min)"])}
+    seen = []
+
+    def fake(models, validate, episodes, seed, walk=None):
+        seen.append(([Path(m).name for m in models], walk))
+        return [{"model": str(m), "rates": {"push_back_15": table[Path(m).name][0]},
+                 "worst": table[Path(m).name][0], "mean": table[Path(m).name][0],
+                 **({"walk": table[Path(m).name][1]} if walk else {})} for m in models]
+    monkeypatch.setattr(S, "validate_models", fake)
+    pick = S._check_pick({"validate": ["push_back_15"], "walk": True, "from_steps": 2000}, "x")
+    assert pick["walk"] == S.WALK_DEFAULTS
+    picked, _ = S._pick_model(stage, pick, str(start))
+    assert picked.name == "model_2000_steps.zip"
+    assert seen[-1] == (["start.zip", "model_2000_steps.zip", "model_3000_steps.zip", "final_model.zip"],
+                        S.WALK_DEFAULTS)
+    # every model of the stage lost the walk: the start goes on
+    table["model_2000_steps.zip"] = (0.5, ["period asymmetry 0.200 (at most 0.05)"])
+    assert S._pick_model(stage, pick, str(start))[0] == start
+    # without the walk check the start is not a candidate, and the rates alone rank
+    plain = S._check_pick({"validate": ["push_back_15"], "from_steps": 2000}, "x")
+    assert plain["walk"] is None and S._pick_model(stage, plain, str(start))[0].name == "model_3000_steps.zip"
+    assert seen[-1][0] == ["model_2000_steps.zip", "model_3000_steps.zip", "final_model.zip"]
+    assert S._check_pick({"validate": ["flat"], "walk": {"seconds": 6}}, "x")["walk"] == {"episodes": 3,
+                                                                                        "seconds": 6.0}
+
+
+def test_the_walk_check_is_the_metrics_of_the_compare_tool(monkeypatch):
+    """walk_check scores as training.compare does (the same episodes, the same bounds)."""
+    from baselines.metrics import walk_failures
+    from biped_env.tool.policies import load_policy
+    from training.compare import compare
+    got = S.walk_check(load_policy("pd"), 2, 4.0, 7)
+    res = compare([("pd", "pd")], episodes=2, seconds=4.0, seed=7)["results"]["pd"]
+    assert res["survived"] == 2 and got == res["walk"] == walk_failures(res["mean"], 2, 2)
 
 
 def test_the_shipped_robust_walk_comes_from_its_plan_and_walks(monkeypatch):

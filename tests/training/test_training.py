@@ -291,11 +291,16 @@ def test_compare_writes_table_json_and_plots(learned_policy, tmp_path):
         # survived counts exactly the episodes that were not ended early
         assert r["survived"] == sum(1 for ep in r["episodes"] if not ep["terminated"])
         assert "cost_of_transport" in r["mean"] and "distance" in r["mean"]
+        # the bounds of a walk each gait misses (half a second: too short to measure a step)
+        from baselines.metrics import walk_failures
+        assert r["walk"] == walk_failures(r["mean"], r["survived"], 2) and r["walk"]
     assert data["results"]["pd"]["equivariance_residual"] is None       # PD has memory
     eq = data["results"]["learned"]["equivariance_residual"]
     assert eq is not None and 0.0 < eq <= 2.0     # an untrained net is not equivariant
     md = (out / "results.md").read_text()
     assert "| `pd` |" in md and "| `learned` |" in md and "cost of transport" in md
+    assert "a walk (baselines.metrics.WALK_BOUNDS)" in md
+    assert "no: " + "; ".join(data["results"]["pd"]["walk"]) in md
     # The plots are real images.
     from PIL import Image
     for name in ("bars.png", "phase_portraits.png", "stick_figures.png"):
@@ -318,7 +323,9 @@ def test_policy_specs_and_table():
     table = C.markdown_table(results, 20.0)
     lines = table.splitlines()
     assert len(lines) == 3 and lines[2].startswith("| `pd` | 10/10 | 20.0 | 10.00 ± 0.50 |")
-    assert "0.250" in lines[2]
+    assert "0.250" in lines[2] and lines[2].endswith("| - | - |")   # no residual, no walk check
+    results["pd"]["walk"] = []
+    assert C.markdown_table(results, 20.0).splitlines()[2].endswith("| yes |")
     with pytest.raises(ValueError, match="labels must differ"):
         C.compare([("a", "pd"), ("a", "pd")], episodes=1, seconds=0.1)
 
