@@ -406,7 +406,7 @@ def test_a_bad_imitate_stage_is_refused(tmp_path):
 def test_the_plan_from_scratch_ends_in_the_robust_plans_stages(monkeypatch):
     """plans/robust_from_scratch.yaml: read as a plan; its first stage is configs/ppo_gait.yaml
     as it is, and its last three stages train with exactly the configs of
-    plans/robust_walk.yaml's three stages."""
+    plans/robust_walk.yaml's three stages; from its fast stage on, its picks keep a walk."""
     monkeypatch.chdir(ROOT)
     scratch = S.read_plan(ROOT / "training" / "plans" / "robust_from_scratch.yaml")
     robust = S.read_plan(ROOT / "training" / "plans" / "robust_walk.yaml")
@@ -420,3 +420,8 @@ def test_the_plan_from_scratch_ends_in_the_robust_plans_stages(monkeypatch):
         a = T.resolve_config(S.stage_args(scratch, n - 3 + k, 0, Path("runs"), None))[0]
         b = T.resolve_config(S.stage_args(robust, k, 0, Path("runs"), None))[0]
         assert a == b, robust["stages"][k]["name"]
+    # from the fast stage on, each stage hands on a model that still walks
+    picks = [s["pick"] for s in scratch["stages"][n - 4:]]
+    assert all(p["walk"] == {"episodes": 2, "seconds": 10.0} and p["validate"] == ["push_back_15", "push_fwd_15"]
+               for p in picks)
+    assert [p["from_steps"] for p in picks] == [5_000_000, 0, 0, 0]

@@ -1,11 +1,13 @@
-# The road to the push-robust walk from fresh networks, in one command (26 minutes beside one
-# other run on 2 cores; three of five seeds walk, none takes the backward push reliably yet):
+# The road to the push-robust walk from fresh networks, in one command:
 #   python -m training.stages --plan training/plans/robust_from_scratch.yaml --seed 0 --run-dir runs/robust_scratch_s0
 # (training/README.md, "The road from scratch"). The records' road to plans/robust_walk.yaml's
 # start, shortened to one stage each, then that plan's three stages: the gait walk (configs/
 # ppo_gait.yaml as it is), PPO with random pushes, the backward recoveries a search finds fitted
 # into the walk, a faster walk, then pushes at the phase of the gait that fells it. Every stage
-# trains over training/configs/ppo_gait.yaml with its own set and env_kwargs.
+# trains over training/configs/ppo_gait.yaml with its own set and env_kwargs. From the fast stage
+# on, each stage hands on the model that takes the two pushes best on held-out episodes among
+# those that still walk (its start among them): a stage that trades the steps for a slide
+# hands on the walk it started from.
 algo: ppo
 config: training/configs/ppo_gait.yaml
 init_from: null
@@ -37,10 +39,18 @@ stages:
       lr: 1.0e-4
   - name: fast                     # the same pushes, a faster walk: it took more of the backward pushes
     timesteps: 8000000
+    # the pick of this stage and the next three: 20 held-out episodes of each 15 N s push (reset
+    # seeds from 50000, apart from the suite's) and 2 episodes of 10 s on flat ground that must
+    # meet every bound of a walk (baselines.metrics.WALK_BOUNDS); here the checkpoints after 5 M
+    # steps and the final model
+    pick:
+      <<: &pick {validate: [push_back_15, push_fwd_15], episodes: 20, seed: 50000, walk: {episodes: 2, seconds: 10}}
+      from_steps: 5000000
     set: {<<: *pushes, push_curriculum: {step: 0.05, start: 0.9}, forward_speed_target: 1.1}
     env_kwargs: *random_pushes
   - name: backward                 # backward pushes in the phase that fells the walk
     timesteps: 4000000
+    pick: *pick
     set: &phase
       <<: *pushes
       push_curriculum: {step: 0.05, start: 0.9}
@@ -50,10 +60,12 @@ stages:
       pushes: {interval: [4.0, 6.0], impulse: [5.0, 18.0], duration: 0.1, direction: both}
   - name: both                     # the same phase, either way
     timesteps: 3000000
+    pick: *pick
     set: {<<: *phase, phase_pushes: {impulse: [8.0, 18.0], direction: both, gap: [2.0, 4.0]}}
     env_kwargs: *sparse_pushes
   - name: walk                     # the full clock and sparser pushes: a walk again, not a shuffle
     timesteps: 3000000
+    pick: *pick
     set:
       <<: *phase
       hyperparams.learning_rate: 1.0e-4
