@@ -167,6 +167,17 @@ def survivors(result: Mapping[str, Any], seconds: float, st: float) -> int:
     return int(sum(1 for ep in result["episodes"] if not ep["terminated"] and round(ep["time"] / st) >= steps))
 
 
+def walk_verdict(result: Mapping[str, Any], seconds: float, st: float) -> list[str]:
+    """The bounds of a walk (:data:`baselines.metrics.WALK_BOUNDS`) that the episodes of
+    :func:`evaluate`'s ``result``, of ``seconds`` each, miss
+    (:func:`baselines.metrics.walk_failures`); empty: a walk."""
+    def nan(v: Any) -> bool:
+        return not isinstance(v, (int, float)) or math.isnan(v)
+    unmeasured = sum(1 for ep in result["episodes"] if any(nan(ep.get(k)) for k in metrics.WALK_BOUNDS))
+    return metrics.walk_failures(result["mean"], survivors(result, seconds, st), len(result["episodes"]),
+                                 unmeasured)
+
+
 def format_table(results: Mapping[str, Mapping[str, Any]]) -> str:
     """A text table: one row per metric, one column per policy (mean +- std over episodes)."""
     names = list(results)

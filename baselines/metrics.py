@@ -148,13 +148,17 @@ WALK_BOUNDS = {"length_asymmetry": 0.05, "period_asymmetry": 0.05, "cadence": (6
                "speed": 0.5, "cost_of_transport": 0.528}
 
 
-def walk_failures(mean: dict[str, float], survived: int, episodes: int) -> list[str]:
+def walk_failures(mean: dict[str, float], survived: int, episodes: int, unmeasured: int = 0) -> list[str]:
     """What keeps the gait of ``mean`` (episode means of :func:`gait_metrics`), of which
-    ``survived`` of ``episodes`` episodes lasted, from a walk by :data:`WALK_BOUNDS`: one
-    phrase per failed bound (``"cadence 21 (60 to 150)"``); empty for a walk. A metric that
-    is NaN (no steps, one leg's steps only) fails its bound."""
+    ``survived`` of ``episodes`` episodes lasted and ``unmeasured`` had a bound's metric NaN
+    (no steps, one leg's steps only, no distance), from a walk by :data:`WALK_BOUNDS`: one
+    phrase per failed bound (``"cadence 21 (60 to 150 steps/min)"``); empty for a walk. A
+    mean that is NaN fails its bound, and so does any unmeasured episode: a mean over the
+    measured episodes alone would pass a gait that slides in some of them."""
     b = WALK_BOUNDS
     out = [] if survived == episodes else [f"survived {survived}/{episodes}"]
+    if unmeasured:
+        out.append(f"{unmeasured}/{episodes} episodes without steps to measure")
 
     def bad(v: float) -> bool:
         return v is None or math.isnan(v)

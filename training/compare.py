@@ -40,7 +40,6 @@ from typing import Any
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from baselines.metrics import walk_failures
 from biped_env.tool.backend import resolve_backend
 from biped_env.tool.policies import load_policy, policy_env_kwargs
 from biped_env.util.atomic import atomic_savefig, atomic_write_text
@@ -97,7 +96,7 @@ def compare(policies: Sequence[tuple[str, str]], episodes: int = 10, seconds: fl
         res["spec"] = spec
         res["survived"] = evaluate.survivors(res, seconds, base.params.st)
         res["episodes_run"] = episodes
-        res["walk"] = walk_failures(res["mean"], res["survived"], episodes)
+        res["walk"] = evaluate.walk_verdict(res, seconds, base.params.st)
         results[label] = res
         # The first episode again, for the plots (policy and env are deterministic for a seed).
         rollouts[label] = evaluate.rollout(policy, penv, seed=seed)

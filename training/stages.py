@@ -64,9 +64,11 @@ statistics and config (``final_model.zip``, ``final_model_vecnormalize.pkl``,
 ``config.yaml``), which every tool loads like any run's model, and the stages' evaluation
 curves joined end to end (``curve.csv``, ``curve.png``). Every stage's config is
 checked before the first stage starts. ``--resume`` keeps the stages that ``stages.json``
-records as done, with the same seed, from the same start, as the plan now writes them
-(its steps, sets, pick), with their picked model on disk, and goes on from the first one
-that is not.
+records as done, from the same start, as the plan now writes them (the stage's mapping,
+and the algorithm, config file, sets and env kwargs of the plan it trains with; a record
+of before these were kept: its steps, pick and search), with their picked model on disk,
+and trains again from the first one that is not: every stage after a stage trained again
+is trained again. It refuses a run folder of another seed.
 
 ``pick: {validate: [SCENARIO, ...], episodes: N, seed: S}`` picks the stage's model on
 held-out episodes: each of the stage's checkpoints and its final model walks ``N`` episodes
@@ -163,6 +165,9 @@ def read_plan(path: str | Path) -> dict[str, Any]:
             continue
         steps = _int(stage.get("timesteps"), 1, f"{where} ({name}): timesteps")
         pick = _check_pick(stage.get("pick", "final"), f"{where} ({name})")
+        if isinstance(pick, dict) and pick["from_steps"] >= steps:
+            raise ValueError(f"{where} ({name}): pick: from_steps ({pick['from_steps']}) must be below the "
+                             f"stage's timesteps ({steps}), or no checkpoint is a candidate")
         out["stages"].append({"name": name, "timesteps": steps, "pick": pick,
                               "set": _mapping(stage.get("set"), f"{where} ({name}): set"),
                               "env_kwargs": _mapping(stage.get("env_kwargs"), f"{where} ({name}): env_kwargs")})
@@ -326,7 +331,9 @@ def _check_walk(walk: Any, where: str) -> dict[str, Any] | None:
         return None
     if walk is True:
         return dict(WALK_DEFAULTS)
-    known_fields(where, _mapping(walk, where), tuple(WALK_DEFAULTS))
+    if not isinstance(walk, dict):
+        raise ValueError(f"{where} must be true, false or a mapping of {list(WALK_DEFAULTS)}, got {walk!r}")
+    known_fields(where, walk, tuple(WALK_DEFAULTS))
     episodes = _int(walk.get("episodes", WALK_DEFAULTS["episodes"]), 1, f"{where}: episodes")
     seconds = _number(walk.get("seconds", WALK_DEFAULTS["seconds"]), f"{where}: seconds", positive=True)
     if seconds < 3.0:
@@ -339,15 +346,13 @@ def walk_check(policy: Any, episodes: int, seconds: float, seed: int) -> list[st
     ``episodes`` episodes of ``seconds`` on flat ground from the env's noisy starts (reset
     seeds ``seed, seed + 1, ...``, as ``training.compare`` scores a gait); empty: a walk."""
     from baselines import evaluate
-    from baselines.metrics import walk_failures
     from biped_env.tool.policies import policy_env_kwargs
     env = evaluate.make_env(seconds, **policy_env_kwargs(policy))
     try:
-        res = evaluate.evaluate(policy, env, episodes, seed)
-        survived = evaluate.survivors(res, seconds, env.unwrapped.params.st)
+        return evaluate.walk_verdict(evaluate.evaluate(policy, env, episodes, seed), seconds,
+                                     env.unwrapped.params.st)
     finally:
         env.close()
-    return walk_failures(res["mean"], survived, episodes)
 
 
 def validate_models(models: Sequence[str | Path], validate: Sequence[str], episodes: int,
@@ -460,12 +465,50 @@ def join_curves(run_dir: str | Path, stage_dirs: Sequence[str | Path], title: st
     return out
 
 
-def _same_stage(kept: dict[str, Any], stage: dict[str, Any]) -> bool:
+def _settings(plan: dict[str, Any], index: int) -> dict[str, Any]:
+    """What stage ``index`` of ``plan`` trains with beyond its own mapping: the algorithm,
+    the config file and the plan's overrides under the stage's (none for an imitate stage)."""
+    stage = plan["stages"][index]
+    if "imitate" in stage:
+        return {}
+    return {"algo": plan["algo"], "config": plan["config"], "set": {**plan["set"], **stage["set"]},
+            "env_kwargs": {**plan["env_kwargs"], **stage["env_kwargs"]}}
+
+
+def _comparable(stage: dict[str, Any]) -> Any:
+    """A stage's mapping as JSON keeps it, less what does not change what it trains (an
+    imitate stage's ``processes``)."""
+    out = json.loads(json.dumps(stage))
+    if isinstance(out.get("imitate"), dict):
+        out["imitate"].pop("processes", None)
+    if isinstance(out.get("pick"), dict):
+        out["pick"] = _check_pick(out["pick"], "recorded stage")   # a record of before a key had its default
+    return out
+
+
+def _same_stage(kept: dict[str, Any], stage: dict[str, Any], settings: dict[str, Any] | None = None) -> bool:
     """Whether the recorded stage ``kept`` was trained as the plan's ``stage`` says (its
-    whole mapping as read; a record without it: its steps, pick and search)."""
+    whole mapping as read, and ``settings``, the plan's part of it: :func:`_settings`); a
+    record without them: its steps, pick and search."""
     if "stage" in kept:
-        return kept["stage"] == json.loads(json.dumps(stage))
-    return all(kept.get(k) == stage.get(k) for k in ("timesteps", "pick", "imitate"))
+        same = _comparable(kept["stage"]) == _comparable(stage)
+        if "settings" in kept and settings is not None:
+            same = same and kept["settings"] == json.loads(json.dumps(settings))
+        return same
+    return all(_comparable({k: kept.get(k)}) == _comparable({k: stage.get(k)})
+               for k in ("timesteps", "pick", "imitate"))
+
+
+def _say_why(kept: dict[str, Any] | None, stage: dict[str, Any], settings: dict[str, Any], start: Any,
+             trained_here: bool) -> None:
+    """On a resume, say why a recorded stage is trained again (nothing for a new one)."""
+    if kept is None:
+        return
+    why = ("a stage before it was trained again" if trained_here else
+           "its start differs" if kept.get("init_from") != start else
+           "the plan writes it otherwise" if not _same_stage(kept, stage, settings) else
+           "its picked model is not on disk")
+    print(f"training.stages: stage {stage['name']!r} is trained again: {why}", file=sys.stderr)
 
 
 def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool = False,
@@ -473,7 +516,7 @@ def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool
     """Train every stage of the plan at ``plan_path`` in turn (see the module's text) with
     ``options`` (:class:`training.train.Args` fields: threads, device, verbosity); return
     the run folder. ``command``: the command line for ``command.sh`` (none: no file)."""
-    from biped_env.tool.policies import vecnormalize_path
+    from biped_env.tool.policies import run_config_path, vecnormalize_path
     from .train import _check_init_from, claim_run_dir, resolve_config, train
 
     plan = read_plan(plan_path)
@@ -489,31 +532,37 @@ def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool
         cfg, _ = resolve_config(args)
         if i == 0:
             _check_init_from(args.init_from, cfg.get("normalize") is not None)
+    log_path = run_dir / "stages.json"
+    log = json.loads(log_path.read_text()) if resume and log_path.is_file() else {}
+    if log.get("seed", seed) != seed:
+        raise ValueError(f"run folder {str(run_dir)!r}: its stages.json records seed {log['seed']}, not {seed}: "
+                         f"resume with --seed {log['seed']}, or give another --run-dir for seed {seed}")
     claim_run_dir(run_dir, overwrite, keep=resume,
                   choices="--resume to go on with its stages, or --overwrite to replace it")
     atomic_write_text(run_dir / "plan.yaml", Path(plan_path).read_text())
     if command is not None:
         atomic_write_text(run_dir / "command.sh", command + "\n")
-    log_path = run_dir / "stages.json"
-    log = json.loads(log_path.read_text()) if resume and log_path.is_file() else {}
-    if log.get("seed", seed) != seed:   # stages of another seed are not this run's
-        log = {}
     done = {s["name"]: s for s in log.get("stages", [])}
     record = {"plan": str(plan_path), "seed": seed, "stages": []}
     t0 = time.time()
     start = plan["init_from"]
+    trained_here = False   # once a stage is trained anew, every stage after it is too
     for i, stage in enumerate(plan["stages"]):
         stage_dir = stage_folder(plan, i, run_dir)
-        kept = done.get(stage["name"])
-        if resume and kept is not None and kept.get("init_from") == start \
-                and _same_stage(kept, stage) and Path(kept.get("picked", "")).is_file():
+        kept, settings = done.get(stage["name"]), _settings(plan, i)
+        if kept is not None and not trained_here and kept.get("init_from") == start \
+                and _same_stage(kept, stage, settings) and Path(kept.get("picked", "")).is_file():
             record["stages"].append(kept)
         elif "imitate" in stage:
+            _say_why(kept, stage, settings, start, trained_here)
+            trained_here = True
             ran = run_imitate(stage["imitate"], start, stage_dir, seed)
             record["stages"].append({"name": stage["name"], "run_dir": str(stage_dir), "init_from": start,
                                      "imitate": stage["imitate"], "picked": str(stage_dir / "best_model.zip"),
                                      "wall_s": ran["wall_s"], "stage": stage})
         else:
+            _say_why(kept, stage, settings, start, trained_here)
+            trained_here = True
             args = stage_args(plan, i, seed, run_dir, start, **options)
             t = time.time()
             args.overwrite = True   # a stage folder of an unfinished run is trained again
@@ -522,7 +571,8 @@ def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool
             picked, scores = _pick_model(stage_dir, stage["pick"], start)
             entry = {"name": stage["name"], "run_dir": str(stage_dir), "init_from": start,
                      "timesteps": stage["timesteps"], "pick": stage["pick"], "picked": str(picked),
-                     "train_s": trained, "wall_s": round(time.time() - t, 1), "stage": stage}
+                     "train_s": trained, "wall_s": round(time.time() - t, 1), "stage": stage,
+                     "settings": settings}
             if scores is not None:
                 entry["validation"] = scores
             record["stages"].append(entry)
@@ -534,7 +584,9 @@ def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool
     stats = vecnormalize_path(last)
     if stats is not None:
         shutil.copyfile(stats, run_dir / "final_model_vecnormalize.pkl")
-    shutil.copyfile(Path(record["stages"][-1]["run_dir"]) / "config.yaml", run_dir / "config.yaml")
+    # the config of the run the final model comes from (a pick may hand on a stage's start)
+    config = run_config_path(last) or Path(record["stages"][-1]["run_dir"]) / "config.yaml"
+    shutil.copyfile(config, run_dir / "config.yaml")
     join_curves(run_dir, [s["run_dir"] for s in record["stages"]],
                 title=f"{Path(plan_path).stem}, seed {seed}: " + ", ".join(s["name"] for s in record["stages"]))
     record.update(final_model=str(last), this_call_s=round(time.time() - t0, 1))

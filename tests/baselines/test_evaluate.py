@@ -127,6 +127,21 @@ def test_walk_failures_name_each_bound_a_gait_misses():
         "survived 9/10", "length asymmetry - (at most 0.05)", "period asymmetry - (at most 0.05)",
         "cadence - (60 to 150 steps/min)"]
     assert metrics.walk_failures({}, 1, 1)[-1] == "cost of transport - (at most 0.528)"
+    # a mean over the measured episodes alone would pass a gait that slides in some of them
+    assert metrics.walk_failures(walk, 2, 2, unmeasured=1) == ["1/2 episodes without steps to measure"]
+
+
+def test_walk_verdict_fails_a_gait_that_slides_in_one_episode():
+    walk = {"length_asymmetry": 0.01, "period_asymmetry": 0.02, "cadence": 120.0, "speed": 1.0,
+            "cost_of_transport": 0.4, "terminated": False, "time": 10.0}
+    slide = {**walk, "length_asymmetry": math.nan, "period_asymmetry": math.nan, "cadence": math.nan}
+    mean = {k: float(np.nanmean([walk[k], slide[k]])) for k in metrics.WALK_BOUNDS}
+    assert metrics.walk_failures(mean, 2, 2) == []          # the NaN-skipping mean hides the slide
+    assert evaluate.walk_verdict({"episodes": [walk, slide], "mean": mean}, 10.0, 0.01) == [
+        "1/2 episodes without steps to measure"]
+    assert evaluate.walk_verdict({"episodes": [walk, walk], "mean": mean}, 10.0, 0.01) == []
+    fell = {**walk, "terminated": True, "time": 4.0}
+    assert evaluate.walk_verdict({"episodes": [walk, fell], "mean": mean}, 10.0, 0.01) == ["survived 1/2"]
 
 
 def test_survivors_count_the_whole_episodes_that_did_not_fall():

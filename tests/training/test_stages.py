@@ -103,19 +103,27 @@ def test_a_plan_trains_each_stage_from_the_last_and_equals_its_commands(tmp_path
     assert json.loads((run / "stages.json").read_text())["stages"] == log["stages"]
     res = _run("-m", "training.stages", "--plan", str(plan), "--seed", "3", "--run-dir", str(run), "--verbose", "0")
     assert res.returncode == 2 and "exists and is not empty" in res.stderr and "Traceback" not in res.stderr
-    # a stage the plan now writes otherwise is trained again on --resume, the ones before it kept
+    # another seed's resume is refused before anything is touched
+    res = _run("-m", "training.stages", "--plan", str(plan), "--seed", "4", "--run-dir", str(run),
+               "--verbose", "0", "--resume")
+    assert res.returncode == 2 and "records seed 3, not 4: resume with --seed 3" in res.stderr
+    assert (second / "final_model.zip").stat().st_mtime_ns == mtime
+    # the first stage as the plan now writes it (a plan-wide set under it) is trained again on
+    # --resume, and so is the second, whose start has changed under the same file name
     edited = yaml.safe_load(plan.read_text())
-    edited["stages"][1]["set"]["hyperparams.learning_rate"] = 1.0e-4
+    edited["set"]["hyperparams.learning_rate"] = 1.0e-4
     plan.write_text(yaml.safe_dump(edited, sort_keys=False))
     first_mtime = (first / "final_model.zip").stat().st_mtime_ns
     res = _run("-m", "training.stages", "--plan", str(plan), "--seed", "3", "--run-dir", str(run),
                "--verbose", "0", "--resume")
     assert res.returncode == 0, res.stderr[-3000:]
-    assert (first / "final_model.zip").stat().st_mtime_ns == first_mtime
+    assert "stage 'first' is trained again: the plan writes it otherwise" in res.stderr
+    assert "stage 'second' is trained again: a stage before it was trained again" in res.stderr
+    assert (first / "final_model.zip").stat().st_mtime_ns != first_mtime
     assert (second / "final_model.zip").stat().st_mtime_ns != mtime
-    assert yaml.safe_load((second / "config.yaml").read_text())["hyperparams"]["learning_rate"] == 1.0e-4
+    assert yaml.safe_load((first / "config.yaml").read_text())["hyperparams"]["learning_rate"] == 1.0e-4
     again = json.loads((run / "stages.json").read_text())["stages"]
-    assert again[0] == log["stages"][0] and again[1]["stage"]["set"]["hyperparams.learning_rate"] == 1.0e-4
+    assert again[0]["settings"]["set"]["hyperparams.learning_rate"] == 1.0e-4
 
 
 def test_resume_keeps_a_stage_only_as_the_plan_writes_it():
@@ -128,6 +136,21 @@ def test_resume_keeps_a_stage_only_as_the_plan_writes_it():
     # a record from before stages were recorded whole: its steps and pick
     legacy = {"name": "a", "timesteps": 10, "pick": "final"}
     assert S._same_stage(legacy, stage) and not S._same_stage(legacy, {**stage, "timesteps": 12})
+    # a validated pick recorded before it had walk and from_steps is the same pick with their defaults
+    old_pick = {"validate": ["flat"], "episodes": 20, "seed": 50000}
+    assert S._same_stage({**legacy, "pick": old_pick}, {**stage, "pick": S._check_pick(old_pick, "x")})
+    # the plan's part: its sets and env kwargs under the stage's, the config, the algorithm
+    settings = {"algo": "ppo", "config": "c.yaml", "set": {"clock.weight": 0.3}, "env_kwargs": {}}
+    kept["settings"] = json.loads(json.dumps(settings))
+    assert S._same_stage(kept, stage, settings)
+    for key, value in (("set", {"clock.weight": 0.3, "hyperparams.n_epochs": 5}), ("config", "d.yaml"),
+                       ("algo", "sac"), ("env_kwargs", {"st": 0.02})):
+        assert not S._same_stage(kept, stage, {**settings, key: value}), key
+    # how many searches run at once does not change an imitate stage
+    search = {"searches": [{"scenario": "push_back_15", "seeds": [1, 2]}], "own": [], "processes": 2}
+    imitate = {"name": "r", "imitate": search}
+    assert S._same_stage({"stage": imitate}, {"name": "r", "imitate": {**search, "processes": 8}})
+    assert not S._same_stage({"stage": imitate}, {"name": "r", "imitate": {**search, "own_weight": 5}})
 
 
 def test_a_bad_plan_is_refused_before_anything_is_written(tmp_path, tiny_ppo_sets):
@@ -155,7 +178,9 @@ def test_a_bad_plan_is_refused_before_anything_is_written(tmp_path, tiny_ppo_set
         (dict(stages=[{"name": "a", "timesteps": 10, "pick": {"validate": ["flat"], "walk": {"episodes": 0}}}]),
          "(a): pick: walk: episodes must be an integer >= 1"),
         (dict(stages=[{"name": "a", "timesteps": 10, "pick": {"validate": ["flat"], "walk": "yes"}}]),
-         "(a): pick: walk must be a mapping"),
+         "(a): pick: walk must be true, false or a mapping of ['episodes', 'seconds'], got 'yes'"),
+        (dict(stages=[{"name": "a", "timesteps": 10, "pick": {"validate": ["flat"], "from_steps": 10}}]),
+         "(a): pick: from_steps (10) must be below the stage's timesteps (10)"),
         (dict(stages=[{"name": "a", "timesteps": 10, "set": [1]}]), "(a): set must be a mapping"),
         (dict(init_from=str(tmp_path / "none.zip")), "init_from: no model file"),
         # a bad override of the last stage fails before the first stage trains
@@ -259,6 +284,10 @@ def test_a_walk_check_ranks_every_walk_first_and_keeps_the_start_in_the_running(
     assert seen[-1][0] == ["model_2000_steps.zip", "model_3000_steps.zip", "final_model.zip"]
     assert S._check_pick({"validate": ["flat"], "walk": {"seconds": 6}}, "x")["walk"] == {"episodes": 3,
                                                                                         "seconds": 6.0}
+    # a first stage from fresh networks has no start to keep: its own models alone
+    table["model_2000_steps.zip"] = (0.5, [])
+    assert S._pick_model(stage, pick, None)[0].name == "model_2000_steps.zip"
+    assert seen[-1][0] == ["model_2000_steps.zip", "model_3000_steps.zip", "final_model.zip"]
 
 
 def test_the_walk_check_is_the_metrics_of_the_compare_tool(monkeypatch):

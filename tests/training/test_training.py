@@ -291,9 +291,9 @@ def test_compare_writes_table_json_and_plots(learned_policy, tmp_path):
         # survived counts exactly the episodes that were not ended early
         assert r["survived"] == sum(1 for ep in r["episodes"] if not ep["terminated"])
         assert "cost_of_transport" in r["mean"] and "distance" in r["mean"]
-        # the bounds of a walk each gait misses (half a second: too short to measure a step)
-        from baselines.metrics import walk_failures
-        assert r["walk"] == walk_failures(r["mean"], r["survived"], 2) and r["walk"]
+        # the bounds of a walk each gait misses: half a second is too short to measure a step
+        assert "2/2 episodes without steps to measure" in r["walk"]
+        assert "cadence - (60 to 150 steps/min)" in r["walk"]
     assert data["results"]["pd"]["equivariance_residual"] is None       # PD has memory
     eq = data["results"]["learned"]["equivariance_residual"]
     assert eq is not None and 0.0 < eq <= 2.0     # an untrained net is not equivariant
