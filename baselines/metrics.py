@@ -141,11 +141,12 @@ def moment_stats(moments: np.ndarray, max_torque: float) -> dict[str, float]:
 #: The bounds of a walk, the learned gaits' criteria on flat ground (training/README.md):
 #: every episode survives, the legs' step lengths and step periods differ by at most 5 % of
 #: their mean (:func:`step_symmetry`), 60 to 150 steps a minute, at least 0.5 m/s, and a cost
-#: of transport no higher than the PD controller's (0.528: ``python -m training.compare
-#: --policy pd --episodes 10 --seconds 20``). A foot that slides (a "walk" of one touchdown
-#: in 20 s, or of 21 steps a minute) fails the cadence.
+#: of transport no higher than the PD controller's, 0.53 (``python -m training.compare
+#: --policy pd --episodes 10 --seconds 20``: 0.528, at 0.495 m/s, so that PD itself misses
+#: the speed). A foot that slides (a "walk" of one touchdown in 20 s, or of 21 steps a
+#: minute) fails the cadence.
 WALK_BOUNDS = {"length_asymmetry": 0.05, "period_asymmetry": 0.05, "cadence": (60.0, 150.0),
-               "speed": 0.5, "cost_of_transport": 0.528}
+               "speed": 0.5, "cost_of_transport": 0.53}
 
 
 def walk_failures(mean: dict[str, float], survived: int, episodes: int, unmeasured: int = 0) -> list[str]:

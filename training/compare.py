@@ -13,8 +13,9 @@ loads with its run's config and VecNormalize statistics); give it a label with
 ``LABEL=SPEC``. The report folder receives:
 
 - ``results.md``: the Markdown table (mean +- std over episodes; ``survived`` counts the
-  episodes that lasted the whole ``--seconds``; the last column says whether the gait is a
-  walk by :data:`baselines.metrics.WALK_BOUNDS`, or which bounds it fails);
+  episodes that lasted the whole ``--seconds``; the last column says whether the gait meets
+  the learned gaits' flat-ground criteria, :data:`baselines.metrics.WALK_BOUNDS`, or which
+  bounds it misses: PD, the reference, misses the speed of 0.5 m/s by a little);
 - ``results.json``: every figure, per episode and summarized, and the command;
 - ``bars.png``: distance, speed and cost of transport;
 - ``phase_portraits.png``: joint angle against joint rate (betaL, betaR, gammaL, gammaR)
@@ -138,7 +139,7 @@ def _cell(mean: float, std: float, fmt: str) -> str:
 def markdown_table(results: Mapping[str, Mapping[str, Any]], seconds: float) -> str:
     """One row per policy: survived episodes, time, then :data:`COLUMNS` (mean ± std)."""
     head = ["policy", f"survived {seconds:g} s", "time (s)"] + [h for _, h, _ in COLUMNS] + \
-        ["equivariance residual", "a walk (baselines.metrics.WALK_BOUNDS)"]
+        ["equivariance residual", "flat-ground criteria (baselines.metrics.WALK_BOUNDS)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] + ["---:"] * (len(head) - 1)) + "|"]
     for label, r in results.items():
         m, s = r["mean"], r["std"]
@@ -147,7 +148,7 @@ def markdown_table(results: Mapping[str, Mapping[str, Any]], seconds: float) -> 
         eq = r.get("equivariance_residual")
         row.append("-" if eq is None else f"{eq:.3f}")
         fails = r.get("walk")
-        row.append("-" if fails is None else "yes" if not fails else "no: " + "; ".join(fails))
+        row.append("-" if fails is None else "met" if not fails else "not met: " + "; ".join(fails))
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 

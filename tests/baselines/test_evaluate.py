@@ -118,7 +118,7 @@ def test_walk_failures_name_each_bound_a_gait_misses():
              ({"cadence": 21.0}, "cadence 21 (60 to 150 steps/min)"),
              ({"cadence": 378.0}, "cadence 378 (60 to 150 steps/min)"),
              ({"speed": 0.49}, "speed 0.490 (at least 0.5 m/s)"),
-             ({"cost_of_transport": 1.88}, "cost of transport 1.880 (at most 0.528)")]
+             ({"cost_of_transport": 1.88}, "cost of transport 1.880 (at most 0.53)")]
     for change, phrase in cases:
         assert metrics.walk_failures({**walk, **change}, 10, 10) == [phrase], change
     # a slide: no steps to measure fails each measure of the steps, and a fall is named
@@ -126,7 +126,7 @@ def test_walk_failures_name_each_bound_a_gait_misses():
     assert metrics.walk_failures(slide, 9, 10) == [
         "survived 9/10", "length asymmetry - (at most 0.05)", "period asymmetry - (at most 0.05)",
         "cadence - (60 to 150 steps/min)"]
-    assert metrics.walk_failures({}, 1, 1)[-1] == "cost of transport - (at most 0.528)"
+    assert metrics.walk_failures({}, 1, 1)[-1] == "cost of transport - (at most 0.53)"
     # a mean over the measured episodes alone would pass a gait that slides in some of them
     assert metrics.walk_failures(walk, 2, 2, unmeasured=1) == ["1/2 episodes without steps to measure"]
 

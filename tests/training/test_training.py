@@ -299,8 +299,8 @@ def test_compare_writes_table_json_and_plots(learned_policy, tmp_path):
     assert eq is not None and 0.0 < eq <= 2.0     # an untrained net is not equivariant
     md = (out / "results.md").read_text()
     assert "| `pd` |" in md and "| `learned` |" in md and "cost of transport" in md
-    assert "a walk (baselines.metrics.WALK_BOUNDS)" in md
-    assert "no: " + "; ".join(data["results"]["pd"]["walk"]) in md
+    assert "flat-ground criteria (baselines.metrics.WALK_BOUNDS)" in md
+    assert "not met: " + "; ".join(data["results"]["pd"]["walk"]) in md
     # The plots are real images.
     from PIL import Image
     for name in ("bars.png", "phase_portraits.png", "stick_figures.png"):
@@ -325,7 +325,7 @@ def test_policy_specs_and_table():
     assert len(lines) == 3 and lines[2].startswith("| `pd` | 10/10 | 20.0 | 10.00 ± 0.50 |")
     assert "0.250" in lines[2] and lines[2].endswith("| - | - |")   # no residual, no walk check
     results["pd"]["walk"] = []
-    assert C.markdown_table(results, 20.0).splitlines()[2].endswith("| yes |")
+    assert C.markdown_table(results, 20.0).splitlines()[2].endswith("| met |")
     with pytest.raises(ValueError, match="labels must differ"):
         C.compare([("a", "pd"), ("a", "pd")], episodes=1, seconds=0.1)
 
