@@ -482,7 +482,10 @@ def _comparable(stage: dict[str, Any]) -> Any:
     if isinstance(out.get("imitate"), dict):
         out["imitate"].pop("processes", None)
     if isinstance(out.get("pick"), dict):
-        out["pick"] = _check_pick(out["pick"], "recorded stage")   # a record of before a key had its default
+        try:   # a record of before a key had its default, filled in as the plan's is
+            out["pick"] = _check_pick(out["pick"], "recorded stage")
+        except ValueError:   # a pick no plan could now write (a scenario since renamed): not the same
+            pass
     return out
 
 

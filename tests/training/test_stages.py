@@ -139,6 +139,9 @@ def test_resume_keeps_a_stage_only_as_the_plan_writes_it():
     # a validated pick recorded before it had walk and from_steps is the same pick with their defaults
     old_pick = {"validate": ["flat"], "episodes": 20, "seed": 50000}
     assert S._same_stage({**legacy, "pick": old_pick}, {**stage, "pick": S._check_pick(old_pick, "x")})
+    # a recorded pick that no plan could now write is another stage, not an error
+    gone = {"validate": ["push_sideways"], "episodes": 20, "seed": 50000}
+    assert not S._same_stage({**legacy, "pick": gone}, {**stage, "pick": S._check_pick(old_pick, "x")})
     # the plan's part: its sets and env kwargs under the stage's, the config, the algorithm
     settings = {"algo": "ppo", "config": "c.yaml", "set": {"clock.weight": 0.3}, "env_kwargs": {}}
     kept["settings"] = json.loads(json.dumps(settings))
