@@ -412,11 +412,11 @@ def stage_args(plan: dict[str, Any], index: int, seed: int, run_dir: Path, init_
     overrides, then the stage's, its folder ``run_dir/<index+1>_<name>``, its start
     ``init_from``; ``options``: the other fields (threads, device, verbosity)."""
     from .train import Args
-    stage = plan["stages"][index]
-    return Args(algo=plan["algo"], timesteps=stage["timesteps"], seed=seed, config=plan["config"],
-                env_kwargs=_assignments({**plan["env_kwargs"], **stage["env_kwargs"]}),
-                set=_assignments({**plan["set"], **stage["set"]}),
-                run_dir=str(stage_folder(plan, index, run_dir)), init_from=init_from, **options)
+    settings = _settings(plan, index)
+    return Args(algo=settings["algo"], timesteps=plan["stages"][index]["timesteps"], seed=seed,
+                config=settings["config"], env_kwargs=_assignments(settings["env_kwargs"]),
+                set=_assignments(settings["set"]), run_dir=str(stage_folder(plan, index, run_dir)),
+                init_from=init_from, **options)
 
 
 def stage_folder(plan: dict[str, Any], index: int, run_dir: Path) -> Path:
@@ -502,16 +502,20 @@ def _same_stage(kept: dict[str, Any], stage: dict[str, Any], settings: dict[str,
                for k in ("timesteps", "pick", "imitate"))
 
 
-def _say_why(kept: dict[str, Any] | None, stage: dict[str, Any], settings: dict[str, Any], start: Any,
-             trained_here: bool) -> None:
-    """On a resume, say why a recorded stage is trained again (nothing for a new one)."""
+def _not_kept(kept: dict[str, Any] | None, stage: dict[str, Any], settings: dict[str, Any], start: Any,
+              trained_here: bool) -> str | None:
+    """Why the recorded stage ``kept`` cannot be kept on a resume, or None when it can."""
     if kept is None:
-        return
-    why = ("a stage before it was trained again" if trained_here else
-           "its start differs" if kept.get("init_from") != start else
-           "the plan writes it otherwise" if not _same_stage(kept, stage, settings) else
-           "its picked model is not on disk")
-    print(f"training.stages: stage {stage['name']!r} is trained again: {why}", file=sys.stderr)
+        return "no record of it"
+    if trained_here:
+        return "a stage before it was trained again"
+    if kept.get("init_from") != start:
+        return "its start differs"
+    if not _same_stage(kept, stage, settings):
+        return "the plan writes it otherwise"
+    if not Path(kept.get("picked", "")).is_file():
+        return "its picked model is not on disk"
+    return None
 
 
 def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool = False,
@@ -553,19 +557,19 @@ def run_plan(plan_path: str | Path, seed: int, run_dir: str | Path, resume: bool
     for i, stage in enumerate(plan["stages"]):
         stage_dir = stage_folder(plan, i, run_dir)
         kept, settings = done.get(stage["name"]), _settings(plan, i)
-        if kept is not None and not trained_here and kept.get("init_from") == start \
-                and _same_stage(kept, stage, settings) and Path(kept.get("picked", "")).is_file():
+        why = _not_kept(kept, stage, settings, start, trained_here)
+        if why is not None:
+            trained_here = True
+            if kept is not None:
+                print(f"training.stages: stage {stage['name']!r} is trained again: {why}", file=sys.stderr)
+        if why is None:
             record["stages"].append(kept)
         elif "imitate" in stage:
-            _say_why(kept, stage, settings, start, trained_here)
-            trained_here = True
             ran = run_imitate(stage["imitate"], start, stage_dir, seed)
             record["stages"].append({"name": stage["name"], "run_dir": str(stage_dir), "init_from": start,
                                      "imitate": stage["imitate"], "picked": str(stage_dir / "best_model.zip"),
                                      "wall_s": ran["wall_s"], "stage": stage})
         else:
-            _say_why(kept, stage, settings, start, trained_here)
-            trained_here = True
             args = stage_args(plan, i, seed, run_dir, start, **options)
             t = time.time()
             args.overwrite = True   # a stage folder of an unfinished run is trained again
