@@ -437,8 +437,9 @@ def test_a_bad_imitate_stage_is_refused(tmp_path):
 
 def test_the_plan_from_scratch_ends_in_the_robust_plans_stages(monkeypatch):
     """plans/robust_from_scratch.yaml: read as a plan; its first stage is configs/ppo_gait.yaml
-    as it is, and its last three stages train with exactly the configs of
-    plans/robust_walk.yaml's three stages; from its fast stage on, its picks keep a walk."""
+    as it is, and its last three stages train with the configs of plans/robust_walk.yaml's
+    three stages, the first two with harder and closer phase pushes and the last exactly;
+    from its fast stage on, its picks keep a walk."""
     monkeypatch.chdir(ROOT)
     scratch = S.read_plan(ROOT / "training" / "plans" / "robust_from_scratch.yaml")
     robust = S.read_plan(ROOT / "training" / "plans" / "robust_walk.yaml")
@@ -451,6 +452,10 @@ def test_the_plan_from_scratch_ends_in_the_robust_plans_stages(monkeypatch):
     for k in range(3):
         a = T.resolve_config(S.stage_args(scratch, n - 3 + k, 0, Path("runs"), None))[0]
         b = T.resolve_config(S.stage_args(robust, k, 0, Path("runs"), None))[0]
+        if k < 2:
+            assert b["phase_pushes"]["impulse"] == [8.0, 18.0] and b["phase_pushes"]["gap"] == [2.0, 4.0]
+            assert a["phase_pushes"] == {**b["phase_pushes"], "impulse": [10.0, 20.0], "gap": [1.5, 3.0]}
+            a, b = {**a, "phase_pushes": None}, {**b, "phase_pushes": None}
         assert a == b, robust["stages"][k]["name"]
     # from the fast stage on, each stage hands on a model that still walks
     picks = [s["pick"] for s in scratch["stages"][n - 4:]]

@@ -1,2 +1,3 @@
 python -m training.stages --plan training/plans/robust_from_scratch.yaml --seed 0 --run-dir runs/robust_scratch_s0 --resume --verbose 0
-# Stages 1 to 3 were trained by the plan before its fast and push stages picked a walking model (the same three stages, the same settings) and kept by --resume; stages 4 to 7 by this command. Seed 0's gait stage was trained as the same training.train command (1_gait/command.sh) and copied in.
+# Stages 1 to 4 are those of the plan's earlier forms (the same four stages, the same settings), kept by --resume; stages 5 to 7 were trained by this command with the plan as it is (harder, closer phase pushes in the backward and both stages).
+# Seed 0's gait stage was trained as the same training.train command (1_gait/command.sh) and copied in.

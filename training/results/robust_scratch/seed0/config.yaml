@@ -29,8 +29,8 @@ env_kwargs:
     - 1
   pushes:
     interval:
-    - 5.0
-    - 8.0
+    - 4.0
+    - 6.0
     impulse:
     - 5.0
     - 18.0
@@ -63,7 +63,7 @@ hyperparams:
   n_epochs: 2
   gamma: 0.99
   gae_lambda: 0.95
-  learning_rate: 0.0001
+  learning_rate: 0.0003
   clip_range: 0.2
   ent_coef: 0.0
   vf_coef: 0.5
@@ -88,7 +88,7 @@ checkpoint:
   freq: 1000000
 clock:
   period: 1.0
-  weight: 1.0
+  weight: 0.3
   band: 0.1
   ramp: null
 exploration:
@@ -99,18 +99,10 @@ push_curriculum:
   step: 0.05
   start: 0.9
 phase_pushes:
-- impulse:
-  - 8.0
-  - 18.0
-  direction: both
-  gap:
-  - 3.0
-  - 5.0
-- event: touchdown
   impulse:
-  - 8.0
-  - 18.0
-  direction: forward
+  - 10.0
+  - 20.0
+  direction: backward
   gap:
+  - 1.5
   - 3.0
-  - 5.0

@@ -1,2 +1,2 @@
 python -m training.stages --plan training/plans/robust_from_scratch.yaml --seed 4 --run-dir runs/robust_scratch_s4 --resume --verbose 0
-# Stages 1 to 3 were trained by the plan before its fast and push stages picked a walking model (the same three stages, the same settings) and kept by --resume; stages 4 to 7 by this command.
+# Stages 1 to 4 are those of the plan's earlier forms (the same four stages, the same settings), kept by --resume; stages 5 to 7 were trained by this command with the plan as it is (harder, closer phase pushes in the backward and both stages).

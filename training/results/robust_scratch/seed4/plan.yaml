@@ -55,13 +55,15 @@ stages:
       <<: *pushes
       push_curriculum: {step: 0.05, start: 0.9}
       forward_speed_target: 1.1
-      phase_pushes: {impulse: [8.0, 18.0], direction: backward, gap: [2.0, 4.0]}
+      # harder and closer together than robust_walk.yaml's 8 to 18 N s every 2 to 4 s: from
+      # this start those taught the backward push to one seed of five
+      phase_pushes: {impulse: [10.0, 20.0], direction: backward, gap: [1.5, 3.0]}
     env_kwargs: &sparse_pushes
       pushes: {interval: [4.0, 6.0], impulse: [5.0, 18.0], duration: 0.1, direction: both}
   - name: both                     # the same phase, either way
     timesteps: 3000000
     pick: *pick
-    set: {<<: *phase, phase_pushes: {impulse: [8.0, 18.0], direction: both, gap: [2.0, 4.0]}}
+    set: {<<: *phase, phase_pushes: {impulse: [10.0, 20.0], direction: both, gap: [1.5, 3.0]}}
     env_kwargs: *sparse_pushes
   - name: walk                     # the full clock and sparser pushes: a walk again, not a shuffle
     timesteps: 3000000

@@ -100,9 +100,9 @@ push_curriculum:
   start: 0.9
 phase_pushes:
   impulse:
-  - 8.0
-  - 18.0
+  - 10.0
+  - 20.0
   direction: backward
   gap:
-  - 2.0
-  - 4.0
+  - 1.5
+  - 3.0
