@@ -332,6 +332,39 @@ def test_the_shipped_robust_walk_comes_from_its_plan_and_walks(monkeypatch):
     env.close()
 
 
+def test_the_shipped_walk_from_scratch_comes_from_its_plan_and_walks(monkeypatch):
+    """policies/robust_scratch/: its plan the shipped plan from scratch, its stages that plan's
+    from fresh networks, each from the model the one before handed on; its config that of
+    the stage its model came from, resolved from the plan; it walks 3 s from a noisy start."""
+    folder = ROOT / "training" / "policies" / "robust_scratch"
+    if not (folder / "ppo_robust_scratch.zip").is_file():
+        pytest.skip("policies/robust_scratch is not shipped")
+    monkeypatch.chdir(ROOT)
+    plan_file = ROOT / "training" / "plans" / "robust_from_scratch.yaml"
+    assert (folder / "plan.yaml").read_text() == plan_file.read_text()
+    plan = S.read_plan(plan_file)
+    log = json.loads((folder / "stages.json").read_text())
+    assert [s["name"] for s in log["stages"]] == [s["name"] for s in plan["stages"]]
+    assert log["stages"][0]["init_from"] is None and plan["init_from"] is None
+    for before, after in zip(log["stages"], log["stages"][1:]):
+        assert after["init_from"] == before["picked"], after["name"]
+    assert log["final_model"] == log["stages"][-1]["picked"]
+    # the stage that made the final model, and the config it ran with
+    k = next(i for i, s in enumerate(log["stages"]) if log["final_model"].startswith(s["run_dir"] + "/"))
+    assert "imitate" not in plan["stages"][k]
+    want, _ = T.resolve_config(S.stage_args(plan, k, log["seed"], Path("runs"), None))
+    ran = yaml.safe_load((folder / "config.yaml").read_text())
+    assert ran == yaml.safe_load(yaml.safe_dump(T._plain(want), sort_keys=False))
+    from baselines import evaluate
+    from biped_env.tool.clock import ClockPolicy
+    policy = T.load_policy(folder / "ppo_robust_scratch.zip")
+    assert type(policy) is ClockPolicy
+    env = evaluate.make_env(3.0)
+    ro = evaluate.rollout(policy, env, seed=4)
+    assert not ro.terminated and ro.q.shape[0] == 301 and ro.q[-1, 0] - ro.q[0, 0] > 2.0
+    env.close()
+
+
 GAIT = ROOT / "training" / "policies" / "gait" / "ppo_gait.zip"
 SEARCH = {"rounds": 2, "envs": 16, "blocks": 4, "after": 40}
 
