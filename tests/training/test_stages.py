@@ -8,6 +8,7 @@ import os
 import shlex
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -348,7 +349,13 @@ def test_the_shipped_walk_from_scratch_comes_from_its_plan_and_walks(monkeypatch
     assert log["stages"][0]["init_from"] is None and plan["init_from"] is None
     for before, after in zip(log["stages"], log["stages"][1:]):
         assert after["init_from"] == before["picked"], after["name"]
-    assert log["final_model"] == log["stages"][-1]["picked"]
+    assert log["final_model"] == log["stages"][-1]["picked"] and log["seed"] == 0
+    # the shipped model is seed 0's record's final model: the same networks and statistics
+    record = ROOT / "training" / "results" / "robust_scratch" / "seed0"
+    with zipfile.ZipFile(folder / "ppo_robust_scratch.zip") as a, zipfile.ZipFile(record / "final_model.zip") as b:
+        assert a.read("policy.pth") == b.read("policy.pth")
+    assert (folder / "ppo_robust_scratch_vecnormalize.pkl").read_bytes() == \
+        (record / "final_model_vecnormalize.pkl").read_bytes()
     # the stage that made the final model, and the config it ran with
     k = next(i for i, s in enumerate(log["stages"]) if log["final_model"].startswith(s["run_dir"] + "/"))
     assert "imitate" not in plan["stages"][k]

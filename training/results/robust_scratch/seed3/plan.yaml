@@ -1,7 +1,8 @@
 # The road to the push-robust walk from fresh networks, in one command:
 #   python -m training.stages --plan training/plans/robust_from_scratch.yaml --seed 0 --run-dir runs/robust_scratch_s0
-# (training/README.md, "The road from scratch"). The records' road to plans/robust_walk.yaml's
-# start, shortened to one stage each, then that plan's three stages: the gait walk (configs/
+# (training/README.md, "policies/robust_scratch/"; its seed 0 is that policy). The records' road to
+# plans/robust_walk.yaml's start, shortened to one stage each, then that plan's three stages, the
+# first two with harder, closer phase pushes: the gait walk (configs/
 # ppo_gait.yaml as it is), PPO with random pushes, the backward recoveries a search finds fitted
 # into the walk, a faster walk, then pushes at the phase of the gait that fells it. Every stage
 # trains over training/configs/ppo_gait.yaml with its own set and env_kwargs. From the fast stage
@@ -55,8 +56,8 @@ stages:
       <<: *pushes
       push_curriculum: {step: 0.05, start: 0.9}
       forward_speed_target: 1.1
-      # harder and closer together than robust_walk.yaml's 8 to 18 N s every 2 to 4 s: from
-      # this start those taught the backward push to one seed of five
+      # harder and closer together than robust_walk.yaml's 8 to 18 N s every 2 to 4 s: from this
+      # start those took the suite's backward push in 25 to 85 % of the episodes (five seeds)
       phase_pushes: {impulse: [10.0, 20.0], direction: backward, gap: [1.5, 3.0]}
     env_kwargs: &sparse_pushes
       pushes: {interval: [4.0, 6.0], impulse: [5.0, 18.0], duration: 0.1, direction: both}
