@@ -304,28 +304,33 @@ def test_the_walk_check_is_the_metrics_of_the_compare_tool(monkeypatch):
     assert res["survived"] == 2 and got == res["walk"] == walk_failures(res["mean"], 2, 2)
 
 
-def test_the_shipped_robust_walk_comes_from_its_plan_and_walks(monkeypatch):
-    """policies/robust/: its config is the shipped plan's last stage resolved, its plan the
-    shipped file, its stages a chain from the plan's start; it walks 3 s from a noisy start."""
-    folder = ROOT / "training" / "policies" / "robust"
-    if not (folder / "ppo_robust.zip").is_file():
-        pytest.skip("policies/robust is not shipped")
+def _shipped(monkeypatch, name: str, model: str, plan_name: str):
+    """A shipped plan's policy folder: skipped when absent; its plan.yaml must be the plan
+    file; returns the folder, the plan and the folder's run record."""
+    folder = ROOT / "training" / "policies" / name
+    if not (folder / model).is_file():
+        pytest.skip(f"policies/{name} is not shipped")
     monkeypatch.chdir(ROOT)
-    plan_file = ROOT / "training" / "plans" / "robust_walk.yaml"
+    plan_file = ROOT / "training" / "plans" / plan_name
     assert (folder / "plan.yaml").read_text() == plan_file.read_text()
     plan = S.read_plan(plan_file)
     log = json.loads((folder / "stages.json").read_text())
-    args = S.stage_args(plan, len(plan["stages"]) - 1, log["seed"], Path("runs"), None)
-    want, _ = T.resolve_config(args)
+    assert [s["name"] for s in log["stages"]] == [s["name"] for s in plan["stages"]]
+    return folder, plan, log
+
+
+def _ran_as_planned(folder: Path, plan: dict, log: dict, k: int) -> None:
+    """The folder's config.yaml is that of the plan's stage k, resolved."""
+    want, _ = T.resolve_config(S.stage_args(plan, k, log["seed"], Path("runs"), None))
     ran = yaml.safe_load((folder / "config.yaml").read_text())
     assert ran == yaml.safe_load(yaml.safe_dump(T._plain(want), sort_keys=False))
-    assert [s["name"] for s in log["stages"]] == [s["name"] for s in plan["stages"]]
-    assert log["stages"][0]["init_from"] == plan["init_from"] and Path(plan["init_from"]).is_file()
-    for before, after in zip(log["stages"], log["stages"][1:]):
-        assert after["init_from"] == f"{before['run_dir']}/final_model.zip"
+
+
+def _walks_3s(path: Path) -> None:
+    """The clock policy at ``path`` walks 3 s (over 2 m) from a noisy start."""
     from baselines import evaluate
     from biped_env.tool.clock import ClockPolicy
-    policy = T.load_policy(folder / "ppo_robust.zip")
+    policy = T.load_policy(path)
     assert type(policy) is ClockPolicy
     env = evaluate.make_env(3.0)
     ro = evaluate.rollout(policy, env, seed=4)
@@ -333,19 +338,24 @@ def test_the_shipped_robust_walk_comes_from_its_plan_and_walks(monkeypatch):
     env.close()
 
 
+def test_the_shipped_robust_walk_comes_from_its_plan_and_walks(monkeypatch):
+    """policies/robust/: its config is the shipped plan's last stage resolved, its plan the
+    shipped file, its stages a chain from the plan's start; it walks 3 s from a noisy start."""
+    folder, plan, log = _shipped(monkeypatch, "robust", "ppo_robust.zip", "robust_walk.yaml")
+    _ran_as_planned(folder, plan, log, len(plan["stages"]) - 1)
+    assert log["stages"][0]["init_from"] == plan["init_from"] and Path(plan["init_from"]).is_file()
+    for before, after in zip(log["stages"], log["stages"][1:]):
+        assert after["init_from"] == f"{before['run_dir']}/final_model.zip"
+    _walks_3s(folder / "ppo_robust.zip")
+
+
 def test_the_shipped_walk_from_scratch_comes_from_its_plan_and_walks(monkeypatch):
     """policies/robust_scratch/: its plan the shipped plan from scratch, its stages that plan's
-    from fresh networks, each from the model the one before handed on; its config that of
-    the stage its model came from, resolved from the plan; it walks 3 s from a noisy start."""
-    folder = ROOT / "training" / "policies" / "robust_scratch"
-    if not (folder / "ppo_robust_scratch.zip").is_file():
-        pytest.skip("policies/robust_scratch is not shipped")
-    monkeypatch.chdir(ROOT)
-    plan_file = ROOT / "training" / "plans" / "robust_from_scratch.yaml"
-    assert (folder / "plan.yaml").read_text() == plan_file.read_text()
-    plan = S.read_plan(plan_file)
-    log = json.loads((folder / "stages.json").read_text())
-    assert [s["name"] for s in log["stages"]] == [s["name"] for s in plan["stages"]]
+    from fresh networks, each from the model the one before handed on; its model seed 0's
+    record's; its config that of the stage its model came from, resolved from the plan; it
+    walks 3 s from a noisy start."""
+    folder, plan, log = _shipped(monkeypatch, "robust_scratch", "ppo_robust_scratch.zip",
+                                 "robust_from_scratch.yaml")
     assert log["stages"][0]["init_from"] is None and plan["init_from"] is None
     for before, after in zip(log["stages"], log["stages"][1:]):
         assert after["init_from"] == before["picked"], after["name"]
@@ -359,17 +369,8 @@ def test_the_shipped_walk_from_scratch_comes_from_its_plan_and_walks(monkeypatch
     # the stage that made the final model, and the config it ran with
     k = next(i for i, s in enumerate(log["stages"]) if log["final_model"].startswith(s["run_dir"] + "/"))
     assert "imitate" not in plan["stages"][k]
-    want, _ = T.resolve_config(S.stage_args(plan, k, log["seed"], Path("runs"), None))
-    ran = yaml.safe_load((folder / "config.yaml").read_text())
-    assert ran == yaml.safe_load(yaml.safe_dump(T._plain(want), sort_keys=False))
-    from baselines import evaluate
-    from biped_env.tool.clock import ClockPolicy
-    policy = T.load_policy(folder / "ppo_robust_scratch.zip")
-    assert type(policy) is ClockPolicy
-    env = evaluate.make_env(3.0)
-    ro = evaluate.rollout(policy, env, seed=4)
-    assert not ro.terminated and ro.q.shape[0] == 301 and ro.q[-1, 0] - ro.q[0, 0] > 2.0
-    env.close()
+    _ran_as_planned(folder, plan, log, k)
+    _walks_3s(folder / "ppo_robust_scratch.zip")
 
 
 GAIT = ROOT / "training" / "policies" / "gait" / "ppo_gait.zip"
