@@ -171,9 +171,8 @@ def walk_verdict(result: Mapping[str, Any], seconds: float, st: float) -> list[s
     """The bounds of a walk (:data:`baselines.metrics.WALK_BOUNDS`) that the episodes of
     :func:`evaluate`'s ``result``, of ``seconds`` each, miss
     (:func:`baselines.metrics.walk_failures`); empty: a walk."""
-    def nan(v: Any) -> bool:
-        return not isinstance(v, (int, float)) or math.isnan(v)
-    unmeasured = sum(1 for ep in result["episodes"] if any(nan(ep.get(k)) for k in metrics.WALK_BOUNDS))
+    unmeasured = sum(1 for ep in result["episodes"]
+                     if any(metrics.is_unmeasured(ep.get(k)) for k in metrics.WALK_BOUNDS))
     return metrics.walk_failures(result["mean"], survivors(result, seconds, st), len(result["episodes"]),
                                  unmeasured)
 

@@ -149,6 +149,11 @@ WALK_BOUNDS = {"length_asymmetry": 0.05, "period_asymmetry": 0.05, "cadence": (6
                "speed": 0.5, "cost_of_transport": 0.53}
 
 
+def is_unmeasured(v: float | None) -> bool:
+    """Whether a gait metric is missing or NaN (no steps, one leg's steps only, no distance)."""
+    return v is None or math.isnan(v)
+
+
 def walk_failures(mean: dict[str, float], survived: int, episodes: int, unmeasured: int = 0) -> list[str]:
     """What keeps the gait of ``mean`` (episode means of :func:`gait_metrics`), of which
     ``survived`` of ``episodes`` episodes lasted and ``unmeasured`` had a bound's metric NaN
@@ -160,23 +165,20 @@ def walk_failures(mean: dict[str, float], survived: int, episodes: int, unmeasur
     out = [] if survived == episodes else [f"survived {survived}/{episodes}"]
     if unmeasured:
         out.append(f"{unmeasured}/{episodes} episodes without steps to measure")
-
-    def bad(v: float) -> bool:
-        return v is None or math.isnan(v)
     for key, name in (("length_asymmetry", "length asymmetry"), ("period_asymmetry", "period asymmetry")):
         v = mean.get(key, math.nan)
-        if bad(v) or v > b[key]:
-            out.append(f"{name} {'-' if bad(v) else f'{v:.3f}'} (at most {b[key]})")
+        if is_unmeasured(v) or v > b[key]:
+            out.append(f"{name} {'-' if is_unmeasured(v) else f'{v:.3f}'} (at most {b[key]})")
     lo, hi = b["cadence"]
     v = mean.get("cadence", math.nan)
-    if bad(v) or not lo <= v <= hi:
-        out.append(f"cadence {'-' if bad(v) else f'{v:.0f}'} ({lo:g} to {hi:g} steps/min)")
+    if is_unmeasured(v) or not lo <= v <= hi:
+        out.append(f"cadence {'-' if is_unmeasured(v) else f'{v:.0f}'} ({lo:g} to {hi:g} steps/min)")
     v = mean.get("speed", math.nan)
-    if bad(v) or v < b["speed"]:
-        out.append(f"speed {'-' if bad(v) else f'{v:.3f}'} (at least {b['speed']} m/s)")
+    if is_unmeasured(v) or v < b["speed"]:
+        out.append(f"speed {'-' if is_unmeasured(v) else f'{v:.3f}'} (at least {b['speed']} m/s)")
     v = mean.get("cost_of_transport", math.nan)
-    if bad(v) or v > b["cost_of_transport"]:
-        out.append(f"cost of transport {'-' if bad(v) else f'{v:.3f}'} (at most {b['cost_of_transport']})")
+    if is_unmeasured(v) or v > b["cost_of_transport"]:
+        out.append(f"cost of transport {'-' if is_unmeasured(v) else f'{v:.3f}'} (at most {b['cost_of_transport']})")
     return out
 
 
